@@ -1,0 +1,1 @@
+"""Archive writers: hive-partitioned Parquet datasets and MCAP files."""

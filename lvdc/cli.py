@@ -1,0 +1,165 @@
+"""The ``lvdc`` command line: click + rich, thin (parse -> one library call -> render).
+
+Exit status: 0 clean, 3 decoded with anomalies, 1 unreadable input / LvdcError, 2 usage.
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+from rich import box
+from rich.console import Console
+from rich.table import Table
+
+from lvdc import __version__
+from lvdc.errors import LvdcError
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+EXIT_ANOMALIES = 3
+
+console = Console(emoji=False, highlight=False)
+err_console = Console(stderr=True, emoji=False, highlight=False)
+
+
+class LvdcGroup(click.Group):
+    """A click group that turns an LvdcError into a red one-line message and exit status 1.
+
+    Anything else is a bug and keeps its traceback (STYLE.md, "Errors teach").
+    """
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except LvdcError as exc:
+            err_console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+            ctx.exit(EXIT_ERROR)
+
+
+@click.group(cls=LvdcGroup)
+@click.version_option(__version__, prog_name="lvdc")
+def cli() -> None:
+    """lvdc: Saturn IB LVDC (SA-203) telemetry simulator, decoder and archive."""
+
+
+# ---- telemetry core commands (dictionary, info) --------------------------------------------
+
+
+def _print_json(obj) -> None:
+    click.echo(json.dumps(obj, indent=2, sort_keys=False, default=str))
+
+
+@cli.command("dictionary")
+@click.option("--file", "path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="A dictionary CSV to load instead of the packaged SA-203 one.")
+@click.option("--group", default=None, help="Only entries of this measurement group.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON for scripts.")
+@click.pass_context
+def dictionary_cmd(ctx: click.Context, path: str | None, group: str | None, as_json: bool) -> None:
+    """List the telemetry dictionary (codes, scales, units, rates, compression)."""
+    from lvdc.telemetry.dictionary import load_dictionary
+
+    d = load_dictionary(path)
+    rows = [r for r in d.to_rows() if group is None or r["group"] == group]
+    if as_json:
+        _print_json({"name": d.name, "sha256": d.sha256, "source": d.source, "entries": rows})
+        ctx.exit(EXIT_OK)
+    table = Table(title=f"dictionary {d.name} ({len(rows)} of {len(d)} entries)  sha256 {d.sha256[:16]}…",
+                  box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("id", "name", "unit", "scale", "group", "Hz", "codec"):
+        table.add_column(col, no_wrap=True)
+    table.add_column("description", overflow="fold", ratio=1, min_width=20)
+    for r in rows:
+        scale = f"B{r['binary_scale']}" if r["encoding"] == "scaled" else r["encoding"]
+        codec = f"{r['codec']}/{r['aperture_lsb']}" if r["codec"] else ""
+        table.add_row(r["id_octal"], r["name"], r["unit"], scale, r["group"], f"{r['rate_hz']:g}", codec,
+                      r["description"].capitalize())
+    console.print(table)
+    ctx.exit(EXIT_OK)
+
+
+def _render_info(s: dict) -> None:
+    fr, w = s["frames"], s["words"]
+    dmatch = "[green]matches[/green]" if s["dictionary"]["match"] else "[red]differs from the one used to decode[/red]"
+    head = Table.grid(padding=(0, 2))
+    head.add_column(style="bold")
+    head.add_column()
+    head.add_row("file", s["file"])
+    head.add_row("station", s["station"])
+    head.add_row("acquired", s["acquisition_utc"] or "")
+    head.add_row("time span", f"{s['time_span']['first_utc']} → {s['time_span']['end_utc']}"
+                 f" ({s['time_span']['duration_s'] or 0:.1f} s)")
+    head.add_row("dictionary", f"{s['dictionary']['name']} {s['dictionary']['sha256'][:16]}… {dmatch}")
+    head.add_row("frames", f"{fr['total']} = {fr['good']} good + {fr['bad']} bad + {fr['missing']} missing"
+                 f"  (+{fr['duplicated']} duplicated, {fr['truncated']} truncated)")
+    head.add_row("words", f"{w['in_good_frames']} in good frames, {w['recovered_from_bad_frames']} recovered "
+                 f"from bad frames, {w['parity_failures']} parity failures, {w['unknown_id']} unknown IDs")
+    head.add_row("CRC failures", str(s["crc_failures"]))
+    head.add_row("sync losses", str(s["sync_losses"]))
+    head.add_row("gaps", str(len(s["gaps"])))
+    b = s["bytes"]
+    head.add_row("bytes", f"{b['read']} read = {b['header']} header + {b['in_frames']} in frames + {b['unframed']} unframed")
+    status = "[green]clean[/green]" if s["status"] == "clean" else "[yellow]anomalies[/yellow]"
+    head.add_row("status", status)
+    console.print(head)
+    t = Table(title="words by identification code")
+    for col in ("id", "name", "count", "parity failures"):
+        t.add_column(col, justify="right" if col in ("count", "parity failures") else "left")
+    for r in s["words_by_id"]:
+        t.add_row(r["id_octal"], r["name"] or "[red]unknown[/red]", str(r["count"]), str(r["parity_failures"]))
+    console.print(t)
+    kinds = {k: v for k, v in s["issues"].items() if v}
+    if kinds:
+        console.print("issues: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
+    for g in s["gaps"][:20]:
+        console.print(f"gap after frame {g['after_frame']}: {g['start_utc']} → {g['end_utc']} ({g['duration_s']:.3f} s)")
+
+
+@cli.command("info")
+@click.argument("recordings", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--dictionary", "dict_path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Decode with this dictionary CSV instead of the packaged one.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON for scripts (a list, one object per file).")
+@click.pass_context
+def info_cmd(ctx: click.Context, recordings: tuple[str, ...], dict_path: str | None, as_json: bool) -> None:
+    """Summarize station recordings: station, time span, frames, words by ID, CRC/parity, gaps.
+
+    Exit status: 0 all clean, 3 decoded with anomalies, 1 an input could not be read at all.
+    """
+    from lvdc.decoders.station import summarize_recording
+    from lvdc.telemetry.dictionary import load_dictionary
+
+    d = load_dictionary(dict_path) if dict_path else None
+    summaries, failed = [], []
+    for path in recordings:
+        try:
+            summaries.append(summarize_recording(path, d))
+        except LvdcError as exc:
+            failed.append({"file": path, "error": str(exc)})
+    if as_json:
+        _print_json(summaries + [{"file": f["file"], "error": f["error"], "status": "unreadable"} for f in failed])
+    else:
+        for s in summaries:
+            _render_info(s)
+        for f in failed:
+            err_console.print(f"[red]error:[/red] {f['error']}", highlight=False, soft_wrap=True)
+    if failed:
+        ctx.exit(EXIT_ERROR)
+    ctx.exit(EXIT_ANOMALIES if any(s["status"] != "clean" for s in summaries) else EXIT_OK)
+
+# ---- simulator commands (simulate) ---------------------------------------------------------
+
+# ---- compression commands (compress ...) ---------------------------------------------------
+
+# ---- RTCC card commands (cards ...) --------------------------------------------------------
+
+
+def main() -> None:
+    """Console-script entry point. Subcommands end with ``ctx.exit(code)`` for their status."""
+    cli(prog_name="lvdc")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Redundancy-reduction codecs (ZOP, ZOI, FOP, FOI), baselines and compression-ratio analysis."""
