@@ -171,3 +171,15 @@ def test_loader_requires_the_columns_and_the_name(tmp_path):
         load_dictionary(p)
     msgs = " ".join(m for _, m in ei.value.problems)
     assert "missing '# dictionary: NAME'" in msgs and "header lacks column(s)" in msgs
+
+
+def test_vectorized_decode_agrees_with_each_measurement():
+    rng = np.random.default_rng(5)
+    codes = np.repeat(D.codes, 50)
+    bits = rng.integers(0, 2**26, codes.size).astype(np.uint32)
+    bits[::7] = 2**26 - 1  # all ones: -1 LSB for signed words
+    bits[::11] = 2**25  # the most negative word
+    v = D.decode(codes, bits)
+    for m in D:
+        sel = codes == m.id_code
+        assert np.array_equal(v[sel], m.decode(bits[sel])), m.name

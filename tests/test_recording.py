@@ -93,6 +93,18 @@ def test_header_round_trip_and_crc_value():
     assert zlib.crc32(b"123456789") == 0xCBF43926  # the CRC docs/FORMAT.md specifies
 
 
+def test_compiled_crc_agrees_with_zlib():
+    from lvdc.telemetry._crc import crc32_frames
+
+    rng = np.random.default_rng(1)
+    buf = rng.integers(0, 256, 10_000, dtype=np.uint8)
+    for fb_, lo, hi in ((340, 4, 336), (25, 0, 25), (1000, 3, 10), (7, 0, 0)):
+        n = 10_000 // fb_
+        got = crc32_frames(buf, 0, fb_, n, lo, hi)
+        raw = buf.tobytes()
+        assert list(got) == [zlib.crc32(raw[f * fb_ + lo:f * fb_ + hi]) for f in range(n)]
+
+
 def test_frame_layout_matches_the_spec():
     h, counter, times, words = make_frames(2)
     data = pack_frames(h, counter, times, words)

@@ -9,7 +9,6 @@ and the caller decides how far to trust it.
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -18,31 +17,79 @@ import numpy as np
 from lvdc.errors import DictionaryMismatchError
 from lvdc.telemetry.dictionary import Dictionary, default_dictionary
 from lvdc.telemetry.recording import FRAME_CRC_FAILED, FRAME_GOOD, ISSUE_KINDS, FrameBatch, Issue, RecordingReader
-from lvdc.telemetry.words import FILL_WORD, unpack_telemetry_words
+from lvdc.telemetry.words import FILL_WORD
 
 __all__ = ["WordBatch", "iter_words", "summarize_recording", "check_dictionary", "utc_iso"]
 
 
-@dataclass(slots=True)
 class WordBatch:
-    """Non-fill words of one frame batch, as parallel arrays (one element per word)."""
+    """Non-fill words of one frame batch, as parallel arrays (one element per word).
 
-    byte_offset: np.ndarray  # int64, offset of the word's 5 bytes in the file
-    frame: np.ndarray  # int64 frame counter (as read; untrusted where frame_crc_ok is False)
-    slot: np.ndarray  # int16
-    t_ns: np.ndarray  # int64 ground time, ns UTC: frame time tag + slot x word period
-    word: np.ndarray  # uint64 the 40-bit word
-    id_code: np.ndarray  # uint16
-    data_bits: np.ndarray  # uint32
-    valid: np.ndarray  # bool, the LVDA validity bit
-    parity_ok: np.ndarray  # bool
-    frame_crc_ok: np.ndarray  # bool
-    frame_status: np.ndarray  # uint8: FRAME_GOOD, FRAME_DUPLICATE (an extra copy), FRAME_CRC_FAILED
-    value: np.ndarray  # float64 engineering value (NaN for unknown codes)
-    frames: FrameBatch  # the frames these words came from
+    ``word`` (uint64, the 40-bit word), ``id_code`` (uint16), ``data_bits`` (uint32), ``valid``
+    and ``parity_ok`` (bool) and ``value`` (float64, NaN for unknown codes) are computed when the
+    batch is made; the per-word frame columns (``frame``, ``slot``, ``byte_offset``, ``t_ns``,
+    ``frame_status``, ``frame_crc_ok``) are derived from :attr:`frames` on first access, so a
+    consumer that does not need them does not pay for them.
+    """
+
+    __slots__ = ("frames", "_index", "_slots", "_period", "word", "id_code", "data_bits", "valid",
+                 "parity_ok", "value", "_cache")
+
+    def __init__(self, frames: FrameBatch, index: np.ndarray | None, word, id_code, data_bits, valid,
+                 parity_ok, value, period_ns: int):
+        self.frames = frames
+        self._index = index  # flat indices of the kept slots, or None when every slot is kept
+        self._slots = frames.words.shape[1]
+        self._period = period_ns
+        self.word, self.id_code, self.data_bits = word, id_code, data_bits
+        self.valid, self.parity_ok, self.value = valid, parity_ok, value
+        self._cache: dict = {}
 
     def __len__(self) -> int:
         return int(self.word.size)
+
+    def _frame_row(self) -> np.ndarray:
+        if "row" not in self._cache:
+            if self._index is None:
+                self._cache["row"] = np.repeat(np.arange(len(self.frames)), self._slots)
+            else:
+                self._cache["row"] = self._index // self._slots
+        return self._cache["row"]
+
+    @property
+    def slot(self) -> np.ndarray:
+        """Slot of each word in its frame (int16)."""
+        if "slot" not in self._cache:
+            if self._index is None:
+                s = np.tile(np.arange(self._slots, dtype=np.int16), len(self.frames))
+            else:
+                s = (self._index % self._slots).astype(np.int16)
+            self._cache["slot"] = s
+        return self._cache["slot"]
+
+    @property
+    def frame(self) -> np.ndarray:
+        """Frame counter of each word (as read; untrusted where the frame's CRC failed)."""
+        return self.frames.counter[self._frame_row()]
+
+    @property
+    def byte_offset(self) -> np.ndarray:
+        """File offset of each word's 5 bytes (int64)."""
+        return self.frames.offset[self._frame_row()] + 16 + 5 * self.slot.astype(np.int64)
+
+    @property
+    def t_ns(self) -> np.ndarray:
+        """Ground time of each word, ns UTC: frame time tag + slot x word period (int64)."""
+        return self.frames.time_ns[self._frame_row()] + self.slot.astype(np.int64) * self._period
+
+    @property
+    def frame_status(self) -> np.ndarray:
+        """FRAME_GOOD, FRAME_DUPLICATE (an extra copy) or FRAME_CRC_FAILED, per word."""
+        return self.frames.status[self._frame_row()]
+
+    @property
+    def frame_crc_ok(self) -> np.ndarray:
+        return self.frames.crc_ok[self._frame_row()]
 
 
 def check_dictionary(reader: RecordingReader, dictionary: Dictionary | None) -> tuple[Dictionary, bool]:
@@ -67,38 +114,25 @@ def check_dictionary(reader: RecordingReader, dictionary: Dictionary | None) -> 
 def iter_words(reader: RecordingReader, dictionary: Dictionary) -> Iterator[WordBatch]:
     """Stream the words of a recording; parity failures are appended to ``reader.issues``."""
     period = reader.header.word_period_ns
-    slots = reader.header.slots_per_frame
     for fb in reader:
         w = fb.words.reshape(-1)
         keep = w != FILL_WORD
-        nz = np.flatnonzero(keep)
-        frame_i = nz // slots
-        slot = (nz % slots).astype(np.int16)
-        word = w[nz]
-        f = unpack_telemetry_words(word)
-        offsets = fb.offset[frame_i] + 16 + 5 * slot.astype(np.int64)
-        bad = np.flatnonzero(~f["parity_ok"])
-        for j in bad.tolist():
-            reader.issues.append(
-                Issue(int(offsets[j]), int(fb.counter[frame_i[j]]), "parity",
-                      f"odd-parity check failed in slot {int(slot[j])} (word {int(word[j]):010x})", 5,
-                      int(word[j]).to_bytes(5, "big"))
-            )
-        yield WordBatch(
-            byte_offset=offsets,
-            frame=fb.counter[frame_i],
-            slot=slot,
-            t_ns=fb.time_ns[frame_i] + slot.astype(np.int64) * period,
-            word=word,
-            id_code=f["id_code"],
-            data_bits=f["data_bits"],
-            valid=f["valid"],
-            parity_ok=f["parity_ok"],
-            frame_crc_ok=fb.crc_ok[frame_i],
-            frame_status=fb.status[frame_i],
-            value=dictionary.decode(f["id_code"], f["data_bits"]),
-            frames=fb,
-        )
+        index = None if keep.all() else np.flatnonzero(keep)
+        word = w if index is None else w[index]
+        id_code = (word >> np.uint64(28)).astype(np.uint16)
+        data_bits = ((word >> np.uint64(2)).astype(np.uint32)) & np.uint32(0x3FFFFFF)
+        valid = (word & np.uint64(2)) != 0
+        parity_ok = (np.bitwise_count(word) & np.uint8(1)).astype(bool)
+        batch = WordBatch(fb, index, word, id_code, data_bits, valid, parity_ok,
+                          dictionary.decode(id_code, data_bits), period)
+        if not parity_ok.all():
+            bad = np.flatnonzero(~parity_ok)
+            offs, frames, slots = batch.byte_offset[bad], batch.frame[bad], batch.slot[bad]
+            for j, off, fr, sl in zip(bad.tolist(), offs.tolist(), frames.tolist(), slots.tolist()):
+                wj = int(word[j])
+                reader.issues.append(Issue(off, fr, "parity", f"odd-parity check failed in slot {sl} (word {wj:010x})",
+                                           5, wj.to_bytes(5, "big")))
+        yield batch
 
 
 def utc_iso(t_ns: int | None) -> str | None:

@@ -19,6 +19,7 @@ import numpy as np
 
 from lvdc.errors import DictionaryError, WordError
 from lvdc.telemetry import words as W
+from lvdc.telemetry._crc import decode_values
 
 __all__ = [
     "Measurement",
@@ -172,15 +173,10 @@ class Dictionary:
 
     def decode(self, id_code: np.ndarray, data_bits: np.ndarray) -> np.ndarray:
         """Vectorized decode of many words of mixed identity; NaN for unknown codes."""
-        ids = np.asarray(id_code, dtype=np.int64) & 0o7777
-        b = np.asarray(data_bits, dtype=np.uint32)
+        ids = np.ascontiguousarray(np.asarray(id_code, dtype=np.int64) & 0o7777)
+        b = np.ascontiguousarray(data_bits, dtype=np.uint32)
         t = self._tables
-        raw = W.raw_from_bits(b)
-        kind = t["kind"][ids]
-        scaled = np.ldexp(raw.astype(np.float64), t["exp"][ids])
-        out = np.where(kind == 0, scaled, np.where(kind == 1, raw.astype(np.float64), b.astype(np.float64)))
-        out[~t["known"][ids]] = np.nan
-        return out
+        return decode_values(ids, b, t["smask"], t["mult"])
 
     def names_for(self, id_code: np.ndarray) -> np.ndarray:
         """Object array of names (``None`` for unknown codes)."""
@@ -201,16 +197,18 @@ class Dictionary:
 
 
 def _tables(measurements: tuple[Measurement, ...]) -> dict:
+    """Lookup tables indexed by identification code, for vectorized decoding."""
     known = np.zeros(4096, dtype=bool)
-    kind = np.full(4096, 2, dtype=np.int8)  # 0 scaled, 1 signed count, 2 unsigned (counter/bits)
-    exp = np.zeros(4096, dtype=np.int32)
+    signed = np.zeros(4096, dtype=bool)  # scaled and count words are two's complement
+    mult = np.full(4096, np.nan)  # value = (signed or unsigned raw) * mult; NaN = unknown code
     names = np.full(4096, None, dtype=object)
     for m in measurements:
         known[m.id_code] = True
-        kind[m.id_code] = {"scaled": 0, "count": 1}.get(m.encoding, 2)
-        exp[m.id_code] = m.binary_scale - 25
+        signed[m.id_code] = m.encoding in ("scaled", "count")
+        mult[m.id_code] = m.lsb
         names[m.id_code] = m.name
-    return {"known": known, "kind": kind, "exp": exp, "names": names}
+    smask = np.where(signed, 1 << 26, 0).astype(np.int64)  # subtracted when the sign bit is set
+    return {"known": known, "signed": signed, "smask": smask, "mult": mult, "names": names}
 
 
 def _parse(text: str, source: str) -> Dictionary:

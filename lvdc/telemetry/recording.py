@@ -35,6 +35,7 @@ from lvdc.errors import (
     UnsupportedVersionError,
     WordError,
 )
+from lvdc.telemetry._crc import crc32_frames
 from lvdc.telemetry.words import FILL_WORD
 
 __all__ = [
@@ -502,18 +503,15 @@ class RecordingReader:
                 k = n if sync_ok.all() else int(np.argmin(sync_ok))
                 if k:
                     frames = arr[:k]
-                    mv = memoryview(buf)
-                    crc_calc = np.fromiter(
-                        (zlib.crc32(mv[i + j * fb + 4 : i + (j + 1) * fb - 4]) for j in range(k)),
-                        dtype=np.uint32, count=k,
-                    )
+                    crc_calc = crc32_frames(np.frombuffer(buf, dtype=np.uint8), i, fb, k, 4, fb - 4)
                     crc_ok = crc_calc == frames[:, fb - 4 :].copy().view(">u4")[:, 0]
                     offsets = base + i + np.arange(k, dtype=np.int64) * fb
                     counters = frames[:, 4:8].copy().view(">u4")[:, 0].astype(np.int64)
                     times = frames[:, 8:16].copy().view(">i8")[:, 0].astype(np.int64)
-                    be = np.zeros((k, slots, 8), dtype=np.uint8)
-                    be[:, :, 3:] = frames[:, 16 : 16 + 5 * slots].reshape(k, slots, 5)
-                    words = be.view(">u8")[:, :, 0].astype(np.uint64)
+                    # each 5-byte slot read as the top of a big-endian 8-byte word (strided view;
+                    # the last slot's 3 extra bytes fall in the CRC, inside the frame)
+                    words = np.ndarray((k, slots), dtype=">u8", buffer=buf, offset=i + 16,
+                                       strides=(fb, 5)).astype(np.uint64) >> np.uint64(24)
                     status = self._account(offsets, counters, crc_ok, frames)
                     batches.append((offsets, counters, times, crc_ok, words, status))
                     self.stats.bytes_in_frames += k * fb

@@ -1,0 +1,80 @@
+"""Compiled inner loops of the recording reader: frame CRCs and word values.
+
+CRC-32 (IEEE 802.3, as zlib.crc32) of many equal-length frame bodies in one compiled call.
+
+The reader checks one CRC per frame; a Python call per frame (zlib.crc32 on a memoryview slice)
+costs more than the CRC itself at 340-byte frames, so the loop over frames is compiled with numba
+(slicing-by-8, table-driven). ``tests/test_recording.py`` checks it against zlib.crc32.
+The value decode is one pass per word instead of six NumPy temporaries (tested against
+``Measurement.decode`` in ``tests/test_dictionary.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["crc32_frames", "decode_values"]
+
+
+def _tables() -> np.ndarray:
+    t = np.zeros((8, 256), dtype=np.uint32)
+    for i in range(256):
+        c = i
+        for _ in range(8):
+            c = (c >> 1) ^ 0xEDB88320 if c & 1 else c >> 1  # reflected IEEE polynomial
+        t[0, i] = c
+    for i in range(256):
+        for k in range(1, 8):
+            prev = int(t[k - 1, i])
+            t[k, i] = (prev >> 8) ^ int(t[0, prev & 0xFF])
+    return t
+
+
+_T = _tables()
+
+
+@njit(cache=True, nogil=True)
+def _crc_frames(buf, start, frame_bytes, n, lo, hi, t):  # pragma: no cover - compiled
+    out = np.empty(n, np.uint32)
+    m8 = np.uint32(0xFF)
+    for f in range(n):
+        c = np.uint32(0xFFFFFFFF)
+        p = start + f * frame_bytes + lo
+        end = start + f * frame_bytes + hi
+        while p + 8 <= end:
+            c ^= (np.uint32(buf[p]) | (np.uint32(buf[p + 1]) << np.uint32(8))
+                  | (np.uint32(buf[p + 2]) << np.uint32(16)) | (np.uint32(buf[p + 3]) << np.uint32(24)))
+            c = (t[7, c & m8] ^ t[6, (c >> np.uint32(8)) & m8] ^ t[5, (c >> np.uint32(16)) & m8]
+                 ^ t[4, c >> np.uint32(24)] ^ t[3, buf[p + 4]] ^ t[2, buf[p + 5]] ^ t[1, buf[p + 6]]
+                 ^ t[0, buf[p + 7]])
+            p += 8
+        while p < end:
+            c = t[0, (c ^ np.uint32(buf[p])) & m8] ^ (c >> np.uint32(8))
+            p += 1
+        out[f] = c ^ np.uint32(0xFFFFFFFF)
+    return out
+
+
+def crc32_frames(buf: np.ndarray, start: int, frame_bytes: int, n: int, lo: int, hi: int) -> np.ndarray:
+    """CRC-32 of ``buf[start + f*frame_bytes + lo : start + f*frame_bytes + hi]`` for f < n."""
+    if n == 0:
+        return np.empty(0, np.uint32)
+    return _crc_frames(buf, start, frame_bytes, n, lo, hi, _T)
+
+
+@njit(cache=True, nogil=True)
+def _decode_values(ids, bits, smask, mult):  # pragma: no cover - compiled
+    out = np.empty(bits.size, np.float64)
+    for i in range(bits.size):
+        c = ids[i]
+        b = np.int64(bits[i])
+        if (b >> 25) & 1:
+            b -= np.int64(smask[c])
+        out[i] = b * mult[c]
+    return out
+
+
+def decode_values(ids: np.ndarray, bits: np.ndarray, smask: np.ndarray, mult: np.ndarray) -> np.ndarray:
+    """value = (raw, sign-extended where smask says so) * mult, per identification code."""
+    return _decode_values(ids, bits, smask, mult)
