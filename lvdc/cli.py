@@ -6,6 +6,7 @@ Exit status: 0 clean, 3 decoded with anomalies, 1 unreadable input / LvdcError, 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import click
 from rich import box
@@ -117,6 +118,65 @@ def _render_info(s: dict) -> None:
         console.print(f"gap after frame {g['after_frame']}: {g['start_utc']} → {g['end_utc']} ({g['duration_s']:.3f} s)")
 
 
+@cli.command("decode")
+@click.argument("inputs", nargs=-1, required=True, type=click.Path(exists=True))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Archive directory to write (replaced atomically if it exists).")
+@click.option("--mcap", "mcap_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write an MCAP file for Foxglove.")
+@click.option("--dictionary", "dict_path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Decode with this dictionary CSV, even if the recordings name another.")
+@click.option("--mission", default=None, help="Mission partition name (default: from the recordings' metadata).")
+@click.option("--json", "as_json", is_flag=True, help="Print the manifest as JSON.")
+@click.pass_context
+def decode_cmd(ctx: click.Context, inputs, out_dir, mcap_path, dict_path, mission, as_json) -> None:
+    """Decode station recordings (files or directories) into a Parquet archive (and MCAP).
+
+    Exit status: 0 clean, 3 decoded with anomalies, 1 an input could not be read at all.
+    """
+    from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
+
+    from lvdc.archive.build import build_archive
+    from lvdc.telemetry.dictionary import load_dictionary
+
+    d = load_dictionary(dict_path) if dict_path else None
+    with Progress("[progress.description]{task.description}", BarColumn(), DownloadColumn(), TimeRemainingColumn(),
+                  console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("decoding", total=None)
+        manifest = build_archive(inputs, out_dir, dictionary=d, mcap_path=mcap_path, mission=mission,
+                                 progress=lambda done, total: bar.update(task, completed=done, total=total))
+    if as_json:
+        _print_json(manifest)
+    else:
+        _render_manifest(manifest, out_dir)
+    status = manifest["status"]
+    ctx.exit(EXIT_ERROR if status == "unreadable" else EXIT_ANOMALIES if status == "anomalies" else EXIT_OK)
+
+
+def _render_manifest(m: dict, out_dir: str) -> None:
+    t = Table(title=f"archive {out_dir}: mission {m['mission']}, GRR {m['grr_utc']}", box=box.SIMPLE_HEAD)
+    for col in ("pass", "file", "frames good/bad/missing/dup", "words", "samples", "parity", "dup rx",
+                "clock offset ms"):
+        t.add_column(col, justify="left" if col in ("pass", "file") else "right")
+    for p in m["passes"]:
+        t.add_row(p["pass_id"], Path(p["file"]).name,
+                  f"{p['frames_good']}/{p['frames_bad']}/{p['frames_missing']}/{p['frames_duplicated']}",
+                  str(p["words_read"]), str(p["samples"]), str(p["words_quarantined_parity"]),
+                  str(p["words_dropped_duplicate_received"]), f"{p['clock_offset_ns'] / 1e6:.3f}")
+    console.print(t)
+    tot = m["totals"]
+    console.print(f"{tot['samples']} samples of {len(m['samples_per_quantity'])} quantities; "
+                  f"{tot['words_quarantined_parity']} words quarantined; "
+                  f"{tot['words_dropped_duplicate_received']} received twice (kept once); "
+                  f"{len(m['gaps'])} coverage gaps; counts reconcile: {'yes' if m['reconciles'] else 'NO'}")
+    if m["issues"]:
+        console.print("issues: " + ", ".join(f"{k} {v}" for k, v in sorted(m["issues"].items())))
+    for u in m["unreadable"]:
+        err_console.print(f"[red]unreadable:[/red] {u['error']}", soft_wrap=True)
+    if m.get("mcap"):
+        console.print(f"MCAP: {m['mcap']['file']} ({m['mcap']['messages']} messages)")
+
+
 @cli.command("info")
 @click.argument("recordings", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--dictionary", "dict_path", type=click.Path(exists=True, dir_okay=False), default=None,
@@ -154,6 +214,7 @@ def info_cmd(ctx: click.Context, recordings: tuple[str, ...], dict_path: str | N
 # ---- compression commands (compress ...) ---------------------------------------------------
 
 # ---- RTCC card commands (cards ...) --------------------------------------------------------
+
 
 
 def main() -> None:

@@ -59,7 +59,8 @@ def make_words(t0_grr_s: float, duration_s: float):
         vals = synthetic_values(t)
         for name in CYCLE:
             m = d[name]
-            b, _ = m.encode([vals[name]])
+            # the LVDC reads its clock as it builds the time word: TASEC is the word's own send time
+            b, _ = m.encode([t if name == "TASEC" else vals[name]])
             ids.append(m.id_code)
             bits.append(int(b[0]))
             times.append(GRR_NS + int(round(t * 1e9)))

@@ -1,0 +1,299 @@
+"""``lvdc decode``: station recordings to an archive (Parquet dataset, manifest, optional MCAP).
+
+:func:`build_archive` runs the three passes of :mod:`lvdc.decoders.decode`, streams samples to
+the Parquet writers, pairs event words into the events table, collects every issue row, and writes
+a manifest whose counts reconcile. The archive is assembled in a temporary directory beside the
+target and renamed into place when complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+import pyarrow as pa
+
+from lvdc import __version__
+from lvdc.archive.parquet import EVENT_PAIRS, SamplesWriter, WideWriter, atomic_write_text, write_table
+from lvdc.decoders.decode import PassInfo, emit_samples, expand_paths, find_duplicates, survey
+from lvdc.decoders.station import utc_iso
+from lvdc.errors import ArchiveError, LvdcError, RecordingError
+from lvdc.telemetry.dictionary import Dictionary
+
+__all__ = ["build_archive"]
+
+_TS = pa.timestamp("ns", tz="UTC")
+
+
+def _events_table(rows: list[dict]) -> pa.Table:
+    rows.sort(key=lambda r: (r["t_grr_s"], r["pass_id"]))
+    return pa.table({
+        "time": pa.array([r["time_ns"] for r in rows], _TS),
+        "t_grr_s": pa.array([r["t_grr_s"] for r in rows], pa.float64()),
+        "t_event_grr_s": pa.array([r["t_event_grr_s"] for r in rows], pa.float64()),
+        "kind": pa.array([r["kind"] for r in rows], pa.string()),
+        "name": pa.array([r["name"] for r in rows], pa.string()),
+        "code": pa.array([r["code"] for r in rows], pa.int64()),
+        "code_octal": pa.array([f"{r['code']:09o}" for r in rows], pa.string()),
+        "station": pa.array([r["station"] for r in rows], pa.string()),
+        "pass_id": pa.array([r["pass_id"] for r in rows], pa.string()),
+    })
+
+
+def _issues_table(rows: list[dict]) -> pa.Table:
+    return pa.table({
+        "file": pa.array([r["file"] for r in rows], pa.string()),
+        "station": pa.array([r["station"] for r in rows], pa.string()),
+        "pass_id": pa.array([r["pass_id"] for r in rows], pa.string()),
+        "byte_offset": pa.array([r["offset"] for r in rows], pa.int64()),
+        "frame": pa.array([r["frame"] for r in rows], pa.int64()),
+        "kind": pa.array([r["kind"] for r in rows], pa.string()),
+        "detail": pa.array([r["detail"] for r in rows], pa.string()),
+        "length": pa.array([r["length"] for r in rows], pa.int64()),
+        "raw": pa.array([r["raw"] for r in rows], pa.binary()),
+    })
+
+
+class _EventPairer:
+    """Pairs each identity word with the latest time word of its kind in the same pass."""
+
+    def __init__(self, d: Dictionary):
+        self.time_of: dict[int, str] = {}
+        self.ident: dict[int, str] = {}
+        for tname, iname, kind in EVENT_PAIRS:
+            if tname in d and iname in d:
+                self.time_of[d[tname].id_code] = kind
+                self.ident[d[iname].id_code] = kind
+        self.codes = np.array(sorted(set(self.time_of) | set(self.ident)), np.int64)
+        self.names = {m.id_code: m.name for m in d}
+        self.last_time: dict[tuple[str, str], float] = {}
+        self.rows: list[dict] = []
+        self.tbn = d["TBN"].id_code if "TBN" in d else -1
+        self.t_i = d["T(I)"].id_code if "T(I)" in d else -1
+        self.codes = np.union1d(self.codes, [self.tbn, self.t_i])
+        self.tb_samples: list[tuple] = []  # (t_grr_s, time_ns, code, value, station, pass)
+
+    def add(self, s) -> None:
+        sel = np.flatnonzero(np.isin(s.id_code.astype(np.int64), self.codes))
+        for j in sel[np.argsort(s.time_ns[sel], kind="stable")].tolist():
+            code = int(s.id_code[j])
+            key_pass = s.info.pass_id
+            if code in (self.tbn, self.t_i):
+                self.tb_samples.append((float(s.t_grr_s[j]), int(s.time_ns[j]), code, float(s.value[j]),
+                                        s.info.station, key_pass))
+            elif code in self.time_of:
+                self.last_time[(key_pass, self.time_of[code])] = float(s.value[j])
+            else:
+                kind = self.ident[code]
+                self.rows.append({
+                    "time_ns": int(s.time_ns[j]), "t_grr_s": float(s.t_grr_s[j]),
+                    "t_event_grr_s": self.last_time.pop((key_pass, kind), float("nan")),
+                    "kind": kind, "name": self.names[code], "code": int(s.data_bits[j]),
+                    "station": s.info.station, "pass_id": key_pass,
+                })
+
+
+    def finish(self) -> list[dict]:
+        """Time-base events: each change of TBN in the merged stream, with the latest T(I)."""
+        last_base = None
+        last_ti = float("nan")
+        for t, t_ns, code, value, station, pid in sorted(self.tb_samples):
+            if code == self.t_i:
+                last_ti = value
+                continue
+            if value != last_base:
+                self.rows.append({"time_ns": t_ns, "t_grr_s": t, "t_event_grr_s": last_ti, "kind": "time_base",
+                                  "name": "TBN", "code": int(value), "station": station, "pass_id": pid})
+                last_base = value
+        return self.rows
+
+
+def _coverage(infos: list[PassInfo], grr_ns: int) -> tuple[list[dict], list[dict]]:
+    spans = sorted(((i.first_ns - i.clock_offset_ns - grr_ns) / 1e9, (i.last_ns - i.clock_offset_ns - grr_ns) / 1e9,
+                    i.pass_id) for i in infos if i.first_ns is not None)
+    merged: list[list] = []
+    for lo, hi, pid in spans:
+        if merged and lo <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], hi)
+            merged[-1][2].append(pid)
+        else:
+            merged.append([lo, hi, [pid]])
+    cover = [{"from_t_grr_s": lo, "to_t_grr_s": hi, "passes": p} for lo, hi, p in merged]
+    gaps = [{"from_t_grr_s": a["to_t_grr_s"], "to_t_grr_s": b["from_t_grr_s"],
+             "duration_s": b["from_t_grr_s"] - a["to_t_grr_s"]} for a, b in zip(cover, cover[1:])]
+    return cover, gaps
+
+
+def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictionary: Dictionary | None = None,
+                  mcap_path: str | Path | None = None, mission: str | None = None,
+                  match_tolerance_s: float | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> dict:
+    """Decode recordings (files or directories of ``*.lvdc``) into an archive; returns the manifest.
+
+    ``progress(done_bytes, total_bytes)`` is called as recordings are read (three passes, so the
+    total is three times the input size). Unreadable recordings are listed in the manifest under
+    ``unreadable`` and skipped; :class:`RecordingError` is raised only if none can be read.
+    """
+    paths = expand_paths(inputs)
+    if not paths:
+        raise RecordingError("no recordings given (expected .lvdc files or directories holding them)")
+    out = Path(out_dir)
+    readable, unreadable = [], []
+    for p in paths:
+        try:
+            from lvdc.telemetry.recording import RecordingReader
+
+            RecordingReader(p).close()
+            readable.append(p)
+        except LvdcError as exc:
+            unreadable.append({"file": str(p), "error": str(exc)})
+    if not readable:
+        raise RecordingError("no readable recording: " + "; ".join(u["error"] for u in unreadable))
+    total = 3 * sum(os.path.getsize(p) for p in readable)
+    done = [0]
+
+    def tick(n: int) -> None:
+        done[0] += n
+        if progress:
+            progress(min(done[0], total), total)
+
+    infos, d, grr_ns = survey(readable, dictionary, progress=tick)
+    mission = mission or next((str(i.metadata["mission"]) for i in infos if i.metadata.get("mission")), "unknown")
+    drop, kept = find_duplicates(infos, d, grr_ns, match_tolerance_s=match_tolerance_s)
+    tick(total // 3)  # the overlap pass re-reads only overlapping passes: count it as one pass
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        writers: dict[int, SamplesWriter] = {}
+        wides: dict[int, WideWriter] = {}
+        events = _EventPairer(d)
+        for batch in emit_samples(infos, d, grr_ns, drop, kept, progress=tick):
+            k = batch.info.index
+            if k not in writers:
+                writers[k] = SamplesWriter(tmp_root, mission, batch.info, d)
+                wides[k] = WideWriter(tmp_root, mission, batch.info, d)
+            writers[k].write(batch)
+            wides[k].add(batch)
+            events.add(batch)
+        files: list[str] = []
+        counts = np.zeros(4096, np.int64)
+        for k, w in writers.items():
+            p = w.close()
+            counts += w.counts
+            if p:
+                files.append(str(p.relative_to(tmp_root)))
+            files += [str(q.relative_to(tmp_root)) for q in wides[k].close()]
+        ev = _events_table(events.finish())
+        files.append(str(write_table(ev, tmp_root / "events" / f"mission={mission}" / "events.parquet").relative_to(tmp_root)))
+        issue_rows = []
+        for i in infos:
+            for iss in i.issues:
+                issue_rows.append({"file": str(i.path), "station": i.station, "pass_id": i.pass_id, "offset": iss.offset,
+                                   "frame": iss.frame, "kind": iss.kind, "detail": iss.detail, "length": iss.length,
+                                   "raw": iss.raw})
+            if not i.dictionary_match:
+                issue_rows.append({"file": str(i.path), "station": i.station, "pass_id": i.pass_id, "offset": 0,
+                                   "frame": -1, "kind": "dictionary", "detail": "decoded with an explicitly given "
+                                   "dictionary that differs from the one the recording names", "length": 0, "raw": b""})
+            if i.station_grr_ns is None:
+                issue_rows.append({"file": str(i.path), "station": i.station, "pass_id": i.pass_id, "offset": 0,
+                                   "frame": -1, "kind": "clock", "detail": "no TASEC time word received: the "
+                                   "station clock offset is assumed zero", "length": 0, "raw": b""})
+        for u in unreadable:
+            issue_rows.append({"file": u["file"], "station": "", "pass_id": "", "offset": 0, "frame": -1,
+                               "kind": "unreadable", "detail": u["error"], "length": 0, "raw": b""})
+        files.append(str(write_table(_issues_table(issue_rows), tmp_root / "issues" / f"mission={mission}"
+                                     / "issues.parquet").relative_to(tmp_root)))
+        cover, gaps = _coverage(infos, grr_ns)
+        manifest = _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, gaps, files)
+        atomic_write_text(tmp_root / "_dictionary.json", json.dumps(d.to_rows(), indent=1))
+        atomic_write_text(tmp_root / "manifest.json", json.dumps(manifest, indent=2) + "\n")
+        if out.exists():
+            old = out.with_name(f".{out.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(out, old)
+            os.replace(tmp_root, out)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp_root, out)
+    except BaseException:
+        shutil.rmtree(tmp_root, ignore_errors=True)
+        raise
+    if mcap_path is not None:
+        from lvdc.archive.mcap_export import write_mcap
+
+        manifest["mcap"] = write_mcap(out, mcap_path)
+        atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, gaps, files) -> dict:
+    passes = []
+    tot = {k: 0 for k in ("bytes_read", "header_bytes", "bytes_in_frames", "bytes_unframed", "frames_good",
+                          "frames_bad", "frames_missing", "frames_duplicated", "frames_truncated", "words_read",
+                          "samples", "words_quarantined_parity", "words_dropped_duplicate_received",
+                          "words_in_duplicate_frames", "words_kept_also_received")}
+    for i in infos:
+        st = i.stats
+        row = {
+            "file": str(i.path), "pass_id": i.pass_id, "station": i.station,
+            "acquisition_utc": utc_iso(i.acquisition_ns), "first_frame_utc": utc_iso(i.first_ns),
+            "end_utc": utc_iso(i.last_ns), "dictionary_match": i.dictionary_match,
+            "clock_offset_ns": i.clock_offset_ns, "clock_spread_ns": i.clock_spread_ns,
+            "time_words": i.n_time_words,
+            "bytes_read": st["bytes_read"], "header_bytes": st["header_bytes"],
+            "bytes_in_frames": st["bytes_in_frames"], "bytes_unframed": st["bytes_unframed"],
+            "frames_good": st["frames_good"], "frames_bad": st["frames_bad"], "frames_missing": st["frames_missing"],
+            "frames_duplicated": st["frames_duplicated"], "frames_truncated": st["frames_truncated"],
+            "sync_losses": st["sync_losses"],
+            "words_read": i.words_read, "samples": i.words, "words_quarantined_parity": i.parity_quarantined,
+            "words_dropped_duplicate_received": i.duplicates_dropped,
+            "words_in_duplicate_frames": i.words_in_duplicate_frames,
+            "words_kept_also_received": i.duplicates_kept,
+            "issues": len(i.issues),
+        }
+        row["bytes_reconcile"] = row["header_bytes"] + row["bytes_in_frames"] + row["bytes_unframed"] == row["bytes_read"]
+        row["words_reconcile"] = (row["samples"] + row["words_quarantined_parity"] + row["words_dropped_duplicate_received"]
+                                  + row["words_in_duplicate_frames"]) == row["words_read"]
+        for k in tot:
+            tot[k] += row[k]
+        passes.append(row)
+    per_q = {m.name: int(counts[m.id_code]) for m in d if counts[m.id_code]}
+    unknown = int(counts.sum() - sum(per_q.values()))
+    kinds: dict[str, int] = {}
+    for r in issue_rows:
+        kinds[r["kind"]] = kinds.get(r["kind"], 0) + 1
+    anomalies = bool(issue_rows)
+    return {
+        "lvdc_version": __version__,
+        "mission": mission,
+        "dictionary": {"name": d.name, "sha256": d.sha256},
+        "grr_utc": utc_iso(grr_ns), "grr_utc_ns": grr_ns,
+        "passes": passes,
+        "totals": tot,
+        "reconciles": all(p["bytes_reconcile"] and p["words_reconcile"] for p in passes)
+        and tot["samples"] == sum(per_q.values()) + unknown,
+        "samples_per_quantity": per_q,
+        "samples_unknown_id": unknown,
+        "coverage": cover,
+        "gaps": gaps,
+        "issues": kinds,
+        "unreadable": unreadable,
+        "status": "unreadable" if unreadable else ("anomalies" if anomalies else "clean"),
+        "files": sorted(files),
+        "duplicate_rule": "same id and data bits, mission times within the tolerance; the trusted copy wins, "
+                          "then the earlier-acquiring pass",
+    }
+
+
+def check_out_dir(path: str | Path) -> None:
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ArchiveError(f"{p} exists and is not a directory")
