@@ -119,7 +119,7 @@ def _render_info(s: dict) -> None:
 
 
 @cli.command("decode")
-@click.argument("inputs", nargs=-1, required=True, type=click.Path(exists=True))
+@click.argument("inputs", nargs=-1, required=False, type=click.Path(exists=True))
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
               help="Archive directory to write (replaced atomically if it exists).")
 @click.option("--mcap", "mcap_path", type=click.Path(dir_okay=False), default=None,
@@ -127,13 +127,31 @@ def _render_info(s: dict) -> None:
 @click.option("--dictionary", "dict_path", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Decode with this dictionary CSV, even if the recordings name another.")
 @click.option("--mission", default=None, help="Mission partition name (default: from the recordings' metadata).")
+@click.option("--yalvdc", "pio_log", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Decode a Virtual AGC yaLVDC PIO log (--log-pio=1) instead of station recordings.")
+@click.option("--definitions", "tsv", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="The Virtual AGC telemetry definitions TSV for --yalvdc.")
+@click.option("--program", type=click.Choice(["AS206RAM", "AS512", "AS513"]), default="AS206RAM", show_default=True,
+              help="Which definitions section the emulated program uses.")
 @click.option("--json", "as_json", is_flag=True, help="Print the manifest as JSON.")
 @click.pass_context
-def decode_cmd(ctx: click.Context, inputs, out_dir, mcap_path, dict_path, mission, as_json) -> None:
+def decode_cmd(ctx: click.Context, inputs, out_dir, mcap_path, dict_path, mission, pio_log, tsv, program,
+               as_json) -> None:
     """Decode station recordings (files or directories) into a Parquet archive (and MCAP).
 
-    Exit status: 0 clean, 3 decoded with anomalies, 1 an input could not be read at all.
+    With --yalvdc LOG --definitions TSV, build the same archive from an emulated LVDC's PIO log.
+    Exit status: 0 clean, 3 decoded with anomalies, 1 an input could not be read at all, 2 usage.
     """
+    if pio_log:
+        if inputs or not tsv:
+            raise click.UsageError("--yalvdc takes no RECORDING arguments and needs --definitions TSV")
+        from lvdc.archive.build import build_archive_from_pio
+
+        manifest = build_archive_from_pio(pio_log, tsv, out_dir, program=program, mcap_path=mcap_path, mission=mission)
+        _print_json(manifest) if as_json else _render_manifest(manifest, out_dir)
+        ctx.exit(EXIT_ANOMALIES if manifest["status"] == "anomalies" else EXIT_OK)
+    if not inputs:
+        raise click.UsageError("give RECORDING files or directories, or --yalvdc LOG --definitions TSV")
     from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
 
     from lvdc.archive.build import build_archive

@@ -132,7 +132,8 @@ def _coverage(infos: list[PassInfo], grr_ns: int) -> tuple[list[dict], list[dict
 def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictionary: Dictionary | None = None,
                   mcap_path: str | Path | None = None, mission: str | None = None,
                   match_tolerance_s: float | None = None,
-                  progress: Callable[[int, int], None] | None = None) -> dict:
+                  progress: Callable[[int, int], None] | None = None,
+                  extra_issues: list[dict] | None = None, source_note: dict | None = None) -> dict:
     """Decode recordings (files or directories of ``*.lvdc``) into an archive; returns the manifest.
 
     ``progress(done_bytes, total_bytes)`` is called as recordings are read (three passes, so the
@@ -205,6 +206,7 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
                 issue_rows.append({"file": str(i.path), "station": i.station, "pass_id": i.pass_id, "offset": 0,
                                    "frame": -1, "kind": "clock", "detail": "no TASEC time word received: the "
                                    "station clock offset is assumed zero", "length": 0, "raw": b""})
+        issue_rows.extend(extra_issues or [])
         for u in unreadable:
             issue_rows.append({"file": u["file"], "station": "", "pass_id": "", "offset": 0, "frame": -1,
                                "kind": "unreadable", "detail": u["error"], "length": 0, "raw": b""})
@@ -212,6 +214,8 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
                                      / "issues.parquet").relative_to(tmp_root)))
         cover, gaps = _coverage(infos, grr_ns)
         manifest = _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, gaps, files)
+        if source_note:
+            manifest["source"] = source_note
         atomic_write_text(tmp_root / "_dictionary.json", json.dumps(d.to_rows(), indent=1))
         atomic_write_text(tmp_root / "manifest.json", json.dumps(manifest, indent=2) + "\n")
         if out.exists():
@@ -231,6 +235,47 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
 
         manifest["mcap"] = write_mcap(out, mcap_path)
         atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def build_archive_from_pio(log_path: str | Path, definitions_path: str | Path, out_dir: str | Path, *,
+                           program: str = "AS206RAM", mcap_path: str | Path | None = None,
+                           epoch_ns: int = 0, mission: str | None = None) -> dict:
+    """The same archive from a Virtual AGC yaLVDC PIO log and its definitions TSV.
+
+    The log's telemetry words become one pass (station ``YALV``) timed from ``epoch_ns`` plus the
+    emulator's cycle count; its unparsable lines are issue rows (kind ``pio_format``, with the line
+    number in ``frame`` and the byte offset in the log).
+    """
+    from lvdc.decoders.yalvdc import load_definitions, read_pio_log
+    from lvdc.telemetry.recording import RecordingHeader, write_recording
+    from lvdc.telemetry.words import pack_telemetry_words
+
+    d = load_definitions(definitions_path, program)
+    log = read_pio_log(log_path, d)
+    extra = [{"file": str(log_path), "station": "YALV", "pass_id": "YALV-00", "offset": i["byte_offset"],
+              "frame": i["line"], "kind": "pio_format", "detail": f"line {i['line']}: {i['detail']}",
+              "length": len(i["raw"]), "raw": bytes(i["raw"])} for i in log.issues]
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".pio-", dir=out.parent) as tmp:
+        rec = Path(tmp) / (Path(log_path).stem + ".lvdc")
+        h = RecordingHeader(station="YALV", acquisition_ns=epoch_ns, dictionary_name=d.name, dictionary_sha256=d.sha256,
+                            metadata={"mission": mission or f"yaLVDC-{program}", "source_log": str(log_path)})
+        t_ns = epoch_ns + np.rint(log.t_s * 1e9).astype(np.int64)
+        words = pack_telemetry_words(log.id_code, log.data_bits)
+        if words.size:
+            write_recording(rec, h, t_ns, words, start_ns=epoch_ns)
+        else:
+            rec.write_bytes(h.pack())  # a valid recording with no frames
+        note = {"kind": "yaLVDC PIO log", "log": str(log_path), "definitions": str(definitions_path),
+                "program": program, "lines": log.lines, "bytes": log.bytes, "telemetry_words": int(log.id_code.size),
+                "mode_register_loads": log.mode_loads, "inputs": log.inputs, "other_io_by_channel": log.other_io,
+                "unparsable_lines": len(log.issues), "blank_lines": log.blank}
+        note["lines_reconcile"] = (int(log.id_code.size) + log.mode_loads + log.inputs + sum(log.other_io.values())
+                                   + len(log.issues) + log.blank) == log.lines
+        manifest = build_archive([rec], out, dictionary=d, mcap_path=mcap_path, mission=mission or f"yaLVDC-{program}",
+                                 extra_issues=extra, source_note=note)
     return manifest
 
 

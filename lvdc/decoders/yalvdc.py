@@ -1,0 +1,198 @@
+"""Virtual AGC yaLVDC emulator output: PIO logs and telemetry definition TSVs.
+
+Formats (``shared/reference/lvdc-telemetry.md``, "Formats of the Virtual AGC tools"):
+
+* **Definitions TSV**: a line holding only a program name (``forAS206RAM``, ``forAS512``,
+  ``forAS513``) starts a section; each row after it has 6 tab-separated fields: the 4-digit octal
+  identification code, name, binary scale, a second binary scale (-1000 when none), units and
+  description.
+* **PIO log** (``yaLVDC --log-pio=1``): one output per line, 5 tab-separated fields: the time in
+  computer cycles (x 82.03125 us), the direction (``>`` for output), the 3-digit octal channel, a
+  field we do not use, and the 9-digit octal 26-bit data.
+
+A PIO to channel 006 (or 206, 406, 606) loads the mode register: ``mode = (data >> 20) & 7``. Any
+other output whose identification code ``(mode << 9) | channel`` is in the program's definitions is a
+telemetry word; the rest are ordinary I/O (discretes, switch selector, ladders), counted by channel.
+A line that does not parse is an issue row with its line number and byte offset; the lines around
+it are still read.
+
+Scaling: Virtual AGC shows words with a decimal unit and a scale of 0 or -1000 as unscaled
+integers. We keep that for counts, but an angle in pirads at scale 0 is B0 (full scale one pirad),
+as in our own dictionary, so its value is ``raw * 2**-25`` pirad.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lvdc.errors import DictionaryError, RecordingError
+from lvdc.telemetry.dictionary import Dictionary, Measurement, _digest, _tables
+
+__all__ = ["CYCLE_S", "PROGRAMS", "load_definitions", "PioLog", "read_pio_log"]
+
+CYCLE_S = 168 / 2.048e6  # one computer cycle: 168 clocks at 2.048 MHz = 82.03125 us
+PROGRAMS = ("AS206RAM", "AS512", "AS513")
+MODE_CHANNELS = (0o006, 0o206, 0o406, 0o606)
+_DECIMAL_UNITS = ("RADIAN", "PIRAD", "/", "**", "SECOND", "METER", "KG", "QMS", "RTC", "DECIMAL")
+_UNIT_MAP = {"SECONDS": "s", "PIRADS": "pirad", "METERS": "m", "M/SEC": "m/s", "M/SEC**2": "m/s^2",
+             "1/METERS": "1/m", "SEC**2/M": "s^2/m", "PIRADS/SEC": "pirad/s", ".05 M/SEC": "pulse_0.05m/s",
+             "QMS": "qms", "RTC PULSES": "rtc_pulse", "DECIMAL": "1"}
+
+
+def load_definitions(path: str | Path, program: str = "AS206RAM") -> Dictionary:
+    """The ``for<PROGRAM>`` section of a Virtual AGC telemetry definitions TSV, as a Dictionary."""
+    if program not in PROGRAMS:
+        raise DictionaryError(str(path), [(0, f"program must be one of {', '.join(PROGRAMS)}, found {program!r}")])
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise DictionaryError(str(p), [(0, f"cannot read: {exc.strerror}")]) from exc
+    problems: list[tuple[int, str]] = []
+    ms: list[Measurement] = []
+    section = None
+    seen: dict[int, int] = {}
+    found = False
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        if "\t" not in s and s.startswith("for"):
+            section = s[3:]
+            found = found or section == program
+            continue
+        if section != program:
+            continue
+        f = line.rstrip("\n").split("\t")
+        if len(f) != 6:
+            problems.append((lineno, f"expected 6 tab-separated fields, found {len(f)}"))
+            continue
+        oc, name, scale_s, _scale2, units, desc = (x.strip() for x in f)
+        if len(oc) != 4 or any(c not in "01234567" for c in oc):
+            problems.append((lineno, f"identification code must be 4 octal digits, found {oc!r}"))
+            continue
+        try:
+            scale = int(float(scale_s))
+        except ValueError:
+            problems.append((lineno, f"binary scale must be a number, found {scale_s!r}"))
+            continue
+        code = int(oc, 8)
+        if code in seen:
+            problems.append((lineno, f"code {oc} already defined on line {seen[code]}"))
+            continue
+        seen[code] = lineno
+        up = units.upper()
+        decimal = any(u in up for u in _DECIMAL_UNITS)
+        if decimal and scale not in (0, -1000):
+            enc, n = "scaled", scale
+        elif "PIRAD" in up and scale == 0:
+            enc, n = "scaled", 0
+        elif decimal:
+            enc, n = "count", 25
+        else:
+            enc, n = "bits", 25
+        unit = _UNIT_MAP.get(up, units or "1")
+        m = Measurement(id_code=code, name=name or oc, doc_symbol=name or oc, description=desc or name, unit=unit,
+                        binary_scale=n, encoding=enc, origin="accumulator" if not code & 0o200 else "memory",
+                        group="yalvdc", rate_hz=0.0, codec=None, aperture_lsb=None, range_min=0.0, range_max=0.0,
+                        source=f"Virtual AGC for{program}")
+        ms.append(m)
+    if not found:
+        problems.append((0, f"no 'for{program}' section"))
+    if problems:
+        raise DictionaryError(str(p), problems)
+    t = tuple(ms)
+    name = f"yaLVDC-{program}"
+    return Dictionary(name=name, sha256=_digest(t), source=str(p), measurements=t,
+                      _by_name={m.name: m for m in t}, _by_code={m.id_code: m for m in t}, _tables=_tables(t))
+
+
+@dataclass
+class PioLog:
+    """Telemetry words of a PIO log, the other I/O, and the lines that did not parse."""
+
+    path: str
+    t_s: np.ndarray  # float64 emulator time of each telemetry word (cycles x 82.03125 us)
+    id_code: np.ndarray  # uint16
+    data_bits: np.ndarray  # uint32
+    value: np.ndarray  # float64
+    line: np.ndarray  # int64 line number of each word
+    other_io: dict[str, int] = field(default_factory=dict)  # channel (octal) -> outputs
+    issues: list[dict] = field(default_factory=list)  # {line, byte_offset, kind, detail, raw}
+    lines: int = 0
+    bytes: int = 0
+    mode_loads: int = 0
+    inputs: int = 0
+    blank: int = 0
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(Path(self.path).read_bytes()).hexdigest()
+
+
+def read_pio_log(path: str | Path, definitions: Dictionary) -> PioLog:
+    """Parse a yaLVDC PIO log; every line is a telemetry word, other I/O, an input, or an issue."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise RecordingError(f"cannot open {p}: {exc.strerror}") from exc
+    t_list, id_list, bits_list, line_list = [], [], [], []
+    other: dict[str, int] = {}
+    issues: list[dict] = []
+    mode = 0
+    mode_loads = inputs = blank = 0
+    known_codes = {int(c) for c in definitions.codes}
+    offset = 0
+    n_lines = 0
+    for lineno, bline in enumerate(raw.splitlines(keepends=True), start=1):
+        n_lines += 1
+        here = offset
+        offset += len(bline)
+        text = bline.decode("ascii", errors="replace").rstrip("\r\n")
+        if not text.strip():
+            blank += 1
+            continue
+        f = text.split("\t")
+        if len(f) != 5:
+            issues.append({"line": lineno, "byte_offset": here, "kind": "format",
+                           "detail": f"expected 5 tab-separated fields, found {len(f)}", "raw": bline})
+            continue
+        cyc_s, direction, chan_s, _unused, data_s = (x.strip() for x in f)
+        try:
+            cycles = int(cyc_s)
+            chan = int(chan_s, 8)
+            data = int(data_s, 8)
+            if not 0 <= chan <= 0o777 or not 0 <= data < 2**26 or cycles < 0:
+                raise ValueError
+        except ValueError:
+            issues.append({"line": lineno, "byte_offset": here, "kind": "format",
+                           "detail": "expected decimal cycles, a 3-digit octal channel and 9-digit octal data, "
+                                     f"found {cyc_s!r}, {chan_s!r}, {data_s!r}", "raw": bline})
+            continue
+        if direction != ">":
+            inputs += 1
+            continue
+        if chan in MODE_CHANNELS:
+            mode = (data >> 20) & 7
+            mode_loads += 1
+            continue
+        code = (mode << 9) | chan
+        if code in known_codes:
+            t_list.append(cycles * CYCLE_S)
+            id_list.append(code)
+            bits_list.append(data)
+            line_list.append(lineno)
+        else:
+            key = f"{chan:03o}"
+            other[key] = other.get(key, 0) + 1
+    ids = np.array(id_list, dtype=np.uint16)
+    bits = np.array(bits_list, dtype=np.uint32)
+    return PioLog(path=str(p), t_s=np.array(t_list, dtype=np.float64), id_code=ids, data_bits=bits,
+                  value=definitions.decode(ids, bits) if ids.size else np.empty(0), line=np.array(line_list, np.int64),
+                  other_io=other, issues=issues, lines=n_lines, bytes=len(raw), mode_loads=mode_loads, inputs=inputs,
+                  blank=blank)
