@@ -234,6 +234,145 @@ def info_cmd(ctx: click.Context, recordings: tuple[str, ...], dict_path: str | N
 # ---- RTCC card commands (cards ...) --------------------------------------------------------
 
 
+def _cards_issue_table(issues):
+    from rich.table import Table
+
+    table = Table(title=f"{len(issues)} issue(s)", title_justify="left")
+    for col in ("card", "columns", "kind", "message"):
+        table.add_column(col, overflow="fold")
+    for row in issues.itertuples(index=False):
+        table.add_row(str(row.card), f"{row.first_column}-{row.last_column}", row.kind, row.message)
+    return table
+
+
+def _cards_json(result) -> str:
+    import json
+    import math
+
+    def clean(v):
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            return None
+        return v.item() if hasattr(v, "item") else v
+
+    cols = ("card", "card_number", "block", "group", "opportunity_slot", "field", "first_column",
+            "last_column", "symbol", "name", "unit", "index", "value", "text")
+    fields = [{c: clean(v) for c, v in zip(cols, row)}
+              for row in result.table[list(cols)].astype(object).itertuples(index=False)]
+    cards = [{c: clean(v) for c, v in row.items()} for row in
+             result.cards.drop(columns=["deck", "line"]).astype(object).to_dict("records")]
+    issues = [{c: clean(v) for c, v in row.items()} for row in result.issues.astype(object).to_dict("records")]
+    return json.dumps({"kind": result.kind, "source": result.source, "valid": result.valid,
+                       "cards": cards, "fields": fields, "issues": issues}, ensure_ascii=False, indent=1)
+
+
+def _cards_write_atomic(path, write) -> None:
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+@cli.group("cards", cls=LvdcGroup)
+def cards_group() -> None:
+    """RTCC preflight card decks: table II (TLI/MCC), table A-II (PFP), PRESET tape, table X."""
+
+
+@cards_group.command("decode")
+@click.argument("deck")
+@click.option("--kind", type=click.Choice(["tli_mcc", "pfp", "preset_tape", "pfp_constants", "sa203_preset"]),
+              help="Deck kind (detected from the identification columns when omitted).")
+@click.option("--out", "out", type=click.Path(dir_okay=False), help="Write the decoded table as Parquet.")
+@click.option("--json", "as_json", is_flag=True, help="Print the decoded cards, fields and issues as JSON.")
+@click.pass_context
+def cards_decode(ctx: click.Context, deck: str, kind: str | None, out: str | None, as_json: bool) -> None:
+    """Decode DECK into a table of parameters with units (exit 3 if it has problems)."""
+    from pathlib import Path
+
+    from rich.table import Table
+
+    from lvdc.decoders.cards import decode_deck
+
+    result = decode_deck(Path(deck), kind=kind)
+    if out:
+        _cards_write_atomic(out, lambda p: result.table.to_parquet(p, index=False))
+    if as_json:
+        click.echo(_cards_json(result))
+    elif not out:
+        table = Table(title=f"{result.source}: {result.kind}, {len(result.cards)} cards", title_justify="left")
+        for col in ("card", "no.", "field", "symbol", "name", "value", "unit"):
+            table.add_column(col, justify="right" if col in ("card", "no.", "field", "value") else "left")
+        for row in result.table.itertuples(index=False):
+            if row.type in ("unused", "reserved") and not row.text.strip():
+                continue
+            value = (row.text.strip() if row.type == "text" else
+                     f"{int(row.value)}" if row.type == "int" and row.value == row.value else f"{row.value!r}")
+            name = row.name + (f"[{row.index}]" if row.index else "")
+            table.add_row(str(row.card), str(row.card_number), str(row.field), row.symbol, name, value, row.unit)
+        console.print(table)
+    if out and not as_json:
+        console.print(f"wrote {out}: {len(result.table)} fields of {len(result.cards)} cards",
+                      soft_wrap=True, highlight=False)
+    if not result.valid and not as_json:
+        err_console.print(_cards_issue_table(result.issues))
+    ctx.exit(EXIT_OK if result.valid else EXIT_ANOMALIES)
+
+
+@cards_group.command("encode")
+@click.argument("table_path", metavar="TABLE")
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="The deck file to write.")
+@click.pass_context
+def cards_encode(ctx: click.Context, table_path: str, out: str) -> None:
+    """Punch the Parquet TABLE (from `cards decode --out`) as a card deck (exit 3 if it has problems)."""
+    import pandas as pd
+
+    from lvdc.decoders.cards import decode_deck, encode_deck
+    from lvdc.errors import CardDeckError
+
+    try:
+        table = pd.read_parquet(table_path)
+    except (OSError, ValueError) as exc:
+        raise CardDeckError(f"cannot read table {table_path}: {exc}") from exc
+    deck = encode_deck(table)
+    _cards_write_atomic(out, lambda p: p.write_text(deck, encoding="utf-8", newline=""))
+    result = decode_deck(deck, kind=str(table["deck"].iloc[0]))
+    console.print(f"wrote {out}: {len(result.cards)} cards ({result.kind})", soft_wrap=True, highlight=False)
+    if not result.valid:
+        err_console.print(_cards_issue_table(result.issues))
+    ctx.exit(EXIT_OK if result.valid else EXIT_ANOMALIES)
+
+
+@cards_group.command("validate")
+@click.argument("deck")
+@click.option("--kind", type=click.Choice(["tli_mcc", "pfp", "preset_tape", "pfp_constants", "sa203_preset"]),
+              help="Deck kind (detected from the identification columns when omitted).")
+@click.option("--json", "as_json", is_flag=True, help="Print the issue rows as JSON.")
+@click.pass_context
+def cards_validate(ctx: click.Context, deck: str, kind: str | None, as_json: bool) -> None:
+    """Check DECK: exit 0 valid, 3 decoded with problems, 1 unreadable."""
+    from pathlib import Path
+
+    from lvdc.decoders.cards import decode_deck
+
+    result = decode_deck(Path(deck), kind=kind)
+    if as_json:
+        import json
+
+        click.echo(json.dumps({"kind": result.kind, "source": result.source, "valid": result.valid,
+                               "issues": json.loads(_cards_json(result))["issues"]}, indent=1))
+    elif result.valid:
+        console.print(f"{result.source}: valid {result.kind} deck, {len(result.cards)} cards",
+                      soft_wrap=True, highlight=False)
+    else:
+        console.print(_cards_issue_table(result.issues))
+    ctx.exit(EXIT_OK if result.valid else EXIT_ANOMALIES)
+
 
 def main() -> None:
     """Console-script entry point. Subcommands end with ``ctx.exit(code)`` for their status."""

@@ -12,6 +12,8 @@ import json
 import os
 import shutil
 import tempfile
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -20,7 +22,7 @@ import pyarrow as pa
 
 from lvdc import __version__
 from lvdc.archive.parquet import EVENT_PAIRS, SamplesWriter, WideWriter, atomic_write_text, write_table
-from lvdc.decoders.decode import PassInfo, emit_samples, expand_paths, find_duplicates, survey
+from lvdc.decoders.decode import PassInfo, emit_pass, expand_paths, find_duplicates, survey
 from lvdc.decoders.station import utc_iso
 from lvdc.errors import ArchiveError, LvdcError, RecordingError
 from lvdc.telemetry.dictionary import Dictionary
@@ -30,18 +32,27 @@ __all__ = ["build_archive"]
 _TS = pa.timestamp("ns", tz="UTC")
 
 
-def _events_table(rows: list[dict]) -> pa.Table:
-    rows.sort(key=lambda r: (r["t_grr_s"], r["pass_id"]))
+def _events_table(chunks: list[dict]) -> pa.Table:
+    """Event rows (chunks of parallel arrays) as a table sorted by mission time."""
+    cols = ("time_ns", "t_grr_s", "t_event_grr_s", "kind", "name", "code", "station", "pass_id")
+    if chunks:
+        data = {c: np.concatenate([np.asarray(ch[c]) for ch in chunks]) for c in cols}
+    else:
+        data = {c: np.empty(0) for c in cols}
+    order = np.lexsort((data["pass_id"].astype(str), data["t_grr_s"])) if data["t_grr_s"].size else np.empty(0, int)
+    d = {c: v[order] for c, v in data.items()}
+    codes = d["code"].astype(np.int64)
     return pa.table({
-        "time": pa.array([r["time_ns"] for r in rows], _TS),
-        "t_grr_s": pa.array([r["t_grr_s"] for r in rows], pa.float64()),
-        "t_event_grr_s": pa.array([r["t_event_grr_s"] for r in rows], pa.float64()),
-        "kind": pa.array([r["kind"] for r in rows], pa.string()),
-        "name": pa.array([r["name"] for r in rows], pa.string()),
-        "code": pa.array([r["code"] for r in rows], pa.int64()),
-        "code_octal": pa.array([f"{r['code']:09o}" for r in rows], pa.string()),
-        "station": pa.array([r["station"] for r in rows], pa.string()),
-        "pass_id": pa.array([r["pass_id"] for r in rows], pa.string()),
+        "time": pa.array(d["time_ns"].astype(np.int64), _TS),
+        "t_grr_s": pa.array(d["t_grr_s"].astype(np.float64)),
+        "t_event_grr_s": pa.array(d["t_event_grr_s"].astype(np.float64)),
+        "kind": pa.array(d["kind"].astype(str), pa.string()),
+        "name": pa.array(d["name"].astype(str), pa.string()),
+        "code": pa.array(codes),
+        "code_octal": pa.array(np.char.zfill(np.char.mod("%o", codes), 9) if codes.size else np.empty(0, str),
+                               pa.string()),
+        "station": pa.array(d["station"].astype(str), pa.string()),
+        "pass_id": pa.array(d["pass_id"].astype(str), pa.string()),
     })
 
 
@@ -60,57 +71,81 @@ def _issues_table(rows: list[dict]) -> pa.Table:
 
 
 class _EventPairer:
-    """Pairs each identity word with the latest time word of its kind in the same pass."""
+    """Event rows from event words, vectorized per batch (MDD III.J item 6).
+
+    Each identity word (INTW, DINW, DOUTW, SSW, GCVW, TBAW) is paired with the latest time word of
+    its kind (INTT, …) received before it in the same pass and after the previous identity word of
+    that kind; otherwise its event time is NaN. Time bases, telemetered every cycle (TBN and T(I)),
+    become an event at each change of TBN in the merged stream.
+    """
 
     def __init__(self, d: Dictionary):
-        self.time_of: dict[int, str] = {}
-        self.ident: dict[int, str] = {}
-        for tname, iname, kind in EVENT_PAIRS:
-            if tname in d and iname in d:
-                self.time_of[d[tname].id_code] = kind
-                self.ident[d[iname].id_code] = kind
-        self.codes = np.array(sorted(set(self.time_of) | set(self.ident)), np.int64)
+        self.pairs = [(d[t].id_code, d[i].id_code, kind) for t, i, kind in EVENT_PAIRS if t in d and i in d]
         self.names = {m.id_code: m.name for m in d}
-        self.last_time: dict[tuple[str, str], float] = {}
-        self.rows: list[dict] = []
         self.tbn = d["TBN"].id_code if "TBN" in d else -1
         self.t_i = d["T(I)"].id_code if "T(I)" in d else -1
-        self.codes = np.union1d(self.codes, [self.tbn, self.t_i])
-        self.tb_samples: list[tuple] = []  # (t_grr_s, time_ns, code, value, station, pass)
+        self.codes = np.array(sorted({c for p in self.pairs for c in p[:2]} | {self.tbn, self.t_i}), np.int64)
+        self.carry: dict[tuple[str, int], float] = {}  # (pass, time code) -> unpaired time value
+        self.chunks: list[dict] = []
+        self.tb: list[tuple] = []
 
     def add(self, s) -> None:
-        sel = np.flatnonzero(np.isin(s.id_code.astype(np.int64), self.codes))
-        for j in sel[np.argsort(s.time_ns[sel], kind="stable")].tolist():
-            code = int(s.id_code[j])
-            key_pass = s.info.pass_id
-            if code in (self.tbn, self.t_i):
-                self.tb_samples.append((float(s.t_grr_s[j]), int(s.time_ns[j]), code, float(s.value[j]),
-                                        s.info.station, key_pass))
-            elif code in self.time_of:
-                self.last_time[(key_pass, self.time_of[code])] = float(s.value[j])
-            else:
-                kind = self.ident[code]
-                self.rows.append({
-                    "time_ns": int(s.time_ns[j]), "t_grr_s": float(s.t_grr_s[j]),
-                    "t_event_grr_s": self.last_time.pop((key_pass, kind), float("nan")),
-                    "kind": kind, "name": self.names[code], "code": int(s.data_bits[j]),
-                    "station": s.info.station, "pass_id": key_pass,
+        sel = np.flatnonzero(np.isin(s.id_code, self.codes))
+        if not sel.size:
+            return
+        sel = sel[np.argsort(s.time_ns[sel], kind="stable")]
+        code = s.id_code[sel].astype(np.int64)
+        pid, station = s.info.pass_id, s.info.station
+        for tc, ic, kind in self.pairs:
+            tpos = np.flatnonzero(code == tc)
+            ipos = np.flatnonzero(code == ic)
+            carry = self.carry.pop((pid, tc), None)
+            if ipos.size:
+                j = np.searchsorted(tpos, ipos) - 1
+                prev_i = np.concatenate(([-1], ipos[:-1]))
+                ok = (j >= 0) & (tpos[np.maximum(j, 0)] > prev_i) if tpos.size else np.zeros(ipos.size, bool)
+                tev = np.where(ok, s.value[sel][tpos[np.maximum(j, 0)]] if tpos.size else np.nan, np.nan)
+                if carry is not None and (not tpos.size or tpos[0] > ipos[0]):
+                    tev[0] = carry
+                idx = sel[ipos]
+                self.chunks.append({
+                    "time_ns": s.time_ns[idx], "t_grr_s": s.t_grr_s[idx], "t_event_grr_s": tev,
+                    "kind": np.full(idx.size, kind), "name": np.full(idx.size, self.names[ic]),
+                    "code": s.data_bits[idx].astype(np.int64), "station": np.full(idx.size, station),
+                    "pass_id": np.full(idx.size, pid),
                 })
-
+            last_i = ipos[-1] if ipos.size else -1
+            if tpos.size and tpos[-1] > last_i:
+                self.carry[(pid, tc)] = float(s.value[sel][tpos[-1]])
+            elif carry is not None and not ipos.size:
+                self.carry[(pid, tc)] = carry
+        tb = (code == self.tbn) | (code == self.t_i)
+        if tb.any():
+            idx = sel[tb]
+            self.tb.append((s.t_grr_s[idx], s.time_ns[idx], code[tb], s.value[idx], station, pid))
 
     def finish(self) -> list[dict]:
-        """Time-base events: each change of TBN in the merged stream, with the latest T(I)."""
-        last_base = None
-        last_ti = float("nan")
-        for t, t_ns, code, value, station, pid in sorted(self.tb_samples):
-            if code == self.t_i:
-                last_ti = value
-                continue
-            if value != last_base:
-                self.rows.append({"time_ns": t_ns, "t_grr_s": t, "t_event_grr_s": last_ti, "kind": "time_base",
-                                  "name": "TBN", "code": int(value), "station": station, "pass_id": pid})
-                last_base = value
-        return self.rows
+        if self.tb:
+            t = np.concatenate([c[0] for c in self.tb])
+            t_ns = np.concatenate([c[1] for c in self.tb])
+            code = np.concatenate([c[2] for c in self.tb])
+            val = np.concatenate([c[3] for c in self.tb])
+            st = np.concatenate([np.full(c[0].size, c[4]) for c in self.tb])
+            pid = np.concatenate([np.full(c[0].size, c[5]) for c in self.tb])
+            o = np.argsort(t, kind="stable")
+            t, t_ns, code, val, st, pid = t[o], t_ns[o], code[o], val[o], st[o], pid[o]
+            isb = code == self.tbn
+            bpos = np.flatnonzero(isb)
+            bval = val[bpos]
+            change = np.concatenate(([True], bval[1:] != bval[:-1])) if bpos.size else np.zeros(0, bool)
+            epos = bpos[change]
+            ipos = np.flatnonzero(~isb)
+            k = np.searchsorted(ipos, epos) - 1
+            tev = np.where(k >= 0, val[ipos[np.maximum(k, 0)]] if ipos.size else np.nan, np.nan)
+            self.chunks.append({"time_ns": t_ns[epos], "t_grr_s": t[epos], "t_event_grr_s": tev,
+                                "kind": np.full(epos.size, "time_base"), "name": np.full(epos.size, "TBN"),
+                                "code": val[epos].astype(np.int64), "station": st[epos], "pass_id": pid[epos]})
+        return self.chunks
 
 
 def _coverage(infos: list[PassInfo], grr_ns: int) -> tuple[list[dict], list[dict]]:
@@ -133,7 +168,8 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
                   mcap_path: str | Path | None = None, mission: str | None = None,
                   match_tolerance_s: float | None = None,
                   progress: Callable[[int, int], None] | None = None,
-                  extra_issues: list[dict] | None = None, source_note: dict | None = None) -> dict:
+                  extra_issues: list[dict] | None = None, source_note: dict | None = None,
+                  workers: int = 2) -> dict:
     """Decode recordings (files or directories of ``*.lvdc``) into an archive; returns the manifest.
 
     ``progress(done_bytes, total_bytes)`` is called as recordings are read (three passes, so the
@@ -157,13 +193,15 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
         raise RecordingError("no readable recording: " + "; ".join(u["error"] for u in unreadable))
     total = 3 * sum(os.path.getsize(p) for p in readable)
     done = [0]
+    lock = threading.Lock()
 
     def tick(n: int) -> None:
-        done[0] += n
-        if progress:
-            progress(min(done[0], total), total)
+        with lock:
+            done[0] += n
+            if progress:
+                progress(min(done[0], total), total)
 
-    infos, d, grr_ns = survey(readable, dictionary, progress=tick)
+    infos, d, grr_ns = survey(readable, dictionary, progress=tick, workers=workers)
     mission = mission or next((str(i.metadata["mission"]) for i in infos if i.metadata.get("mission")), "unknown")
     drop, kept = find_duplicates(infos, d, grr_ns, match_tolerance_s=match_tolerance_s)
     tick(total // 3)  # the overlap pass re-reads only overlapping passes: count it as one pass
@@ -171,25 +209,32 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        writers: dict[int, SamplesWriter] = {}
-        wides: dict[int, WideWriter] = {}
-        events = _EventPairer(d)
-        for batch in emit_samples(infos, d, grr_ns, drop, kept, progress=tick):
-            k = batch.info.index
-            if k not in writers:
-                writers[k] = SamplesWriter(tmp_root, mission, batch.info, d)
-                wides[k] = WideWriter(tmp_root, mission, batch.info, d)
-            writers[k].write(batch)
-            wides[k].add(batch)
-            events.add(batch)
+        def one(info: PassInfo):
+            writer = SamplesWriter(tmp_root, mission, info, d)
+            wide = WideWriter(tmp_root, mission, info, d)
+            events = _EventPairer(d)
+            for batch in emit_pass(info, d, grr_ns, drop, kept, progress=tick):
+                writer.write(batch)
+                wide.add(batch)
+                events.add(batch)
+            written = [writer.close()] + wide.close()
+            return [str(q.relative_to(tmp_root)) for q in written if q], writer.counts, events
+
+        # passes are independent now: decode and write them two at a time (NumPy, numba, Arrow and
+        # zstd release the GIL), then merge their events
+        if workers > 1 and len(infos) > 1:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                results = list(pool.map(one, infos))
+        else:
+            results = [one(i) for i in infos]
         files: list[str] = []
         counts = np.zeros(4096, np.int64)
-        for k, w in writers.items():
-            p = w.close()
-            counts += w.counts
-            if p:
-                files.append(str(p.relative_to(tmp_root)))
-            files += [str(q.relative_to(tmp_root)) for q in wides[k].close()]
+        events = _EventPairer(d)
+        for f, c, ev_pass in results:
+            files += f
+            counts += c
+            events.chunks += ev_pass.chunks
+            events.tb += ev_pass.tb
         ev = _events_table(events.finish())
         files.append(str(write_table(ev, tmp_root / "events" / f"mission={mission}" / "events.parquet").relative_to(tmp_root)))
         issue_rows = []

@@ -44,7 +44,6 @@ def _field(name: str, typ, unit: str, description: str) -> pa.Field:
 SAMPLE_SCHEMA = pa.schema([
     _field("time", _TS, "ns UTC", "ground receipt time, corrected to the reference clock"),
     _field("t_grr_s", pa.float64(), "s", "mission time from guidance reference release"),
-    _field("station_time", _TS, "ns UTC", "the station's own time tag of the word"),
     _field("id_octal", _STR, "", "identification code, mode << 9 | channel, 4 octal digits"),
     _field("name", _STR, "", "dictionary mnemonic"),
     _field("value", pa.float64(), "see unit", "engineering value in the quantity's unit"),
@@ -91,7 +90,7 @@ def _writer_props() -> dict:
         compression="zstd",
         use_dictionary=["id_octal", "name", "unit", "source", "pass_id", "station", "kind", "file"],
         column_encoding={"value": "BYTE_STREAM_SPLIT", "t_grr_s": "BYTE_STREAM_SPLIT",
-                         "time": "DELTA_BINARY_PACKED", "station_time": "DELTA_BINARY_PACKED",
+                         "time": "DELTA_BINARY_PACKED",
                          "frame": "DELTA_BINARY_PACKED", "byte_offset": "DELTA_BINARY_PACKED"},
         write_statistics=True,
     )
@@ -121,9 +120,15 @@ class SamplesWriter:
         self.rows = 0
         self._last_t = None
         self.sorted = True
-        self._names = np.array([m.name if m else "" for m in (dictionary.get(c) for c in range(4096))], dtype=object)
-        self._units = np.array([m.unit if m else "" for m in (dictionary.get(c) for c in range(4096))], dtype=object)
-        self._octal = np.array([f"{c:04o}" for c in range(4096)], dtype=object)
+        # dictionary-encoded columns index a dense table: codes in the dictionary, then "unknown"
+        self._dense = np.full(4096, len(dictionary), np.int32)
+        for k, m in enumerate(dictionary):
+            self._dense[m.id_code] = k
+        self._names = pa.array([m.name for m in dictionary] + [""])
+        self._units = pa.array([m.unit for m in dictionary] + [""])
+        self._octal = pa.array([m.id_octal for m in dictionary] + ["????"])
+        self._source = {}
+        self._pass = pa.array([info.pass_id])
         self.row_group_rows = row_group_rows
         self.counts = np.zeros(4096, np.int64)
 
@@ -131,32 +136,33 @@ class SamplesWriter:
         n = len(s)
         if not n:
             return
-        order = np.argsort(s.time_ns, kind="stable")
-        t = s.time_ns[order]
+        t = s.time_ns
+        order = None if n < 2 or bool(np.all(t[1:] >= t[:-1])) else np.argsort(t, kind="stable")
+
+        def o(a: np.ndarray) -> np.ndarray:
+            return a if order is None else a[order]
+
+        t = o(t)
         if self._last_t is not None and t[0] < self._last_t:
             self.sorted = False
         self._last_t = int(t[-1])
-        ids = s.id_code[order].astype(np.int64)
+        ids = o(s.id_code)
         self.counts += np.bincount(ids, minlength=4096)
-        uniq, inv = np.unique(ids, return_inverse=True)
-
-        def dict_col(table: np.ndarray) -> pa.DictionaryArray:
-            return pa.DictionaryArray.from_arrays(pa.array(inv.astype(np.int32)), pa.array(list(table[uniq]), pa.string()))
-
+        dense = pa.array(self._dense[ids])
+        zeros = pa.array(np.zeros(n, np.int32))
         cols = [
             pa.array(t, _TS),
-            pa.array(s.t_grr_s[order]),
-            pa.array(s.station_time_ns[order], _TS),
-            dict_col(self._octal),
-            dict_col(self._names),
-            pa.array(s.value[order]),
-            dict_col(self._units),
-            pa.array(s.data_bits[order]),
-            pa.DictionaryArray.from_arrays(pa.array(np.zeros(n, np.int32)), pa.array([source])),
-            pa.DictionaryArray.from_arrays(pa.array(np.zeros(n, np.int32)), pa.array([self.info.pass_id])),
-            pa.array(s.quality[order]),
-            pa.array(s.frame[order]),
-            pa.array(s.byte_offset[order]),
+            pa.array(o(s.t_grr_s)),
+            pa.DictionaryArray.from_arrays(dense, self._octal),
+            pa.DictionaryArray.from_arrays(dense, self._names),
+            pa.array(o(s.value)),
+            pa.DictionaryArray.from_arrays(dense, self._units),
+            pa.array(o(s.data_bits)),
+            pa.DictionaryArray.from_arrays(zeros, pa.array([source])),
+            pa.DictionaryArray.from_arrays(zeros, self._pass),
+            pa.array(o(s.quality)),
+            pa.array(o(s.frame)),
+            pa.array(o(s.byte_offset)),
         ]
         self._w.write_table(pa.Table.from_arrays(cols, schema=self.schema), row_group_size=self.row_group_rows)
         self.rows += n
@@ -177,8 +183,9 @@ class WideWriter:
     """One wide table per measurement group and pass: one row per LVDC telemetry cycle.
 
     A cycle starts at each BTC word (begin of telemetry cycle, AS-206RAM); words before a pass's
-    first BTC form cycle 0. A row holds the cycle's start (time and mission time of its first word)
-    and, for each quantity of the group, the last value received in that cycle (NaN if none).
+    first BTC form cycle 0. A row holds the cycle's start (time and mission time of the group's
+    first word in it) and, for each quantity of the group, the last value received in that cycle
+    (NaN if none). Rows stream out as cycles close; the open cycle is carried to the next batch.
     """
 
     def __init__(self, root: Path, mission: str, info, dictionary: Dictionary):
@@ -186,43 +193,64 @@ class WideWriter:
         self.groups: dict[str, list] = {}
         for m in dictionary:
             self.groups.setdefault(m.group, []).append(m)
-        self.group_of = np.full(4096, -1, np.int64)
-        self.col_of = np.full(4096, -1, np.int64)
         self.group_names = list(self.groups)
+        # int8 group numbers: a stable argsort of them is a radix sort, one pass
+        self.group_of = np.full(4096, -1, np.int8)
+        self.col_of = np.full(4096, -1, np.int64)
         for gi, g in enumerate(self.group_names):
             for ci, m in enumerate(self.groups[g]):
                 self.group_of[m.id_code] = gi
                 self.col_of[m.id_code] = ci
         self.btc = dictionary["BTC"].id_code if "BTC" in dictionary else -1
-        self.cycle = 0
-        self.parts: dict[int, list] = {gi: [] for gi in range(len(self.group_names))}
+        self._carry = None  # (ids, value, time_ns, t_grr_s) of the open cycle
+        self._carry_cycle = 0
+        self._writers: dict[int, tuple] = {}  # group index -> (ParquetWriter, schema, tmp, path)
 
     def add(self, s: SampleBatch) -> None:
-        """Accumulate per-cycle rows (a pass's wide rows are small: one per cycle per group)."""
-        n = len(s)
-        if not n:
+        if not len(s):
             return
-        order = np.argsort(s.time_ns, kind="stable")
-        ids = s.id_code[order].astype(np.int64)
-        cyc = self.cycle + np.cumsum(ids == self.btc)
-        self.cycle = int(cyc[-1])
-        g = self.group_of[ids]
-        for gi in np.unique(g[g >= 0]).tolist():
-            sel = g == gi
-            self.parts[gi].append((cyc[sel], self.col_of[ids[sel]], s.value[order][sel],
-                                   s.time_ns[order][sel], s.t_grr_s[order][sel]))
+        t = s.time_ns
+        if t.size < 2 or bool(np.all(t[1:] >= t[:-1])):
+            parts = [s.id_code, s.value, s.time_ns, s.t_grr_s]
+        else:
+            order = np.argsort(t, kind="stable")
+            parts = [s.id_code[order], s.value[order], s.time_ns[order], s.t_grr_s[order]]
+        if self._carry is not None:
+            parts = [np.concatenate((c, p)) for c, p in zip(self._carry, parts)]
+        ids, val, t, tg = parts
+        is_btc = ids == self.btc
+        cyc = self._carry_cycle - int(is_btc[0]) + np.cumsum(is_btc)
+        last = int(cyc[-1])
+        closed = cyc < last
+        if closed.any():
+            k = int(np.argmax(~closed))  # cycles are non-decreasing: the open one is the tail
+            self._rows(cyc[:k], ids[:k], val[:k], t[:k], tg[:k])
+            ids, val, t, tg = ids[k:], val[k:], t[k:], tg[k:]
+        self._carry = (ids, val, t, tg)
+        self._carry_cycle = last
 
-    def close(self) -> list[Path]:
-        out = []
-        for gi, chunks in self.parts.items():
-            if not chunks:
+    def _rows(self, cyc, ids, val, t, tg) -> None:
+        g = self.group_of[ids]
+        order = np.argsort(g, kind="stable")  # one pass splits the samples by group, keeping time order
+        gs = g[order]
+        bounds = np.searchsorted(gs, np.arange(len(self.group_names) + 1, dtype=np.int8))
+        for gi in range(len(self.group_names)):
+            a, b = bounds[gi], bounds[gi + 1]
+            if a == b:
                 continue
-            cyc, col, val, t, tg = (np.concatenate(c) for c in zip(*chunks))
+            sel = order[a:b]
+            c, col = cyc[sel], self.col_of[ids[sel]]
+            rows, first = np.unique(c, return_index=True)
+            grid = np.full((len(self.groups[self.group_names[gi]]), rows.size), np.nan)
+            grid[col, np.searchsorted(rows, c)] = val[sel]  # later samples overwrite: last value in the cycle
+            w, schema, _, _ = self._writer(gi)
+            arrays = [pa.array(rows), pa.array(t[sel][first], _TS), pa.array(tg[sel][first])]
+            arrays += [pa.array(grid[k]) for k in range(grid.shape[0])]
+            w.write_table(pa.Table.from_arrays(arrays, schema=schema))
+
+    def _writer(self, gi: int):
+        if gi not in self._writers:
             ms = self.groups[self.group_names[gi]]
-            rows, first = np.unique(cyc, return_index=True)
-            row = np.searchsorted(rows, cyc)
-            grid = np.full((rows.size, len(ms)), np.nan)
-            grid[row, col] = val  # later samples overwrite earlier ones: the last value in the cycle
             fields = [_field("cycle", pa.int64(), "", "telemetry cycle within the pass (from BTC words)"),
                       _field("time", _TS, "ns UTC", "ground time of the cycle's first word of this group"),
                       _field("t_grr_s", pa.float64(), "s", "mission time of the cycle's first word of this group")]
@@ -231,11 +259,26 @@ class WideWriter:
                        for f in fields}
             schema = pa.schema(fields).with_metadata(_kv(self.d, columns, {"group": self.group_names[gi],
                                                                            "pass": self.info.pass_id}))
-            arrays = [pa.array(rows), pa.array(t[first], _TS), pa.array(tg[first])]
-            arrays += [pa.array(grid[:, k]) for k in range(len(ms))]
             path = (self.root / "groups" / self.group_names[gi] / f"mission={self.mission}"
                     / f"station={self.info.station}" / f"pass-{self.info.index:02d}.parquet")
-            write_table(pa.Table.from_arrays(arrays, schema=schema), path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".{path.name}.tmp")
+            w = pq.ParquetWriter(tmp, schema, compression="zstd",
+                                 column_encoding={"time": "DELTA_BINARY_PACKED", "cycle": "DELTA_BINARY_PACKED"},
+                                 use_dictionary=False)
+            self._writers[gi] = (w, schema, tmp, path)
+        return self._writers[gi]
+
+    def close(self) -> list[Path]:
+        if self._carry is not None and self._carry[0].size:
+            ids, val, t, tg = self._carry
+            self._rows(np.full(ids.size, self._carry_cycle), ids, val, t, tg)
+        self._carry = None
+        out = []
+        for gi in sorted(self._writers):
+            w, _, tmp, path = self._writers[gi]
+            w.close()
+            os.replace(tmp, path)
             out.append(path)
         return out
 

@@ -21,12 +21,14 @@ Words from frames whose CRC failed but whose own parity checks are kept, flagged
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
+from lvdc.decoders._match import match_words
 from lvdc.decoders.station import WordBatch, check_dictionary, iter_words
 from lvdc.errors import RecordingError
 from lvdc.telemetry.dictionary import Dictionary
@@ -44,6 +46,7 @@ __all__ = [
     "survey",
     "find_duplicates",
     "emit_samples",
+    "emit_pass",
     "expand_paths",
 ]
 
@@ -107,7 +110,6 @@ class SampleBatch:
 
     info: PassInfo
     time_ns: np.ndarray  # int64, ground time corrected to the reference clock, ns UTC
-    station_time_ns: np.ndarray  # int64, the station's own time tag
     t_grr_s: np.ndarray  # float64, mission time from guidance reference release
     id_code: np.ndarray  # uint16
     data_bits: np.ndarray  # uint32 (the raw 26-bit word)
@@ -131,37 +133,38 @@ def _open(path: Path, dictionary: Dictionary | None) -> tuple[RecordingReader, D
 
 
 def survey(paths: list[Path], dictionary: Dictionary | None, *, progress: Callable[[int], None] | None = None,
-           grr_ns: int | None = None) -> tuple[list[PassInfo], Dictionary, int]:
+           grr_ns: int | None = None, workers: int = 2) -> tuple[list[PassInfo], Dictionary, int]:
     """Pass 1: spans and clock offsets. Returns the passes (in acquisition order), the dictionary
-    used and the reference GRR epoch (ns UTC)."""
-    infos: list[PassInfo] = []
-    used: Dictionary | None = None
-    for k, path in enumerate(paths):
+    used and the reference GRR epoch (ns UTC). Recordings are surveyed ``workers`` at a time (the
+    NumPy, numba and I/O work releases the GIL)."""
+    def one(k: int, path: Path) -> tuple[PassInfo, Dictionary]:
         reader, d, match = _open(path, dictionary)
-        used = used or d
-        if d.sha256 != used.sha256:
-            reader.close()
-            raise RecordingError(f"{path}: recorded with dictionary {reader.header.dictionary_name!r}, "
-                                 f"unlike the other recordings ({used.name!r}); decode them separately")
         h = reader.header
         info = PassInfo(path=path, index=k, station=h.station, acquisition_ns=h.acquisition_ns,
                         dictionary_match=match, metadata=dict(h.metadata))
         tasec = d["TASEC"].id_code if "TASEC" in d else None
         offsets: list[np.ndarray] = []
+        period = reader.header.word_period_ns
         with reader:
-            for b in iter_words(reader, d):
-                good = b.frames.status == FRAME_GOOD
+            for fb in reader:  # frames only: spans, and the TASEC words of good frames
+                good = fb.status == FRAME_GOOD
                 if good.any():
-                    t = b.frames.time_ns[good]
+                    t = fb.time_ns[good]
                     info.first_ns = int(t.min()) if info.first_ns is None else min(info.first_ns, int(t.min()))
                     last = int(t.max()) + reader.header.frame_period_ns
                     info.last_ns = last if info.last_ns is None else max(info.last_ns, last)
-                if tasec is not None:
-                    sel = (b.id_code == tasec) & b.parity_ok & (b.frame_status == FRAME_GOOD)
-                    if sel.any():
-                        offsets.append(b.t_ns[sel] - np.rint(b.value[sel] * 1e9).astype(np.int64))
+                    if tasec is not None:
+                        w = fb.words[good]
+                        row, slot = np.nonzero((w >> np.uint64(28)) == np.uint64(tasec))
+                        if row.size:
+                            words = w[row, slot]
+                            ok = (np.bitwise_count(words) & np.uint8(1)).astype(bool)
+                            bits = ((words >> np.uint64(2)) & np.uint64(0x3FFFFFF)).astype(np.uint32)
+                            value = d[tasec].decode(bits[ok])
+                            t_w = t[row[ok]] + slot[ok].astype(np.int64) * period
+                            offsets.append(t_w - np.rint(value * 1e9).astype(np.int64))
                 if progress:
-                    progress(len(b.frames) * reader.header.frame_bytes)
+                    progress(len(fb) * reader.header.frame_bytes)
             info.stats = reader.stats.as_dict()
             info.bytes = reader.stats.bytes_read
         if offsets:
@@ -169,7 +172,19 @@ def survey(paths: list[Path], dictionary: Dictionary | None, *, progress: Callab
             info.n_time_words = int(o.size)
             info.station_grr_ns = int(np.median(o))
             info.clock_spread_ns = int(np.median(np.abs(o - info.station_grr_ns)))
-        infos.append(info)
+        return info, d
+
+    if workers > 1 and len(paths) > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            results = list(pool.map(lambda kp: one(*kp), enumerate(paths)))
+    else:
+        results = [one(k, p) for k, p in enumerate(paths)]
+    infos = [r[0] for r in results]
+    used = results[0][1] if results else None
+    for (info, d) in results:
+        if d.sha256 != used.sha256:
+            raise RecordingError(f"{info.path}: recorded with dictionary {d.name!r}, unlike the other recordings "
+                                 f"({used.name!r}); decode them separately")
     infos.sort(key=lambda i: (i.acquisition_ns, i.station, str(i.path)))
     for k, info in enumerate(infos):
         info.index = k
@@ -244,48 +259,39 @@ def _match(wa, wb, tol, drop_a, drop_b, kept_a, kept_b) -> None:
     tb, ib, bb, rb, ob = wb
     if not ta.size or not tb.size:
         return
-    key_a = (ia.astype(np.uint64) << np.uint64(26)) | ba.astype(np.uint64)
-    key_b = (ib.astype(np.uint64) << np.uint64(26)) | bb.astype(np.uint64)
-    order = np.lexsort((ta, key_a))
-    ka, tsa = key_a[order], ta[order]
-    used = np.zeros(ka.size, bool)
-    for j in np.argsort(tb, kind="stable").tolist():
-        lo = np.searchsorted(ka, key_b[j], "left")
-        hi = np.searchsorted(ka, key_b[j], "right")
-        if lo == hi:
-            continue
-        cand = np.arange(lo, hi)
-        cand = cand[~used[cand]]
-        if not cand.size:
-            continue
-        best = cand[np.argmin(np.abs(tsa[cand] - tb[j]))]
-        if abs(tsa[best] - tb[j]) > tol:
-            continue
-        used[best] = True
-        a_idx = order[best]
-        if rb[j] and not ra[a_idx]:  # only the later copy is trusted: it wins
-            drop_a.add(int(oa[a_idx]))
-            kept_b.add(int(ob[j]))
-        else:
-            drop_b.add(int(ob[j]))
-            kept_a.add(int(oa[a_idx]))
+    key_a = (ia.astype(np.int64) << 26) | ba.astype(np.int64)
+    key_b = (ib.astype(np.int64) << 26) | bb.astype(np.int64)
+    m, order_a = match_words(key_a, ta, key_b, tb, tol)
+    j = np.flatnonzero(m >= 0)
+    a_idx = order_a[m[j]]
+    later_wins = rb[j] & ~ra[a_idx]  # only the later copy is trusted: it wins
+    drop_a.update(oa[a_idx[later_wins]].tolist())
+    kept_b.update(ob[j[later_wins]].tolist())
+    drop_b.update(ob[j[~later_wins]].tolist())
+    kept_a.update(oa[a_idx[~later_wins]].tolist())
+
+
+def emit_pass(info: PassInfo, d: Dictionary, grr_ns: int, drop: dict[int, set[int]], kept: dict[int, set[int]],
+              *, progress: Callable[[int], None] | None = None) -> Iterator[SampleBatch]:
+    """Pass 3 for one pass: decode it again and yield its samples (losing duplicate copies removed)."""
+    reader, _, _ = _open(info.path, d)
+    drop_arr = np.array(sorted(drop[info.index]), np.int64)
+    kept_arr = np.array(sorted(kept[info.index]), np.int64)
+    with reader:
+        for b in iter_words(reader, d):
+            if progress:
+                progress(len(b.frames) * reader.header.frame_bytes)
+            yield from _samples_of(info, b, d, grr_ns, drop_arr, kept_arr)
+        info.issues = list(reader.issues)
+        info.stats = reader.stats.as_dict()
 
 
 def emit_samples(infos: list[PassInfo], d: Dictionary, grr_ns: int, drop: dict[int, set[int]],
                  kept: dict[int, set[int]], *, progress: Callable[[int], None] | None = None
                  ) -> Iterator[SampleBatch]:
-    """Pass 3: decode each pass again and yield its samples (losing duplicate copies removed)."""
+    """Pass 3 over every pass, in acquisition order."""
     for info in infos:
-        reader, _, _ = _open(info.path, d)
-        drop_arr = np.array(sorted(drop[info.index]), np.int64)
-        kept_arr = np.array(sorted(kept[info.index]), np.int64)
-        with reader:
-            for b in iter_words(reader, d):
-                if progress:
-                    progress(len(b.frames) * reader.header.frame_bytes)
-                yield from _samples_of(info, b, d, grr_ns, drop_arr, kept_arr)
-            info.issues = list(reader.issues)
-            info.stats = reader.stats.as_dict()
+        yield from emit_pass(info, d, grr_ns, drop, kept, progress=progress)
 
 
 def _samples_of(info: PassInfo, b: WordBatch, d: Dictionary, grr_ns: int, drop: np.ndarray, kept: np.ndarray):
@@ -314,7 +320,7 @@ def _samples_of(info: PassInfo, b: WordBatch, d: Dictionary, grr_ns: int, drop: 
     corrected = st_t - info.clock_offset_ns
     info.words += int(idx.size)
     yield SampleBatch(
-        info=info, time_ns=corrected, station_time_ns=st_t, t_grr_s=(corrected - grr_ns) / 1e9,
+        info=info, time_ns=corrected, t_grr_s=(corrected - grr_ns) / 1e9,
         id_code=b.id_code[idx], data_bits=b.data_bits[idx], value=b.value[idx], quality=q,
         frame=b.frame[idx], byte_offset=off,
     )
