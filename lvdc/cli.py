@@ -229,7 +229,184 @@ def info_cmd(ctx: click.Context, recordings: tuple[str, ...], dict_path: str | N
 
 # ---- simulator commands (simulate) ---------------------------------------------------------
 
+
+@cli.command("simulate")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Run directory for truth.parquet, telemetry_requests.parquet, summary.json.")
+@click.option("--orbits", default=4.0, show_default=True, type=click.FloatRange(min=0.0),
+              help="Orbits of coast after S-IVB cutoff.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Sensor-noise seed.")
+@click.option("--scenario", "scenario_path", type=click.Path(dir_okay=False), default=None,
+              help="Scenario TOML overriding the packaged SA-203 defaults.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@click.pass_context
+def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
+                 scenario_path: str | None, as_json: bool) -> None:
+    """Fly SA-203 (GRR, S-IB, S-IVB IGM burn, N orbits) and write the run files."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from lvdc.mission import run_mission
+    from lvdc.simulator.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    with Progress(TextColumn("simulating and recording"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=err_console, transient=as_json) as bar:
+        task = bar.add_task("simulate", total=1.0)
+        s = run_mission(out_dir, scenario=scenario, orbits=orbits, seed=seed,
+                        progress=lambda f: bar.update(task, completed=f))
+    if as_json:
+        _print_json(s)
+        ctx.exit(EXIT_OK)
+    ins = s["insertion"]
+    t = Table(title=f"{s['mission']} insertion (S-IVB velocity cutoff)", box=box.SIMPLE_HEAD)
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    t.add_row("cutoff, s from liftoff", f"{ins['t_liftoff_s']:.2f}")
+    t.add_row("velocity, m/s", f"{ins['velocity_m_s']:.3f} ({ins['velocity_error_m_s']:+.3f})")
+    t.add_row("radius, m", f"{ins['radius_m']:.1f} ({ins['radius_error_m']:+.1f})")
+    t.add_row("altitude, m", f"{ins['altitude_m']:.0f}")
+    t.add_row("flight-path angle, deg", f"{ins['flight_path_angle_deg']:+.4f}")
+    t.add_row("inclination, deg", f"{ins['inclination_deg']:.5f} ({ins['inclination_error_deg']:+.5f})")
+    t.add_row("descending node, deg", f"{ins['descending_node_deg']:.5f} "
+              f"({ins['descending_node_error_deg']:+.5f})")
+    t.add_row("eccentricity", f"{ins['eccentricity']:.5f}")
+    t.add_row("perigee / apogee altitude, km",
+              f"{ins['perigee_altitude_m'] / 1e3:.1f} / {ins['apogee_altitude_m'] / 1e3:.1f}")
+    for key, nav in s["navigation_error"].items():
+        t.add_row(f"navigation error {key.replace('_', ' ')}",
+                  f"{nav['position_m']:.1f} m, {nav['velocity_m_s']:.3f} m/s")
+    console.print(t)
+    ev = Table(title="events", box=box.SIMPLE_HEAD)
+    for col in ("event", "s from GRR", "s from liftoff"):
+        ev.add_column(col, justify="left" if col == "event" else "right")
+    for name, e in s["events"].items():
+        lo = "" if e["t_liftoff_s"] is None else f"{e['t_liftoff_s']:.2f}"
+        ev.add_row(name, f"{e['t_grr_s']:.2f}", lo)
+    console.print(ev)
+    tel = s["telemetry"]
+    console.print(f"telemetry: {tel['words_sent']} words sent (at most {tel['max_words_in_60s']} in any 60 s), "
+                  f"{len(tel['passes'])} station passes recorded; compressed samples: "
+                  f"{tel['compressed_samples_taken']} taken, {tel['compressed_samples_dumped']} dumped, "
+                  f"{tel['compressed_samples_lost']} lost (buffer high water {tel['buffer_high_water_words']} of "
+                  f"{tel['buffer_words']} words)")
+    console.print(f"wrote {out_dir}/truth.parquet, telemetry_requests.parquet, summary.json and "
+                  f"{len(tel['recordings'])} recordings in {out_dir}/recordings")
+    ctx.exit(EXIT_OK)
+
+
+@cli.command("demo")
+@click.option("--out", "out_dir", default="lvdc-demo", show_default=True, type=click.Path(file_okay=False),
+              help="Directory for the run, the recordings, the archive and the MCAP file.")
+@click.option("--orbits", default=4.0, show_default=True, type=click.FloatRange(min=0.0))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@click.pass_context
+def demo_cmd(ctx: click.Context, out_dir: str, orbits: float, as_json: bool) -> None:
+    """The whole pipeline on its defaults: simulate SA-203, record the station passes, decode, archive."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from lvdc.mission import run_demo
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("simulating", total=1.0)
+        s = run_demo(out_dir, orbits=orbits, progress=lambda what, f: bar.update(task, description=what,
+                                                                                  completed=f))
+    if as_json:
+        _print_json(s)
+        ctx.exit(EXIT_OK if s["archive"]["status"] == "clean" else EXIT_ANOMALIES)
+    ins, tel, arc, files = s["insertion"], s["telemetry"], s["archive"], s["files"]
+    console.print(f"[bold]SA-203 flown[/bold]: S-IVB cutoff at T+{ins['t_liftoff_s']:.1f} s, "
+                  f"{ins['velocity_m_s']:.2f} m/s at {ins['altitude_m'] / 1e3:.1f} km, inclination "
+                  f"{ins['inclination_deg']:.4f} deg, orbit {ins['perigee_altitude_m'] / 1e3:.0f} x "
+                  f"{ins['apogee_altitude_m'] / 1e3:.0f} km")
+    stations = sorted({p["station"] for p in s["stations"]})
+    console.print(f"[bold]stations[/bold]: {len(s['stations'])} passes by {len(stations)} stations "
+                  f"({', '.join(stations)})")
+    console.print(f"[bold]downlink[/bold]: {tel['words_sent']} LVDC words sent, never more than "
+                  f"{tel['max_words_in_60s']} in 60 s (mean {tel['mean_words_per_min']:.0f}/min)")
+    console.print(f"[bold]compression[/bold]: {tel['compressed_samples_taken']} samples taken out of view, "
+                  f"{tel['compressed_samples_dumped']} dumped, {tel['compressed_samples_lost']} lost "
+                  f"(buffer high water {tel['buffer_high_water_words']} words)")
+    console.print(f"[bold]archive[/bold]: {arc['samples']} real-time samples of {arc['quantities']} quantities and "
+                  f"{arc['compressed_samples']} reconstructed from the dumps, status "
+                  f"{arc['status']}, counts reconcile: {'yes' if arc['reconciles'] else 'NO'}")
+    console.print(f"[bold]files[/bold]: run {files['run']}, recordings {files['recordings']}, "
+                  f"archive {files['archive']}, MCAP {files['mcap']}")
+    console.print("next: [cyan]lvdc info " + files["recordings"] + "/*.lvdc[/cyan], or read "
+                  + files["archive"] + "/samples with pandas, polars or DuckDB")
+    ctx.exit(EXIT_OK if arc["status"] == "clean" else EXIT_ANOMALIES)
+
+
 # ---- compression commands (compress ...) ---------------------------------------------------
+
+
+@cli.group("compress")
+def compress_group() -> None:
+    """Redundancy-reduction codecs (ZOP, ZOI, FOP, FOI) and compression-ratio analysis."""
+
+
+@compress_group.command("analyze")
+@click.argument("run", type=click.Path(exists=True, file_okay=False))
+@click.option("--quantity", "-q", "quantities", multiple=True, metavar="MNEMONIC",
+              help="Quantity to analyze (repeatable; default: every section III.M quantity in the run).")
+@click.option("--aperture", "-k", "apertures", multiple=True, type=click.IntRange(min=0), metavar="LSB",
+              help="Aperture half-width K in LSB (repeatable; default 1 2 4 8 16).")
+@click.option("--coverage", type=click.FloatRange(0.0, 1.0), default=0.0, show_default=True,
+              help="Fraction of the run in station view (budget = 200 words/min x time out of view).")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the JSON report to this file (atomically).")
+@click.option("--plots", "plots_dir", type=click.Path(file_okay=False), default=None,
+              help="Write PNG plots into this directory (needs the 'plot' extra).")
+@click.option("--json", "as_json", is_flag=True, help="Print the JSON report instead of tables.")
+@click.pass_context
+def compress_analyze(ctx, run, quantities, apertures, coverage, out_path, plots_dir, as_json) -> None:
+    """Bits per sample, ratio and error of every codec on the quantities of simulator run RUN."""
+    import json
+
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from lvdc.compression.analysis import analyze_run, plot_report, write_report
+
+    aps = tuple(apertures) or (1, 2, 4, 8, 16)
+    with Progress(console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("compressing", total=None)
+
+        def progress(done: int, total: int, label: str) -> None:
+            bar.update(task, completed=done, total=total, description=f"compressing {label}")
+
+        report = analyze_run(run, quantities or None, aps, coverage=coverage, progress=progress)
+    if out_path:
+        write_report(report, out_path)
+    if plots_dir:
+        plot_report(report, plots_dir, aperture_lsb=4 if 4 in aps else aps[0])
+    if as_json:
+        click.echo(json.dumps(report.to_dict(), indent=1))
+    else:
+        for k in aps:
+            table = Table(title=f"K = {k} LSB: bits per sample (26-bit words = 26)")
+            for col in ("quantity", "best classic", "bits", "dpcm", "sz3", "floor", "classic/floor"):
+                table.add_column(col, justify="left" if col in ("quantity", "best classic") else "right")
+            for row in report.summary(k):
+                ratio = row["classic_over_floor"]
+                table.add_row(
+                    row["quantity"], row["best_classic"], f"{row['best_classic_bits']:.3f}",
+                    f"{row['dpcm_bits']:.3f}", f"{row['sz3_bits']:.3f}", f"{row['floor_bits']:.3f}",
+                    f"{ratio:.2f}" if ratio != float("inf") else "-",
+                )
+            console.print(table)
+        totals = Table(title=f"all quantities: budget {report.budget_words:.0f} words")
+        for col in ("method", "K", "words", "words/min", "fits", "within bound"):
+            totals.add_column(col, justify="right")
+        for t in report.totals:
+            totals.add_row(t["method"], str(t["aperture_lsb"]), str(t["n_words"]), f"{t['words_per_min']:.0f}",
+                           "yes" if t["fits_budget"] else "no", "yes" if t["all_within_bound"] else "NO")
+        console.print(totals)
+        if report.missing:
+            err_console.print(f"not in the run: {', '.join(report.missing)}", highlight=False)
+    ok = all(r.within_bound for r in report.results)
+    ctx.exit(EXIT_OK if ok else EXIT_ANOMALIES)
+
 
 # ---- RTCC card commands (cards ...) --------------------------------------------------------
 

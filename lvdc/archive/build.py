@@ -208,17 +208,22 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    dump_codes = np.array([d[n].id_code for n in ("CMPH", "CMPD") if n in d], np.int64)
     try:
         def one(info: PassInfo):
             writer = SamplesWriter(tmp_root, mission, info, d)
             wide = WideWriter(tmp_root, mission, info, d)
             events = _EventPairer(d)
+            dump_words = []
             for batch in emit_pass(info, d, grr_ns, drop, kept, progress=tick):
                 writer.write(batch)
                 wide.add(batch)
                 events.add(batch)
+                sel = np.flatnonzero(np.isin(batch.id_code, dump_codes))
+                if sel.size:
+                    dump_words.append((batch.t_grr_s[sel], batch.id_code[sel], batch.data_bits[sel], info.station))
             written = [writer.close()] + wide.close()
-            return [str(q.relative_to(tmp_root)) for q in written if q], writer.counts, events
+            return [str(q.relative_to(tmp_root)) for q in written if q], writer.counts, events, dump_words
 
         # passes are independent now: decode and write them two at a time (NumPy, numba, Arrow and
         # zstd release the GIL), then merge their events
@@ -230,11 +235,14 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
         files: list[str] = []
         counts = np.zeros(4096, np.int64)
         events = _EventPairer(d)
-        for f, c, ev_pass in results:
+        dump_words = []
+        for f, c, ev_pass, dw in results:
             files += f
             counts += c
             events.chunks += ev_pass.chunks
             events.tb += ev_pass.tb
+            dump_words += dw
+        dumps, compressed_counts = _write_dumps(dump_words, d, tmp_root, mission, grr_ns, files)
         ev = _events_table(events.finish())
         files.append(str(write_table(ev, tmp_root / "events" / f"mission={mission}" / "events.parquet").relative_to(tmp_root)))
         issue_rows = []
@@ -252,6 +260,9 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
                                    "frame": -1, "kind": "clock", "detail": "no TASEC time word received: the "
                                    "station clock offset is assumed zero", "length": 0, "raw": b""})
         issue_rows.extend(extra_issues or [])
+        for iss in dumps.issues:
+            issue_rows.append({"file": "", "station": "", "pass_id": "", "offset": -1, "frame": -1, "kind": iss["kind"],
+                               "detail": f"t_grr {iss['t_grr_s']:.3f} s: {iss['detail']}", "length": 0, "raw": b""})
         for u in unreadable:
             issue_rows.append({"file": u["file"], "station": "", "pass_id": "", "offset": 0, "frame": -1,
                                "kind": "unreadable", "detail": u["error"], "length": 0, "raw": b""})
@@ -259,6 +270,11 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
                                      / "issues.parquet").relative_to(tmp_root)))
         cover, gaps = _coverage(infos, grr_ns)
         manifest = _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, gaps, files)
+        manifest["compressed"] = {
+            "blocks": len(dumps.blocks), "samples": int(dumps.id_code.size),
+            "samples_per_quantity": compressed_counts,
+            "incomplete_or_damaged_blocks": len(dumps.issues),
+        }
         if source_note:
             manifest["source"] = source_note
         atomic_write_text(tmp_root / "_dictionary.json", json.dumps(d.to_rows(), indent=1))
@@ -281,6 +297,41 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
         manifest["mcap"] = write_mcap(out, mcap_path)
         atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2) + "\n")
     return manifest
+
+
+def _write_dumps(dump_words, d: Dictionary, root: Path, mission: str, grr_ns: int, files: list[str]):
+    """Reassemble the compression dumps and write their samples (source = compressed) per station."""
+    from types import SimpleNamespace
+
+    from lvdc.decoders.decode import SampleBatch
+    from lvdc.decoders.dumps import reassemble_dumps
+
+    if dump_words:
+        t = np.concatenate([w[0] for w in dump_words])
+        ids = np.concatenate([w[1] for w in dump_words])
+        bits = np.concatenate([w[2] for w in dump_words])
+        st = np.concatenate([np.full(w[0].size, w[3], dtype=object) for w in dump_words])
+        names = np.where(ids == d["CMPH"].id_code, "CMPH", "CMPD")
+    else:
+        t, bits, st, names = np.empty(0), np.empty(0, np.uint32), np.empty(0, object), np.empty(0, str)
+    r = reassemble_dumps(t, names, bits, st, d)
+    counts: dict[str, int] = {}
+    for station in sorted(set(r.station.tolist())):
+        sel = r.station == station
+        info = SimpleNamespace(station=station, index=0, pass_id=f"{station}-dump")
+        w = SamplesWriter(root, mission, info, d, stem="compressed")
+        t_ns = grr_ns + np.rint(r.t_grr_s[sel] * 1e9).astype(np.int64)
+        n = int(sel.sum())
+        w.write(SampleBatch(info=info, time_ns=t_ns, t_grr_s=r.t_grr_s[sel], id_code=r.id_code[sel],
+                            data_bits=r.raw[sel], value=r.value[sel], quality=np.zeros(n, np.uint8),
+                            frame=np.full(n, -1, np.int64), byte_offset=np.full(n, -1, np.int64)),
+                source="compressed")
+        p = w.close()
+        if p:
+            files.append(str(p.relative_to(root)))
+    for b in r.blocks:
+        counts[b["name"]] = counts.get(b["name"], 0) + b["n_samples"]
+    return r, counts
 
 
 def build_archive_from_pio(log_path: str | Path, definitions_path: str | Path, out_dir: str | Path, *,

@@ -103,11 +103,13 @@ class SamplesWriter:
     each row group is sorted by time, and the file is rewritten sorted if batches overlap.
     """
 
-    def __init__(self, root: Path, mission: str, info, dictionary: Dictionary, row_group_rows: int = 1 << 20):
+    def __init__(self, root: Path, mission: str, info, dictionary: Dictionary, row_group_rows: int = 1 << 20,
+                 stem: str | None = None):
         self.dir = root / "samples" / f"mission={mission}" / f"station={info.station}"
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.path = self.dir / f"pass-{info.index:02d}.parquet"
-        self.tmp = self.dir / f".pass-{info.index:02d}.parquet.tmp"
+        stem = stem or f"pass-{info.index:02d}"
+        self.path = self.dir / f"{stem}.parquet"
+        self.tmp = self.dir / f".{stem}.parquet.tmp"
         self.d = dictionary
         self.info = info
         columns = {f.name: {"unit": f.metadata[b"unit"].decode(), "description": f.metadata[b"description"].decode()}

@@ -1,0 +1,44 @@
+"""Benchmark of the SA-203 simulator: prints real-time factors (simulated s per wall-clock s).
+
+Targets (issue 3): >= 300x for powered flight (GRR to S-IVB cutoff, 25 Hz minor loop) and
+>= 3,000x for the four-orbit mission. The first call compiles the numba kernels (cached on disk
+afterwards); it is a warm-up and not timed. Run: ``.venv/bin/python bench/bench_simulator.py``.
+"""
+
+from __future__ import annotations
+
+import time
+
+from lvdc.simulator.run import simulate
+from lvdc.simulator.scenario import default_scenario
+
+POWERED_TARGET = 300.0
+MISSION_TARGET = 3000.0
+
+
+def _best_of(n: int, orbits: float):
+    best = float("inf")
+    result = None
+    for _ in range(n):
+        t0 = time.perf_counter()
+        result = simulate(default_scenario(), orbits=orbits)
+        best = min(best, time.perf_counter() - t0)
+    return best, result
+
+
+def main() -> None:
+    simulate(default_scenario(), orbits=0.05)  # warm-up: numba compilation / cache load
+    wall, res = _best_of(3, 0)
+    t_cutoff = res.summary["insertion"]["t_grr_s"]
+    t_sim = float(res.table.column("t_grr_s")[-1].as_py())
+    print(f"powered flight: GRR to cutoff {t_cutoff:.1f} s (+ boost navigation to {t_sim:.1f} s) "
+          f"in {wall:.3f} s wall -> real-time factor {t_sim / wall:,.0f}x "
+          f"(target {POWERED_TARGET:,.0f}x)")
+    wall4, res4 = _best_of(3, 4)
+    t_sim4 = float(res4.table.column("t_grr_s")[-1].as_py())
+    print(f"four-orbit mission: {t_sim4:,.0f} s simulated in {wall4:.3f} s wall -> real-time factor "
+          f"{t_sim4 / wall4:,.0f}x (target {MISSION_TARGET:,.0f}x)")
+
+
+if __name__ == "__main__":
+    main()

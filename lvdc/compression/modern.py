@@ -1,0 +1,646 @@
+"""A modern error-bounded codec: closed-loop quantized prediction + adaptive binary range coding.
+
+This is the near-lossless DPCM recipe that the compression anchors (section 4.1) name as the way to
+approach the error-bounded floor ``H(residual) - log2(2K+1)``: SZ, LFZip and JPEG-LS work the same way.
+
+1. **Closed-loop prediction** from the *reconstructed* samples x̂ (which the receiver has):
+   hold (``p_i = x̂_{i-1}``), slope over a look-back L
+   (``p_i = x̂_{i-1} + round((x̂_{i-1} - x̂_{i-1-L}) / L)``) or the parabola through x̂ at L and 2L
+   ticks back, chosen per block from :data:`PREDICTORS` by trial. A long look-back follows a ramp
+   or an orbit's curvature without amplifying the reconstruction noise, which is why closed-loop
+   second differences (FOP, DPCM2) lose on noisy channels (anchors section 5.2) while this does not.
+2. **Uniform quantization** of the residual with step ``2K_i + 1``:
+   ``q_i = floor((x_i - p_i + K_i) / (2K_i + 1))``, ``x̂_i = p_i + q_i (2K_i + 1)``, hence
+   ``|x_i - x̂_i| <= K_i`` exactly, in integers. ``K = 0`` is lossless. The encoder also tries
+   up to two *smaller* apertures K' whose step 2K'+1 divides a common sample-to-sample change
+   (a smaller aperture never breaks the bound): on lattice-valued channels (resolver counts of
+   ~520 LSB) an aligned step stops the reconstruction error from wandering between two quantizer
+   cells, which saves more than the wider aperture would. The K' used is recorded in the block.
+3. **Entropy coding** of ``q`` with an adaptive binary range coder (the carry-propagating
+   "low/range/cache" coder used by LZMA, 32-bit range) with 15-bit probabilities, each the mean
+   of a fast (1/16) and a slow (1/128) estimator. Each ``q`` is binarized as a zero flag
+   (context: magnitudes of the two previous ``q``), optional "repeat the last non-zero q / its
+   negative" flags (switched per block by trial; they pay on APS pulses), a sign (context: the
+   previous sign) and an Exp-Golomb magnitude: a unary class with adaptive bins, then the mantissa
+   through a bit tree (context = the bits so far, top 10 bits), which learns the exact magnitudes
+   of lattice-valued residuals (resolver steps of ~520 LSB, accelerometer pulses).
+
+   Why this coder rather than a static rANS or Golomb-Rice: it needs no frequency table in the
+   header (headers dominate short blocks, anchors section 4.2 item 6), it adapts to the drifting
+   statistics of a flight (boost vs orbit), its contexts let it go *below* the zero-order entropy
+   H0 of ``q``, and a binary coder is exact and short to implement. Golomb-Rice cannot spend less
+   than 1 bit per sample, which the floor often is below.
+
+The encoder, quantizer and coder loops are ``numba`` compiled (inherently sequential: each
+prediction depends on the previous reconstruction, each coded bit on the coder state).
+
+The block is laid out in 26-bit words like the classic codecs (``layout.py``): the same six header
+words (``codec = dpcm``, the ``value_bits`` field holds the predictor index, bit 0 of ``flags``
+the repeat-flag switch, ``reference`` is ``x_0``), then ``n_changes``, ``(index, K)`` pairs for
+every aperture change (one pair for a constant aperture: the receiver needs ``K_i`` to rebuild
+the quantizer), the payload byte count, and the range-coder bytes packed big-endian into 26-bit
+words.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from lvdc.compression.codecs import as_aperture_array, as_samples
+from lvdc.compression.layout import DATA_FIELD_BITS, N_HEADER_WORDS, BlockHeader
+from lvdc.errors import CompressionError
+
+__all__ = ["PREDICTORS", "DpcmCompressed", "dpcm_encode", "dpcm_reconstruct", "pack_dpcm", "unpack_dpcm"]
+
+#: Predictors the encoder tries per block, as (order, look-back L): order 0 holds the previous
+#: reconstruction; order 1 extrapolates the slope over the last L ticks; order 2 the parabola
+#: through the reconstructions L and 2L ticks back; order 3 is a *ramp*: a straight line with a
+#: fractional slope, anchored at the last tick where q was non-zero (slope re-estimated there over
+#: L ticks), so a ramp of 1265.6 LSB/tick is followed without the 0.4 LSB/tick drift an integer
+#: slope would accumulate; order 4 is the same ramp re-fitted at each correction to the last L
+#: reconstructions (through the window's mean, so the anchor is not at the aperture's edge).
+#: The header stores the index into this tuple.
+PREDICTORS: tuple[tuple[int, int], ...] = (
+    (0, 0),
+    (1, 1), (1, 2), (1, 4), (1, 8), (1, 16), (1, 32), (1, 64),
+    (2, 2), (2, 4), (2, 8), (2, 16), (2, 32), (2, 64),
+    (3, 1), (3, 4), (3, 16), (3, 64), (3, 256), (3, 1024),
+    (4, 16), (4, 64), (4, 256), (4, 1024),
+)
+#: On long blocks, predictors coded over the whole block: the best ones on three probe stretches
+#: of ``_PROBE_SAMPLES`` samples each.
+N_FULL_TRIALS = 4
+_PROBE_SAMPLES = 2048
+
+_PROB_BITS = 15  # probabilities of a 0 bit, in 1/32768
+_PROB_ONE = 1 << _PROB_BITS
+_FAST_SHIFT = 4  # two adaptation rates averaged: quick to follow boost/orbit changes,
+_SLOW_SHIFT = 7  # precise on long stationary stretches
+_TOP = 1 << 24
+_MASK32 = 0xFFFFFFFF
+_N_UNARY = 40
+_TREE_BITS = 10  # mantissa bits coded with a bit tree (learns the exact magnitudes)
+_N_MANT = (1 << _TREE_BITS) + _N_UNARY
+# flat context layout: zero flag (9: the two previous |q|), sign (3: previous sign), repeat flags
+# (2 x 2), unary class (3 x 40), mantissa (40 x 1064)
+_CTX_ZERO = 0
+_CTX_SIGN = 9
+_CTX_REP = 12
+_CTX_UNARY = 16
+_CTX_MANT = _CTX_UNARY + 3 * _N_UNARY
+_N_CTX = _CTX_MANT + _N_UNARY * _N_MANT
+_RAMP_REBASE = 1 << 20  # the ramp re-anchors at least this often (keeps products inside int64)
+_WINDOW_REBASE = 1 << 16  # the same for the window-fit ramp (its sums are larger)
+_MAX_ALIGNED_APERTURE_LSB = 256  # largest reduced aperture tried for lattice alignment
+
+
+# ---- range coder (compiled) ---------------------------------------------------------------
+
+
+@njit(cache=True)
+def _new_model():
+    return np.full((_N_CTX, 2), _PROB_ONE // 2, dtype=np.int64)
+
+
+@njit(cache=True)
+def _prob0(P, ctx):
+    return (P[ctx, 0] + P[ctx, 1]) >> 1
+
+
+@njit(cache=True)
+def _adapt(P, ctx, bit):
+    if bit == 0:
+        P[ctx, 0] += (_PROB_ONE - P[ctx, 0]) >> _FAST_SHIFT
+        P[ctx, 1] += (_PROB_ONE - P[ctx, 1]) >> _SLOW_SHIFT
+    else:
+        P[ctx, 0] -= P[ctx, 0] >> _FAST_SHIFT
+        P[ctx, 1] -= P[ctx, 1] >> _SLOW_SHIFT
+
+
+@njit(cache=True)
+def _shift_low(st, out):
+    # st = [low, range, cache, cache_size, pos]; carry propagation as in LZMA's range encoder
+    low = st[0]
+    if low < 0xFF000000 or low >= (1 << 32):
+        carry = low >> 32
+        temp = st[2]
+        while True:
+            out[st[4]] = (temp + carry) & 0xFF
+            st[4] += 1
+            temp = 0xFF
+            st[3] -= 1
+            if st[3] == 0:
+                break
+        st[2] = (low >> 24) & 0xFF
+    st[3] += 1
+    st[0] = (low & 0x00FFFFFF) << 8
+
+
+@njit(cache=True)
+def _enc_bit(st, out, P, ctx, bit):
+    bound = (st[1] >> _PROB_BITS) * _prob0(P, ctx)
+    if bit == 0:
+        st[1] = bound
+    else:
+        st[0] += bound
+        st[1] -= bound
+    _adapt(P, ctx, bit)
+    while st[1] < _TOP:
+        st[1] <<= 8
+        _shift_low(st, out)
+
+
+@njit(cache=True)
+def _dec_bit(st, buf, P, ctx):
+    # st = [range, code, pos]
+    bound = (st[0] >> _PROB_BITS) * _prob0(P, ctx)
+    if st[1] < bound:
+        st[0] = bound
+        bit = 0
+    else:
+        st[1] -= bound
+        st[0] -= bound
+        bit = 1
+    _adapt(P, ctx, bit)
+    while st[0] < _TOP:
+        st[0] <<= 8
+        b = buf[st[2]] if st[2] < buf.shape[0] else 0
+        st[2] += 1
+        st[1] = ((st[1] << 8) | b) & _MASK32
+    return bit
+
+
+@njit(cache=True)
+def _zero_ctx(q1, q2, zrun):
+    # Tried: splitting the all-zero context by the length of the zero run. It cost more bits on
+    # sparse channels (more contexts to learn) than it saved on staircases, so it is not used.
+    return min(abs(q1), 2) * 3 + min(abs(q2), 2)
+
+
+@njit(cache=True)
+def _sign_ctx(q1, lastnz):
+    # Context: the previous q's sign (the last non-zero sign, tried too, did not pay).
+    return 1 if q1 > 0 else (2 if q1 < 0 else 0)
+
+
+@njit(cache=True)
+def _enc_symbol(st, out, P, q, q1, q2, rep, zrun, lastnz):
+    """Code one q. ``rep`` is the last non-zero q (0 before the first): two flags say "q == rep"
+    and "q == -rep" first, so a repeated step (a resolver count, an APS pulse switching on and
+    off) costs a fraction of a bit instead of a full magnitude."""
+    a1 = abs(q1)
+    zc = _zero_ctx(q1, q2, zrun)
+    if q == 0:
+        _enc_bit(st, out, P, _CTX_ZERO + zc, 0)
+        return
+    _enc_bit(st, out, P, _CTX_ZERO + zc, 1)
+    if rep != 0:
+        rc = _CTX_REP + (2 if q1 == 0 else 0)
+        if q == rep:
+            _enc_bit(st, out, P, rc, 1)
+            return
+        _enc_bit(st, out, P, rc, 0)
+        if q == -rep:
+            _enc_bit(st, out, P, rc + 1, 1)
+            return
+        _enc_bit(st, out, P, rc + 1, 0)
+    sc = _sign_ctx(q1, lastnz)
+    _enc_bit(st, out, P, _CTX_SIGN + sc, 1 if q < 0 else 0)
+    mag = abs(q)
+    c = 0
+    while (mag >> (c + 1)) != 0:
+        c += 1
+    uc = _CTX_UNARY + min(a1, 2) * _N_UNARY
+    for j in range(c):
+        _enc_bit(st, out, P, uc + min(j, _N_UNARY - 1), 1)
+    _enc_bit(st, out, P, uc + min(c, _N_UNARY - 1), 0)
+    mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
+    for j in range(c):
+        slot = (mag >> (c - j)) if j < _TREE_BITS else (1 << _TREE_BITS) + j
+        _enc_bit(st, out, P, mc + slot, (mag >> (c - 1 - j)) & 1)
+
+
+@njit(cache=True)
+def _dec_symbol(st, buf, P, q1, q2, rep, zrun, lastnz):
+    a1 = abs(q1)
+    zc = _zero_ctx(q1, q2, zrun)
+    if _dec_bit(st, buf, P, _CTX_ZERO + zc) == 0:
+        return 0
+    if rep != 0:
+        rc = _CTX_REP + (2 if q1 == 0 else 0)
+        if _dec_bit(st, buf, P, rc) == 1:
+            return rep
+        if _dec_bit(st, buf, P, rc + 1) == 1:
+            return -rep
+    sc = _sign_ctx(q1, lastnz)
+    neg = _dec_bit(st, buf, P, _CTX_SIGN + sc) == 1
+    uc = _CTX_UNARY + min(a1, 2) * _N_UNARY
+    c = 0
+    while _dec_bit(st, buf, P, uc + min(c, _N_UNARY - 1)) == 1:
+        c += 1
+    mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
+    mag = 1
+    for j in range(c):
+        slot = mag if j < _TREE_BITS else (1 << _TREE_BITS) + j
+        mag = (mag << 1) | _dec_bit(st, buf, P, mc + slot)
+    return -mag if neg else mag
+
+
+# ---- closed-loop prediction (compiled) ----------------------------------------------------
+
+
+@njit(cache=True)
+def _predict(rec, i, order, look, pst):
+    """Prediction of sample i from reconstructions rec[:i].
+
+    pst is the ramp state: order 3 ``[anchor, num, den, -, -]``; order 4
+    ``[anchor, A, B, den, h]`` for the line ``(A + (2 (i - anchor) + 2h - 1) B) / den``.
+    """
+    a = rec[i - 1]
+    if order == 0 or i < 2:
+        return a
+    if order == 4:
+        num = pst[1] + (2 * (i - pst[0]) + 2 * pst[4] - 1) * pst[2]
+        return (2 * num + pst[3]) // (2 * pst[3])
+    if order == 3:
+        d = i - pst[0]
+        return rec[pst[0]] + (2 * d * pst[1] + pst[2]) // (2 * pst[2])
+    if order == 2 and i - 1 - 2 * look >= 0:
+        # parabola through (0, a), (-L, b), (-2L, c), evaluated at +1
+        b = rec[i - 1 - look]
+        c = rec[i - 1 - 2 * look]
+        num = look * (3 * a - 4 * b + c) + (a - 2 * b + c)
+        den = 2 * look * look
+        return a + (2 * num + den) // (2 * den)
+    ll = min(look, i - 1)
+    d = a - rec[i - 1 - ll]
+    return a + (2 * d + ll) // (2 * ll)
+
+
+@njit(cache=True)
+def _after(rec, i, order, look, pst, q, cs):
+    """Update the ramp state after sample i (both ends run this identically).
+
+    cs holds running sums of the reconstructions (cs[i] = rec[0] + ... + rec[i]).
+    """
+    if order == 4 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):
+        # Re-fit the line to the last 2h reconstructions (means of the two halves): its anchor is
+        # the window's mean, where the reconstruction errors (spread over [-K, K]) average out,
+        # instead of the just-corrected sample, which sits at the edge of the aperture.
+        h = min(look // 2, (i + 1) // 2)
+        pst[0] = i
+        pst[4] = h
+        if h == 0:
+            pst[1] = rec[i]
+            pst[2] = 0
+            pst[3] = 1
+        else:
+            lo = i - 2 * h  # cs index before the window (may be -1)
+            before = cs[lo] if lo >= 0 else 0
+            sum1 = cs[i - h] - before
+            sum2 = cs[i] - cs[i - h]
+            pst[1] = (sum1 + sum2) * h
+            pst[2] = sum2 - sum1
+            pst[3] = 2 * h * h
+        return
+    if order == 3 and (q != 0 or i - pst[0] >= _RAMP_REBASE):
+        ll = min(look, i)
+        pst[0] = i
+        pst[1] = rec[i] - rec[i - ll] if ll > 0 else 0
+        pst[2] = max(ll, 1)
+
+
+@njit(cache=True)
+def _encode_kernel(x, k, order, look, use_rep, out):
+    """Quantize closed-loop and range-code; returns the number of bytes written into ``out``."""
+    n = x.shape[0]
+    if n == 0:
+        return 0
+    P = _new_model()
+    st = np.array([0, _MASK32, 0, 1, 0], dtype=np.int64)
+    rec = np.empty(n, dtype=np.int64)
+    rec[0] = x[0]
+    pst = np.array([0, 0, 1, 1, 0], dtype=np.int64)
+    cs = np.empty(max(n, 1), dtype=np.int64)
+    cs[0] = rec[0]
+    if order == 4:
+        pst[1] = rec[0]
+        pst[2] = 0
+    q1 = 0
+    q2 = 0
+    rep = 0
+    zrun = 0
+    lastnz = 0
+    for i in range(1, n):
+        p = _predict(rec, i, order, look, pst)
+        s = 2 * k[i] + 1
+        q = (x[i] - p + k[i]) // s  # floor: x - (p + q s) lies in [-K, K]
+        rec[i] = p + q * s
+        _enc_symbol(st, out, P, q, q1, q2, rep, zrun, lastnz)
+        cs[i] = cs[i - 1] + rec[i]
+        _after(rec, i, order, look, pst, q, cs)
+        q2 = q1
+        q1 = q
+        if q != 0 and use_rep:
+            rep = q
+        if q != 0:
+            lastnz = q
+            zrun = 0
+        else:
+            zrun += 1
+    for _ in range(5):
+        _shift_low(st, out)
+    return st[4]
+
+
+@njit(cache=True)
+def _decode_kernel(n, x0, k, order, look, use_rep, buf):
+    """Inverse of :func:`_encode_kernel`: the reconstruction at every tick."""
+    rec = np.empty(n, dtype=np.int64)
+    if n == 0:
+        return rec
+    rec[0] = x0
+    P = _new_model()
+    st = np.array([_MASK32, 0, 0], dtype=np.int64)
+    for _ in range(5):
+        b = buf[st[2]] if st[2] < buf.shape[0] else 0
+        st[2] += 1
+        st[1] = ((st[1] << 8) | b) & _MASK32
+    pst = np.array([0, 0, 1, 1, 0], dtype=np.int64)
+    cs = np.empty(max(n, 1), dtype=np.int64)
+    cs[0] = rec[0]
+    if order == 4:
+        pst[1] = rec[0]
+        pst[2] = 0
+    q1 = 0
+    q2 = 0
+    rep = 0
+    zrun = 0
+    lastnz = 0
+    for i in range(1, n):
+        q = _dec_symbol(st, buf, P, q1, q2, rep, zrun, lastnz)
+        p = _predict(rec, i, order, look, pst)
+        rec[i] = p + q * (2 * k[i] + 1)
+        cs[i] = cs[i - 1] + rec[i]
+        _after(rec, i, order, look, pst, q, cs)
+        q2 = q1
+        q1 = q
+        if q != 0 and use_rep:
+            rep = q
+        if q != 0:
+            lastnz = q
+            zrun = 0
+        else:
+            zrun += 1
+    return rec
+
+
+# ---- public API ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DpcmCompressed:
+    """One block coded with the modern codec.
+
+    Attributes
+    ----------
+    n_samples : int
+        Original samples in the block.
+    first_lsb : int
+        x_0, sent exactly in the header.
+    predictor : int
+        Index of the predictor in :data:`PREDICTORS`.
+    repeat_flags : bool
+        Whether the "q repeats the last non-zero q (or its negative)" flags are coded (chosen per
+        block by trial: they pay on pulses and repeated steps, cost on dense residuals).
+    aperture_changes : numpy.ndarray
+        ``(m, 2)`` int64 rows ``(tick, K)``: the aperture from that tick on (first row at tick 0).
+    payload : bytes
+        The range-coder output.
+    t_first_s, period_s : float
+        Time of tick 0 (s from GRR) and tick period (s).
+    """
+
+    n_samples: int
+    first_lsb: int
+    predictor: int
+    repeat_flags: bool
+    aperture_changes: np.ndarray
+    payload: bytes
+    t_first_s: float = 0.0
+    period_s: float = 1.0
+
+    @property
+    def n_words(self) -> int:
+        """26-bit words of the packed block (header included), as :func:`pack_dpcm` emits."""
+        payload_words = -(-8 * len(self.payload) // DATA_FIELD_BITS)
+        return N_HEADER_WORDS + 1 + 2 * int(self.aperture_changes.shape[0]) + 1 + payload_words
+
+
+def _aperture_changes(k: np.ndarray) -> np.ndarray:
+    if k.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    at = np.flatnonzero(np.diff(k, prepend=k[0] - 1) != 0)
+    return np.stack([at, k[at]], axis=1).astype(np.int64)
+
+
+def _expand_aperture(changes: np.ndarray, n: int) -> np.ndarray:
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    counts = np.diff(np.append(changes[:, 0], n))
+    return np.repeat(changes[:, 1], counts).astype(np.int64)
+
+
+def _effective_apertures(x: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
+    """Apertures to try: the given one, and smaller ones whose step 2K'+1 divides a common step.
+
+    A smaller aperture never breaks the bound. On lattice-valued channels (a resolver count of
+    ~520 LSB, accelerometer pulses) a quantizer step that divides the lattice spacing keeps the
+    closed loop's reconstruction error from wandering between two quantizer cells, which can save
+    more bits than the wider aperture does (fixture THETY: 1.9 bits at K' = 2, 2.5 at K = 4).
+    The aperture actually used is recorded in the block, so the receiver needs nothing else.
+    """
+    out = [k]
+    if k.size < 2 or k.max() == 0:
+        return out
+    d = np.abs(np.diff(x))
+    d = d[d > 0]
+    if d.size == 0:
+        return out
+    vals, counts = np.unique(d, return_counts=True)
+    kmax = int(k.max())
+    seen = set()
+    for g in vals[np.argsort(-counts, kind="stable")[:3]]:
+        for kk in range(min(kmax - 1, _MAX_ALIGNED_APERTURE_LSB), 0, -1):
+            if int(g) % (2 * kk + 1) == 0:
+                if kk not in seen and len(seen) < 2:
+                    seen.add(kk)
+                    out.append(np.minimum(k, kk))
+                break
+    return out
+
+
+def _best_predictor(x: np.ndarray, k: np.ndarray, predictors, out: np.ndarray) -> tuple[int, int, bool]:
+    """(bytes, predictor index, repeat flags) of the cheapest coding of x at apertures k."""
+    n = x.shape[0]
+    if len(predictors) > N_FULL_TRIALS and n > 3 * _PROBE_SAMPLES:
+        # Choose by coding three probe stretches (start, middle, end) with every predictor, then
+        # code the whole block with the best few: ~4x cheaper than trying all (the chosen
+        # predictor is recorded, so decoding never guesses).
+        starts = (0, (n - _PROBE_SAMPLES) // 2, n - _PROBE_SAMPLES)
+        probe = []
+        for pi in predictors:
+            order, look = PREDICTORS[pi]
+            probe.append(sum(_encode_kernel(x[s0 : s0 + _PROBE_SAMPLES], k[s0 : s0 + _PROBE_SAMPLES],
+                                            order, look, False, out) for s0 in starts))
+        predictors = tuple(predictors[j] for j in np.argsort(probe, kind="stable")[:N_FULL_TRIALS])
+    best = (-1, 0, False)
+    for pi in predictors:
+        order, look = PREDICTORS[pi]
+        for use_rep in (False, True):
+            nb = _encode_kernel(x, k, order, look, use_rep, out)
+            if best[0] < 0 or nb < best[0]:
+                best = (nb, int(pi), use_rep)
+    # leave the winner's bytes in ``out``
+    order, look = PREDICTORS[best[1]]
+    _encode_kernel(x, k, order, look, best[2], out)
+    return best
+
+
+def dpcm_encode(
+    samples_lsb,
+    aperture_lsb,
+    *,
+    t_first_s: float = 0.0,
+    period_s: float = 1.0,
+    predictors: tuple[int, ...] | None = None,
+) -> DpcmCompressed:
+    """Encode one uniformly sampled block with the modern codec.
+
+    Parameters
+    ----------
+    samples_lsb : array_like of int
+        The quantity at its source rate, LSB.
+    aperture_lsb : int or array_like of int
+        Error bound K in LSB (scalar or per sample). ``0`` is lossless.
+    t_first_s, period_s : float
+        Time of the first sample (s from GRR) and the sample period (s).
+    predictors : tuple of int, optional
+        Indices into :data:`PREDICTORS` to try (default: all); the one giving the fewest bytes
+        wins (ties: the first listed).
+
+    Returns
+    -------
+    DpcmCompressed
+        Every sample reconstructs within its K (:func:`dpcm_reconstruct`).
+
+    Raises
+    ------
+    CompressionError
+        On bad samples, apertures, period or predictor list.
+    """
+    x = as_samples(samples_lsb)
+    k = as_aperture_array(aperture_lsb, x.shape[0])
+    if not (np.isfinite(period_s) and period_s > 0):
+        raise CompressionError(f"period_s must be a positive finite number, found {period_s}")
+    if predictors is None:
+        predictors = tuple(range(len(PREDICTORS)))
+    if not predictors or any(
+        (not isinstance(p, (int, np.integer))) or not 0 <= p < len(PREDICTORS) for p in predictors
+    ):
+        raise CompressionError(
+            f"predictors must be indices 0..{len(PREDICTORS) - 1} into PREDICTORS, found {predictors!r}"
+        )
+    n = x.shape[0]
+    # Worst case per sample: <= 71 binary decisions (zero, 2 repeat flags, sign, 34 unary, 33
+    # mantissa), each at probability >= 71/32768 (< 8.9 bits): < 80 bytes. The buffer never overflows.
+    out = np.empty(n * 96 + 64, dtype=np.uint8)
+    best: tuple[int, int, bool, np.ndarray] | None = None
+    best_bytes = b""
+    for k_eff in _effective_apertures(x, k):
+        nb, pi, use_rep = _best_predictor(x, k_eff, predictors, out)
+        if best is None or nb < best[0]:
+            best = (nb, pi, use_rep, k_eff)
+            best_bytes = out[:nb].tobytes()
+    assert best is not None
+    return DpcmCompressed(
+        n_samples=int(n),
+        first_lsb=int(x[0]) if n else 0,
+        predictor=best[1],
+        repeat_flags=best[2],
+        aperture_changes=_aperture_changes(best[3]),
+        payload=best_bytes,
+        t_first_s=float(t_first_s),
+        period_s=float(period_s),
+    )
+
+
+def dpcm_reconstruct(compressed: DpcmCompressed) -> np.ndarray:
+    """Receiver-side reconstruction at every tick (float64, LSB; integer-valued)."""
+    c = compressed
+    k = _expand_aperture(c.aperture_changes, c.n_samples)
+    buf = np.frombuffer(c.payload, dtype=np.uint8)
+    order, look = PREDICTORS[c.predictor]
+    return _decode_kernel(c.n_samples, c.first_lsb, k, order, look, c.repeat_flags, buf).astype(np.float64)
+
+
+def pack_dpcm(compressed: DpcmCompressed, id_code: int) -> np.ndarray:
+    """Lay out a modern-codec block as 26-bit data words (uint32), header first."""
+    c = compressed
+    payload = np.frombuffer(c.payload, dtype=np.uint8)
+    bits = np.unpackbits(payload)
+    n_pw = -(-bits.shape[0] // DATA_FIELD_BITS)
+    bits = np.concatenate([bits, np.zeros(n_pw * DATA_FIELD_BITS - bits.shape[0], dtype=np.uint8)])
+    weights = (1 << np.arange(DATA_FIELD_BITS - 1, -1, -1)).astype(np.int64)
+    pw = (bits.reshape(n_pw, DATA_FIELD_BITS).astype(np.int64) @ weights).astype(np.uint32)
+    side = [len(c.aperture_changes)]
+    for tick, kk in c.aperture_changes:
+        side += [int(tick), int(kk)]
+    side.append(len(c.payload))
+    if max(side) >= 1 << DATA_FIELD_BITS:
+        raise CompressionError("a dpcm side-information field does not fit a 26-bit word")
+    data = np.concatenate([np.array(side, dtype=np.uint32), pw])
+    header = BlockHeader(
+        id_code=id_code,
+        codec="dpcm",
+        value_bits=c.predictor,
+        flags=int(c.repeat_flags),
+        t_first_s=c.t_first_s,
+        period_s=c.period_s,
+        n_samples=c.n_samples,
+        n_data_words=int(data.shape[0]),
+        reference_lsb=c.first_lsb,
+    ).pack()
+    return np.concatenate([header, data])
+
+
+def unpack_dpcm(words) -> tuple[BlockHeader, DpcmCompressed, int]:
+    """Read one modern-codec block; returns the header, the block and the words consumed."""
+    w = np.asarray(words, dtype=np.int64)
+    h = BlockHeader.unpack(w)
+    if h.codec != "dpcm":
+        raise CompressionError(f"expected a dpcm block, found codec {h.codec}")
+    end = N_HEADER_WORDS + h.n_data_words
+    if end > w.shape[0] or h.value_bits >= len(PREDICTORS):
+        raise CompressionError("dpcm block is cut short or names an unknown predictor")
+    data = w[N_HEADER_WORDS:end]
+    m = int(data[0])
+    changes = data[1 : 1 + 2 * m].reshape(m, 2)
+    n_bytes = int(data[1 + 2 * m])
+    pw = data[2 + 2 * m :]
+    bits = ((pw[:, None] >> np.arange(DATA_FIELD_BITS - 1, -1, -1)) & 1).astype(np.uint8).ravel()
+    payload = np.packbits(bits[: 8 * n_bytes]).tobytes()
+    c = DpcmCompressed(
+        n_samples=h.n_samples,
+        first_lsb=h.reference_lsb,
+        predictor=h.value_bits,
+        repeat_flags=bool(h.flags & 1),
+        aperture_changes=changes.astype(np.int64),
+        payload=payload,
+        t_first_s=h.t_first_s,
+        period_s=h.period_s,
+    )
+    return h, c, end

@@ -1,0 +1,739 @@
+"""Run a flight: GRR through S-IVB cutoff at the powered minor-loop rate, then N orbits of coast.
+
+``simulate(scenario) -> SimulationResult``; ``write_run(result, out_dir)`` writes
+``truth.parquet``, ``telemetry_requests.parquet`` and ``summary.json`` atomically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from lvdc.errors import ArchiveError, SimulationError
+from lvdc.simulator import earth, truth
+from lvdc.simulator.flight_program import (FlightProgram, coast_commands,
+                                           coast_minor_loop, orbital_navigation, wrap_rad)
+from lvdc.simulator.scenario import Scenario, default_scenario
+from lvdc.simulator.sequencing import Sequencer
+from lvdc.simulator.vehicle import Vehicle
+
+__all__ = ["SimulationResult", "simulate", "write_run", "orbit_elements", "FP_UNITS",
+           "TRUTH_UNITS"]
+
+PI = math.pi
+
+# Flight-program columns (telemetry-dictionary mnemonics) and their units.
+FP_UNITS: dict[str, str] = {
+    "TASEC": "s", "TB": "s", "TBN": "1",
+    "CHIX": "pirad", "CHIY": "pirad", "CHIZ": "pirad",
+    "MLCHIX": "pirad", "MLCHIY": "pirad", "MLCHIZ": "pirad",
+    "DCHIX": "pirad", "DCHIY": "pirad", "DCHIZ": "pirad",
+    "THETX": "pirad", "THETY": "pirad", "THETZ": "pirad",
+    "FINEX": "pirad", "FINEY": "pirad", "FINEZ": "pirad",
+    "ERRP": "pirad", "ERRY": "pirad", "ERRR": "pirad",
+    "APSP": "pirad", "APSY": "pirad", "APSR": "pirad",
+    "LAD1": "pirad", "LAD2": "pirad", "LAD3": "pirad", "LAD4": "pirad", "LAD5": "pirad",
+    "ACCX": "pulse_0.05m/s", "ACCY": "pulse_0.05m/s", "ACCZ": "pulse_0.05m/s", "ACCT": "s",
+    "XS": "m", "YS": "m", "ZS": "m", "XDS": "m/s", "YDS": "m/s", "ZDS": "m/s", "V": "m/s",
+    "1/R": "1/m", "GX": "m/s^2", "GY": "m/s^2", "GZ": "m/s^2",
+    "XDM": "m/s", "YDM": "m/s", "ZDM": "m/s", "XDDM": "m/s^2", "YDDM": "m/s^2", "ZDDM": "m/s^2",
+    "F/M": "m/s^2", "(M/F)I": "s^2/m", "(M/F)S": "s^2/m", "IGX": "m/s", "IGY": "m/s", "IGZ": "m/s",
+    "ALT": "m",
+    "T1I": "s", "T2I": "s", "TT": "s", "TAU1": "s", "TAU2": "s", "PSI(T)": "pirad",
+    "XV": "m", "YV": "m", "XDV": "m/s", "YDV": "m/s", "ZDV": "m/s",
+    "DXDV": "m/s", "DYDV": "m/s", "DZDV": "m/s", "CHITY": "pirad", "CHITZ": "pirad",
+    "CHIYP": "pirad", "CHIZP": "pirad", "N1": "pirad", "N2": "pirad/s", "N3": "pirad",
+    "N4": "pirad/s", "SMCY": "pirad", "SMCZ": "pirad", "X4": "m", "Y4": "m", "Z4": "m",
+    "TCO": "s", "DRAGX": "m/s^2", "DRAGY": "m/s^2", "DRAGZ": "m/s^2",
+}
+_ANGLE_WORDS = {k for k, u in FP_UNITS.items() if u.startswith("pirad")}
+
+TRUTH_UNITS: dict[str, str] = {
+    "truth_x_eci_m": "m", "truth_y_eci_m": "m", "truth_z_eci_m": "m",
+    "truth_vx_eci_m_s": "m/s", "truth_vy_eci_m_s": "m/s", "truth_vz_eci_m_s": "m/s",
+    "truth_mass_kg": "kg", "truth_thrust_vac_n": "N",
+    "truth_pitch_rad": "rad", "truth_yaw_rad": "rad", "truth_roll_rad": "rad",
+    "truth_sensed_dvx_m_s": "m/s", "truth_sensed_dvy_m_s": "m/s", "truth_sensed_dvz_m_s": "m/s",
+    "truth_altitude_m": "m", "truth_radius_m": "m", "truth_velocity_m_s": "m/s",
+    "truth_flight_path_angle_deg": "deg",
+}
+_TRUTH_STORED = list(TRUTH_UNITS)[:14]
+COLUMNS = ["t_grr_s"] + list(TRUTH_UNITS) + list(FP_UNITS)
+_COL = {name: i for i, name in enumerate(COLUMNS)}
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class SimulationResult:
+    """What one simulation produced.
+
+    Attributes
+    ----------
+    table : ``pyarrow.Table``, one row per minor loop (truth and flight-program columns).
+    telemetry_requests : ``pyarrow.Table`` (t_grr_s, name, value, kind, phase).
+    summary : dict (insertion, events, navigation errors), JSON-serializable.
+    scenario : the scenario that was flown.
+    """
+
+    table: pa.Table
+    telemetry_requests: pa.Table
+    summary: dict
+    scenario: Scenario
+
+
+def orbit_elements(r, v, mu, north, launch_up=(0.0, 1.0, 0.0), equatorial_radius_m=6378166.0):
+    """Insertion quantities from a state vector (truth), with the node as section III.B uses it.
+
+    The descending node is measured in the equatorial plane from the launch meridian at GRR (the
+    meridian plane through +Y of the space-fixed system) eastward to the descending node, i.e. the
+    preset (lambda_N - lambda_L) of appendix A.
+    """
+    r = np.asarray(r, float)
+    v = np.asarray(v, float)
+    k = np.asarray(north, float)
+    rm = float(np.linalg.norm(r))
+    vm = float(np.linalg.norm(v))
+    h = np.cross(r, v)
+    hm = float(np.linalg.norm(h))
+    incl = math.degrees(math.acos(max(-1.0, min(1.0, float(h @ k) / hm))))
+    n_asc = np.cross(k, h)
+    n_desc = -n_asc / np.linalg.norm(n_asc)
+    up = np.asarray(launch_up, float)
+    m = up - (up @ k) * k
+    m /= np.linalg.norm(m)
+    node = math.degrees(math.atan2(float(np.cross(m, n_desc) @ k), float(m @ n_desc))) % 360.0
+    fpa = math.degrees(math.asin(max(-1.0, min(1.0, float(r @ v) / (rm * vm)))))
+    ev = np.cross(v, h) / mu - r / rm
+    e = float(np.linalg.norm(ev))
+    energy = vm * vm / 2.0 - mu / rm
+    a = -mu / (2.0 * energy)
+    rp, ra = a * (1.0 - e), a * (1.0 + e)
+    return {
+        "velocity_m_s": vm, "radius_m": rm, "flight_path_angle_deg": fpa, "inclination_deg": incl,
+        "descending_node_deg": node, "eccentricity": e, "semi_major_axis_m": a,
+        "perigee_radius_m": rp, "apogee_radius_m": ra,
+        "perigee_altitude_m": rp - equatorial_radius_m, "apogee_altitude_m": ra - equatorial_radius_m,
+        "period_s": 2.0 * PI * math.sqrt(a**3 / mu),
+    }
+
+
+def _quantize(a: float, res: float) -> float:
+    return wrap_rad(math.floor(a / res + 0.5) * res)
+
+
+def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
+             progress: Callable[[float], None] | None = None) -> SimulationResult:
+    """Fly SA-203: GRR, S-IB boost, S-IVB IGM burn to velocity cutoff, then ``orbits`` orbits.
+
+    Parameters
+    ----------
+    scenario : mission constants (default: the packaged SA-203 scenario).
+    orbits : number of orbital periods to coast after cutoff (0 stops after orbit navigation
+        starts).
+    seed : seed of the accelerometer noise generator.
+    progress : optional callable(fraction_done in [0, 1]).
+
+    Raises
+    ------
+    SimulationError
+        The vehicle crashes, the guidance diverges, or cutoff never comes.
+    """
+    sc = scenario if scenario is not None else default_scenario()
+    if orbits < 0:
+        raise SimulationError(f"orbits must be >= 0, got {orbits}")
+    rng = np.random.default_rng(seed)
+    m, e, nav_cfg, seq_cfg = sc.mission, sc.earth, sc.navigation, sc.sequence
+    k_north = earth.north_axis(m.launch_latitude_deg, m.firing_azimuth_deg)
+    omega = e.rotation_rate_rad_s
+    veh = Vehicle(sc)
+    seq = Sequencer({
+        2: [(seq_cfg.ieco_after_tb2_s, "IECO"), (seq_cfg.oeco_backup_after_tb2_s, "OECO_BACKUP")],
+        3: [(seq_cfg.ullage_ignition_after_tb3_s, "ULLAGE_IGNITION"),
+            (seq_cfg.separation_after_tb3_s, "SEPARATION"),
+            (seq_cfg.j2_start_after_tb3_s, "J2_START"),
+            (seq_cfg.j2_start_after_tb3_s + seq_cfg.jettison_after_ignition_s, "ULLAGE_JETTISON")],
+    })
+    fp = FlightProgram(sc, k_north)
+    # truth parameters
+    p = np.zeros(truth.P_SIZE)
+    p[truth.P_MU], p[truth.P_A] = e.mu_m3_s2, e.equatorial_radius_m
+    p[truth.P_J2], p[truth.P_J3], p[truth.P_J4] = e.j2, e.j3, e.j4
+    p[truth.P_KX:truth.P_KZ + 1] = k_north
+    p[truth.P_OMEGA], p[truth.P_F] = omega, e.flattening
+    cdm = np.asarray(sc.sib.cd_mach, float)
+    cdv = np.asarray(sc.sib.cd_value, float)
+    ctl = sc.control
+    mis_p = math.radians(ctl.thrust_misalignment_pitch_deg)
+    mis_y = math.radians(ctl.thrust_misalignment_yaw_deg)
+    dt = 1.0 / sc.minor_loop.rate_powered_hz
+    n_major = fp.minors_per_major
+    res_gim = math.radians(sc.sensors.gimbal_resolution_deg)
+    fine_span = math.radians(sc.sensors.fine_resolver_span_deg)
+    k_ctl = (1.0 - math.exp(-ctl.gain_powered_per_s * dt)) / dt
+    w_max = math.radians(ctl.rate_limit_powered_deg_s)
+    bias = np.asarray(sc.sensors.accel_bias_m_s2, float)
+    noise = sc.sensors.accel_noise_m_s
+    pulse = nav_cfg.accel_pulse_m_s
+    phase = np.asarray(sc.sensors.accel_initial_phase_pulses, float)
+    phase = np.where(phase < 0.0, rng.uniform(0.0, 1.0, 3), phase) * pulse
+    bad = sorted((b["t_grr_s"], "xyz".index(b["axis"]), b["counts"]) for b in sc.sensors.bad_readings)
+
+    s = np.array([m.x_s0_m, m.y_s0_m, m.z_s0_m, m.xd_s0_m_s, m.yd_s0_m_s, m.zd_s0_m_s,
+                  veh.liftoff_mass_kg], dtype=float)
+    att = np.array([0.0, 0.0, math.radians(sc.sib_guidance.roll_initial_deg)])
+    sensed = np.zeros(3)
+    out = np.empty(10)
+    t_ign = m.t_grr_to_sib_ignition_s
+    t_lo = m.t_grr_to_launch_commit_s + m.t_launch_commit_to_liftoff_s
+    held = True
+    lifted_seen = False
+    oeco_truth_t = None
+    insertion_state = None
+    max_steps = int(1200.0 / dt)
+    rows = np.full((max_steps, len(COLUMNS)), np.nan)
+    truth_idx = [_COL[c] for c in _TRUTH_STORED]
+    ml_names = ["TASEC", "TB", "TBN", "MLCHIX", "MLCHIY", "MLCHIZ", "DCHIX", "DCHIY", "DCHIZ",
+                "THETX", "THETY", "THETZ", "FINEX", "FINEY", "FINEZ", "ERRP", "ERRY", "ERRR",
+                "LAD1", "LAD2", "LAD3", "LAD4", "LAD5", "APSP", "APSY", "APSR"]
+    ml_idx = [_COL[c] for c in ml_names]
+    seq.start_time_base(0, 0.0)
+    coast_start_t = None
+    i = 0
+    while True:
+        t = i * dt
+        if i >= max_steps:
+            raise SimulationError(f"no S-IVB cutoff by t_grr = {t:.1f} s (guidance failed)")
+        # ---- discretes seen by the LVDC at this minor loop
+        if not lifted_seen and t >= t_lo - 1e-9:
+            lifted_seen = True
+            held = False
+            fp.liftoff(t)
+            seq.note(t, "LIFTOFF", "discrete_in")
+            seq.start_time_base(1, t)
+        if fp.tb2_t is None and lifted_seen and veh.sib_prop_kg <= veh.level_sensor_kg:
+            if fp.level_sensor_accepted(t):
+                seq.note(t, "S-IB LOW LEVEL SENSE", "discrete_in")
+                seq.start_time_base(2, t)
+        if oeco_truth_t is not None and fp.tb3_t is None:
+            fp.oeco(t)
+            seq.note(t, "S-IB OUTBOARD ENGINES OUT", "discrete_in")
+            seq.cancel("OECO_BACKUP")
+            seq.start_time_base(3, t)
+            fp.note_transient(t, 20.0)
+        # ---- major loop (computation cycle) at its accelerometer sample time
+        rec = {}
+        if i % n_major == 0:
+            cum = sensed + bias * t
+            if noise > 0.0:
+                cum = cum + rng.normal(0.0, noise, 3)
+            counts = np.floor((cum + phase) / pulse)
+            while bad and bad[0][0] <= t + 1e-9:
+                _, axis, dc = bad.pop(0)
+                counts[axis] += dc
+            rec = fp.navigate(t, counts)
+            actions = fp.guidance(t, rec)
+            for name, when in actions.items():
+                seq.schedule(when, name)
+                if name == "SIVB_CUTOFF":
+                    rec["TCO"] = when
+            if fp.cutoff_t is None and fp.igm.freeze and math.isfinite(fp.predicted_cutoff_t):
+                rec.setdefault("TCO", fp.predicted_cutoff_t)
+        # ---- minor-loop velocity test |V - V_T| <= delta (backs up the predicted cutoff time)
+        if fp.igm.freeze and fp.cutoff_t is None and not fp.cutoff_scheduled:
+            if fp.cutoff_velocity_check(t) >= -fp.delta:
+                fp.cutoff_scheduled = True
+                seq.schedule(t, "SIVB_CUTOFF")
+        # ---- minor loop: gimbal sampling, attitude error
+        gim = (_quantize(att[0], res_gim), _quantize(att[1], res_gim), _quantize(att[2], res_gim))
+        ep, ey, er = fp.minor_loop(gim)
+        tb = seq.time_base
+        row = rows[i]
+        row[0] = t
+        row[truth_idx] = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], 0.0, att[0], att[1], att[2],
+                          sensed[0], sensed[1], sensed[2])
+        ml = fp.mlchi
+        dc = fp.dchi
+        row[ml_idx] = (t, t - seq.time_base_start_s, tb, ml[0] / PI, ml[2] / PI, ml[1] / PI,
+                       dc[0] / PI, dc[2] / PI, dc[1] / PI, gim[2] / PI, gim[0] / PI, gim[1] / PI,
+                       (gim[2] % fine_span) / PI, (gim[0] % fine_span) / PI,
+                       (gim[1] % fine_span) / PI, ep / PI, ey / PI, er / PI,
+                       ep / PI, ey / PI, er / PI, 0.0, 0.0, 0.0, 0.0, 0.0)
+        for name, val in rec.items():
+            j = _COL.get(name)
+            if j is not None:
+                row[j] = val / PI if name in _ANGLE_WORDS else val
+        # ---- end of powered flight?
+        if fp.cutoff_t is not None and t >= fp.cutoff_t + seq_cfg.orbit_nav_after_tb4_s - 1e-9:
+            coast_start_t = t
+            n_powered = i + 1
+            break
+        # ---- truth: control response, then propagate to the next minor loop
+        wp = max(-w_max, min(w_max, ep * k_ctl))
+        wy = max(-w_max, min(w_max, ey * k_ctl))
+        wr = max(-w_max, min(w_max, er * k_ctl))
+        sy, cy = math.sin(att[1]), math.cos(att[1])
+        sr, cr = math.sin(att[2]), math.cos(att[2])
+        pd = (cr * wp - sr * wy) / cy
+        new_att = np.array([wrap_rad(att[0] + pd * dt), att[1] + (sr * wp + cr * wy) * dt,
+                            wrap_rad(att[2] + (wr - sy * pd) * dt)])
+        pm = att[0] + 0.5 * wrap_rad(new_att[0] - att[0])
+        ym = 0.5 * (att[1] + new_att[1])
+        t_a = t
+        t_b = t + dt
+        thrust_rec = 0.0
+        while t_a < t_b - 1e-12:
+            for tc, name in seq.pop_due(t_a):
+                s, insertion_state = _apply_command(name, tc, s, veh, fp, seq, insertion_state)
+            t_next = min(t_b, seq.next_time())
+            if t_next <= t_a + 1e-12:
+                t_next = t_b
+            if t_ign - 1e-9 <= t_next and veh.sib_ignition_s == float("inf") and t_a < t_ign + 1e-9:
+                if t_a >= t_ign - 1e-9:
+                    veh.ignite_sib(t_ign)
+                    seq.note(t_ign, "S-IB IGNITION", "truth")
+                else:
+                    t_next = min(t_next, t_ign)
+            prop = veh.propulsion(0.5 * (t_a + t_next))
+            dep = veh.time_to_sib_depletion_s(prop)
+            depleting = t_a + dep < t_next
+            if depleting:
+                t_next = t_a + dep
+            dep4 = veh.time_to_sivb_depletion_s(prop)
+            depleting4 = t_a + dep4 < t_next
+            if depleting4:
+                t_next = t_a + dep4
+                depleting = False
+            h = t_next - t_a
+            sp, spp = (mis_p, mis_y) if prop.sivb else (0.0, 0.0)
+            cpp, spn = math.cos(pm + sp), math.sin(pm + sp)
+            cyy, syy = math.cos(ym + spp), math.sin(ym + spp)
+            p[truth.P_FVAC] = prop.thrust_vac_n
+            p[truth.P_AE] = prop.exit_area_m2
+            p[truth.P_MDOT] = prop.mdot_kg_s
+            p[truth.P_UX], p[truth.P_UY], p[truth.P_UZ] = -spn * cyy, cpp * cyy, syy
+            p[truth.P_AREA] = veh.reference_area_m2
+            p[truth.P_HELD] = 1.0 if held and t_a < t_lo - 1e-9 else 0.0
+            if h > 0.0:
+                truth.rk4_step(s, h, p, cdm, cdv, out)
+                s[:7] = out[:7]
+                sensed += out[7:10]
+                veh.consume(prop, h)
+            thrust_rec = max(thrust_rec, prop.thrust_vac_n)
+            if depleting:
+                veh.sib_prop_kg = 0.0
+                veh.sib_engines = 0
+                oeco_truth_t = t_next
+                seq.note(t_next, "S-IB PROPELLANT DEPLETION (OECO)", "truth")
+            if depleting4:
+                veh.sivb_prop_kg = 0.0
+                seq.note(t_next, "S-IVB PROPELLANT DEPLETION", "truth")
+                if fp.cutoff_t is None:
+                    seq.schedule(t_next, "SIVB_CUTOFF")
+            t_a = t_next
+        for tc, name in seq.pop_due(t_b - 1e-9):
+            s, insertion_state = _apply_command(name, tc, s, veh, fp, seq, insertion_state)
+        rows[i, _COL["truth_thrust_vac_n"]] = thrust_rec
+        att = new_att
+        if math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2) < earth.FISCHER_A_M - 30000.0:
+            raise SimulationError(f"vehicle below the surface at t_grr = {t:.2f} s")
+        if progress is not None and i % 2500 == 0:
+            progress(min(0.5, t / 1000.0))
+        i += 1
+
+    powered = rows[:n_powered]
+    # ---------------- coast: truth propagation, orbital navigation, coast minor loop ------
+    ins = orbit_elements(insertion_state[0][:3], insertion_state[0][3:6], e.mu_m3_s2, k_north,
+                         equatorial_radius_m=e.equatorial_radius_m)
+    coast_rate = sc.minor_loop.rate_coast_hz
+    dtc = 1.0 / coast_rate
+    t_end = fp.cutoff_t + orbits * ins["period_s"]
+    n_coast = max(0, int(math.floor((t_end - coast_start_t) / dtc)))
+    coast = _coast(sc, fp, seq, s, att, coast_start_t, dtc, n_coast, p, cdm, cdv, k_north,
+                   sensed + phase, bias, noise, rng, pulse, phase)
+    table_rows = np.vstack([powered, coast["rows"]]) if n_coast > 0 else powered
+    if progress is not None:
+        progress(0.9)
+    # derived truth columns
+    st = table_rows[:, [_COL["truth_x_eci_m"], _COL["truth_y_eci_m"], _COL["truth_z_eci_m"]]]
+    vt = table_rows[:, [_COL["truth_vx_eci_m_s"], _COL["truth_vy_eci_m_s"], _COL["truth_vz_eci_m_s"]]]
+    table_rows[:, _COL["truth_altitude_m"]] = truth.altitudes(np.ascontiguousarray(st), k_north[0],
+                                                              k_north[1], k_north[2],
+                                                              e.equatorial_radius_m, e.flattening)
+    rn = np.linalg.norm(st, axis=1)
+    vn = np.linalg.norm(vt, axis=1)
+    table_rows[:, _COL["truth_radius_m"]] = rn
+    table_rows[:, _COL["truth_velocity_m_s"]] = vn
+    table_rows[:, _COL["truth_flight_path_angle_deg"]] = np.degrees(
+        np.arcsin(np.clip(np.einsum("ij,ij->i", st, vt) / (rn * vn), -1.0, 1.0)))
+    summary = _summary(sc, fp, seq, ins, insertion_state, table_rows, powered, coast, k_north,
+                       orbits, seed)
+    table = _to_table(table_rows)
+    requests = _telemetry_requests(table_rows, seq, n_powered)
+    if progress is not None:
+        progress(1.0)
+    return SimulationResult(table=table, telemetry_requests=requests, summary=summary, scenario=sc)
+
+
+def _apply_command(name, tc, s, veh, fp, seq, insertion_state):
+    """Execute a switch-selector command on the truth vehicle and the flight program."""
+    if name == "IECO":
+        if veh.sib_engines > 4:
+            veh.sib_engines = 4
+        fp.note_transient(tc)
+    elif name == "OECO_BACKUP":
+        veh.sib_engines = 0
+        if fp.tb3_t is None:
+            fp.oeco(tc)
+            seq.start_time_base(3, tc)
+            fp.note_transient(tc, 20.0)
+    elif name == "ULLAGE_IGNITION":
+        veh.ullage_start_s = tc
+    elif name == "SEPARATION":
+        s = s.copy()
+        s[6] -= veh.separate()
+        fp.note_transient(tc)
+    elif name == "J2_START":
+        veh.j2_start_s = tc
+        seq.note(tc, "S-IVB IGNITION", "truth")
+        fp.note_transient(tc, veh.j2_ramp_s + 3.0)
+    elif name == "ULLAGE_JETTISON":
+        s = s.copy()
+        s[6] -= veh.jettison()
+    elif name == "MR_SHIFT":
+        veh.mr_shift_start_s = tc
+        fp.note_transient(tc, veh.mr_shift_s + 2.0)
+    elif name == "SIVB_CUTOFF":
+        if fp.cutoff_t is None:
+            veh.j2_cutoff_s = tc
+            fp.cutoff_t = tc
+            seq.start_time_base(4, tc)
+            fp.note_transient(tc, 5.0)
+            insertion_state = (s.copy(), tc, fp.cutoff_velocity_check(tc))
+    return s, insertion_state
+
+
+def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, noise, rng, pulse,
+           phase):
+    """Coast after boost navigation ends: truth (compiled RK4), orbital navigation, minor loop."""
+    ncol = len(COLUMNS)
+    rows = np.full((n, ncol), np.nan)
+    if n == 0:
+        return {"rows": rows, "nav": None}
+    # truth: no thrust, constant coast drag coefficient and area
+    pc = p.copy()
+    pc[truth.P_FVAC] = 0.0
+    pc[truth.P_AE] = 0.0
+    pc[truth.P_MDOT] = 0.0
+    pc[truth.P_HELD] = 0.0
+    pc[truth.P_AREA] = sc.sivb.reference_area_m2
+    pc[truth.P_CDCONST] = sc.sivb.cd_orbit
+    sub = max(1, int(math.ceil(dtc / sc.run.coast_truth_step_s)))
+    traj = truth.propagate_coast(s[:7].copy(), dtc, n, pc, cdm, cdv, sub)
+    traj = traj[1:]  # rows after each coast step; row 0 of the table is the first coast ML
+    t_ml = t0 + dtc * np.arange(1, n + 1)
+    # orbital navigation (LVDC), initialized from the boost navigation state at t0
+    step = sc.navigation.orbital_step_s
+    n_nav = int(math.floor((t_ml[-1] - t0) / step))
+    # boost navigation's state is at the last major loop; carry it to t0 with its own gravity
+    r0, v0 = fp.r.copy(), fp.v.copy()
+    dtn = t0 - fp.t_nav
+    if dtn > 0:
+        r0 = r0 + v0 * dtn + 0.5 * fp.g * dtn * dtn
+        v0 = v0 + fp.g * dtn
+    ts, rs, vs, gs, ds = orbital_navigation(r0, v0, t0, step, n_nav, fp, sc)
+    # coast guidance commands and the minor loop
+    cmd = coast_commands(t_ml, ts, rs, vs)
+    active = t_ml >= fp.cutoff_t + sc.sequence.coast_guidance_after_tb4_s - 1e-9
+    ml = sc.minor_loop
+    ctl = sc.control
+    res_gim = math.radians(sc.sensors.gimbal_resolution_deg)
+    outc = coast_minor_loop(cmd, active, fp.mlchi.copy(), att.copy(), dtc,
+                            math.radians(ml.coast_command_rate_limit_deg_s) * dtc,
+                            math.radians(ml.error_limit_deg), ctl.gain_coast_per_s,
+                            math.radians(ctl.rate_limit_coast_deg_s), res_gim)
+    fine = math.radians(sc.sensors.fine_resolver_span_deg)
+    c = _COL
+    rows[:, 0] = t_ml
+    rows[:, c["TASEC"]] = t_ml
+    rows[:, c["TB"]] = t_ml - seq.time_base_starts[4]
+    rows[:, c["TBN"]] = 4.0
+    for j, nm in enumerate(("truth_x_eci_m", "truth_y_eci_m", "truth_z_eci_m", "truth_vx_eci_m_s",
+                            "truth_vy_eci_m_s", "truth_vz_eci_m_s", "truth_mass_kg")):
+        rows[:, c[nm]] = traj[:, j]
+    rows[:, c["truth_thrust_vac_n"]] = 0.0
+    cum = sensed + np.cumsum(traj[:, 7:10], axis=0)  # sensed includes the counter phase
+    true_cum = cum - phase
+    rows[:, c["truth_sensed_dvx_m_s"]] = true_cum[:, 0]
+    rows[:, c["truth_sensed_dvy_m_s"]] = true_cum[:, 1]
+    rows[:, c["truth_sensed_dvz_m_s"]] = true_cum[:, 2]
+    rows[:, c["truth_pitch_rad"]] = outc[:, 12]
+    rows[:, c["truth_yaw_rad"]] = outc[:, 13]
+    rows[:, c["truth_roll_rad"]] = outc[:, 14]
+    cmdr = np.where(active[:, None], cmd, np.nan)
+    # commands (pitch, yaw, roll) -> CHIX (pitch), CHIZ (yaw), CHIY (roll)
+    hold = fp.chi
+    cmd_out = np.where(active[:, None], cmdr, hold[None, :])
+    rows[:, c["CHIX"]] = cmd_out[:, 0] / PI
+    rows[:, c["CHIZ"]] = cmd_out[:, 1] / PI
+    rows[:, c["CHIY"]] = cmd_out[:, 2] / PI
+    rows[:, c["MLCHIX"]] = outc[:, 0] / PI
+    rows[:, c["MLCHIZ"]] = outc[:, 1] / PI
+    rows[:, c["MLCHIY"]] = outc[:, 2] / PI
+    rows[:, c["DCHIX"]] = outc[:, 3] / PI
+    rows[:, c["DCHIZ"]] = outc[:, 4] / PI
+    rows[:, c["DCHIY"]] = outc[:, 5] / PI
+    rows[:, c["THETY"]] = outc[:, 6] / PI
+    rows[:, c["THETZ"]] = outc[:, 7] / PI
+    rows[:, c["THETX"]] = outc[:, 8] / PI
+    rows[:, c["FINEY"]] = (outc[:, 6] % fine) / PI
+    rows[:, c["FINEZ"]] = (outc[:, 7] % fine) / PI
+    rows[:, c["FINEX"]] = (outc[:, 8] % fine) / PI
+    for nm, j in (("ERRP", 9), ("ERRY", 10), ("ERRR", 11)):
+        rows[:, c[nm]] = outc[:, j] / PI
+    for nm, j in (("APSP", 9), ("APSY", 10), ("APSR", 11)):
+        rows[:, c[nm]] = outc[:, j] / PI
+    for nm, j in (("LAD1", 9), ("LAD2", 10), ("LAD3", 11)):
+        rows[:, c[nm]] = outc[:, j] / PI
+    rows[:, c["LAD4"]] = 0.0
+    rows[:, c["LAD5"]] = 0.0
+    # orbital navigation outputs at their step times (each step lands on a coast minor loop)
+    nav_rows = np.searchsorted(t_ml, ts - 1e-6)
+    okn = (nav_rows < n) & (np.abs(t_ml[np.minimum(nav_rows, n - 1)] - ts) < 1e-6)
+    nr = nav_rows[okn]
+    rsn, vsn, gsn, dsn = rs[okn], vs[okn], gs[okn], ds[okn]
+    for j, nm in enumerate(("XS", "YS", "ZS")):
+        rows[nr, c[nm]] = rsn[:, j]
+    for j, nm in enumerate(("XDS", "YDS", "ZDS")):
+        rows[nr, c[nm]] = vsn[:, j]
+    for j, nm in enumerate(("GX", "GY", "GZ")):
+        rows[nr, c[nm]] = gsn[:, j]
+    for j, nm in enumerate(("DRAGX", "DRAGY", "DRAGZ")):
+        rows[nr, c[nm]] = dsn[:, j]
+    rows[nr, c["V"]] = np.linalg.norm(vsn, axis=1)
+    rows[nr, c["1/R"]] = 1.0 / np.linalg.norm(rsn, axis=1)
+    alt = truth.altitudes(np.ascontiguousarray(rsn), k_north[0], k_north[1], k_north[2],
+                          fp.a, sc.earth.flattening)
+    rows[nr, c["ALT"]] = alt
+    # accelerometers keep counting (drag) and are read with each navigation step
+    cnt = cum[nr] + bias * t_ml[nr][:, None]
+    if noise > 0.0:
+        cnt = cnt + rng.normal(0.0, noise, cnt.shape)
+    cnt = np.floor(cnt / pulse)
+    for j, nm in enumerate(("ACCX", "ACCY", "ACCZ")):
+        rows[nr, c[nm]] = cnt[:, j]
+    rows[nr, c["ACCT"]] = t_ml[nr]
+    # measured (thrust) velocity keeps accumulating from the counts, for telemetry only (section
+    # III.F: orbital navigation does not use it)
+    xdm = fp.vm[None, :] + (cnt - fp.last_counts[None, :]) * pulse
+    for j, nm in enumerate(("XDM", "YDM", "ZDM")):
+        rows[nr, c[nm]] = xdm[:, j]
+    return {"rows": rows, "nav": (ts, rs, vs), "t_ml": t_ml, "traj": traj}
+
+
+def _summary(sc, fp, seq, ins, insertion_state, rows, powered, coast, k_north, orbits, seed):
+    c = _COL
+    ev = {}
+    for e_ in seq.events:
+        key = e_.name if e_.name != "TBN" else f"TB{int(e_.value)}"
+        ev.setdefault(key, e_.t_grr_s)
+    t_lo = seq.time_base_starts.get(1)
+    events = {k: {"t_grr_s": v, "t_liftoff_s": (v - t_lo) if t_lo is not None else None}
+              for k, v in ev.items()}
+    ig = sc.igm
+    # navigation error at the first computation cycle at or after cutoff
+    tco = fp.cutoff_t
+    tp = powered[:, 0]
+    major = ~np.isnan(powered[:, c["XS"]])
+    j = np.where(major & (tp >= tco - 1e-9))[0]
+    nav_err = {}
+    if len(j):
+        r_ = powered[j[0]]
+        dr = np.array([r_[c["XS"]] - r_[c["truth_x_eci_m"]], r_[c["YS"]] - r_[c["truth_y_eci_m"]],
+                       r_[c["ZS"]] - r_[c["truth_z_eci_m"]]])
+        dv = np.array([r_[c["XDS"]] - r_[c["truth_vx_eci_m_s"]],
+                       r_[c["YDS"]] - r_[c["truth_vy_eci_m_s"]],
+                       r_[c["ZDS"]] - r_[c["truth_vz_eci_m_s"]]])
+        nav_err["at_cutoff"] = {"t_grr_s": float(r_[0]), "position_m": float(np.linalg.norm(dr)),
+                                "velocity_m_s": float(np.linalg.norm(dv))}
+    if coast["nav"] is not None:
+        cr = coast["rows"]
+        mj = np.where(~np.isnan(cr[:, c["XS"]]))[0]
+        if len(mj):
+            r_ = cr[mj[-1]]
+            dr = np.array([r_[c["XS"]] - r_[c["truth_x_eci_m"]], r_[c["YS"]] - r_[c["truth_y_eci_m"]],
+                           r_[c["ZS"]] - r_[c["truth_z_eci_m"]]])
+            dv = np.array([r_[c["XDS"]] - r_[c["truth_vx_eci_m_s"]],
+                           r_[c["YDS"]] - r_[c["truth_vy_eci_m_s"]],
+                           r_[c["ZDS"]] - r_[c["truth_vz_eci_m_s"]]])
+            nav_err["end_of_orbital_navigation"] = {
+                "t_grr_s": float(r_[0]), "orbits": orbits, "position_m": float(np.linalg.norm(dr)),
+                "velocity_m_s": float(np.linalg.norm(dv))}
+    s_ins, t_ins, vcheck = insertion_state
+    summary = {
+        "mission": sc.mission.name,
+        "scenario": sc.source,
+        "seed": seed,
+        "insertion": {
+            "t_grr_s": t_ins, "t_liftoff_s": t_ins - t_lo,
+            **{k: float(v) for k, v in ins.items()},
+            "altitude_m": float(earth.geodetic_altitude(s_ins[0], s_ins[1], s_ins[2], k_north[0],
+                                                        k_north[1], k_north[2],
+                                                        sc.earth.equatorial_radius_m,
+                                                        sc.earth.flattening)[0]),
+            "velocity_error_m_s": ins["velocity_m_s"] - ig.terminal_velocity_m_s,
+            "radius_error_m": ins["radius_m"] - ig.terminal_radius_m,
+            "inclination_error_deg": ins["inclination_deg"] - ig.inclination_deg,
+            "descending_node_error_deg": ins["descending_node_deg"] - ig.descending_node_deg,
+            "lvdc_velocity_check_m_s": vcheck,
+            "cutoff_cause": ("S-IVB propellant depletion"
+                             if any(e_.name == "S-IVB PROPELLANT DEPLETION" for e_ in seq.events)
+                             else "velocity (IGM)"),
+            "node_definition": "east of the GRR launch meridian, in the equatorial plane (III.B)",
+        },
+        "events": events,
+        "navigation_error": nav_err,
+        "accelerometer_rejections": [{"t_grr_s": t, "axis": "xyz"[k], "reading_m_s": float(v)}
+                                     for t, k, v in fp.rejections],
+        "rows": int(rows.shape[0]),
+        "minor_loop_hz": {"powered": sc.minor_loop.rate_powered_hz,
+                          "coast": sc.minor_loop.rate_coast_hz},
+    }
+    return summary
+
+
+def _to_table(rows: np.ndarray) -> pa.Table:
+    fields = []
+    arrays = []
+    for j, name in enumerate(COLUMNS):
+        unit = "s" if name == "t_grr_s" else TRUTH_UNITS.get(name) or FP_UNITS[name]
+        fields.append(pa.field(name, pa.float64(), metadata={b"unit": unit.encode()}))
+        arrays.append(pa.array(rows[:, j]))
+    return pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+
+
+# Telemetry request groups (AS-206RAM lists, facts section 6)
+BOOST_LIST = ["TASEC", "CHIZ", "CHIX", "CHIY", "ACCZ", "ACCX", "ACCY", "THETZ", "THETX", "THETY",
+              "TB", "ZS", "XS", "YS", "1/R", "GZ", "GX", "GY", "ZDS", "XDS", "YDS", "V", "ACCT",
+              "XDM", "YDM", "ZDM", "F/M", "(M/F)I", "(M/F)S", "IGX", "IGY", "IGZ",
+              "LAD1", "LAD2", "LAD3", "LAD4", "LAD5", "T1I", "T2I", "TT", "TAU1", "TAU2",
+              "PSI(T)", "X4", "Y4", "Z4", "XV", "YV", "XDV", "YDV", "ZDV", "DXDV", "DYDV", "DZDV",
+              "CHITY", "CHITZ", "CHIYP", "CHIZP", "N1", "N2", "N3", "N4", "SMCY", "SMCZ", "ALT"]
+COAST_1S = ["TASEC", "TB", "CHIX", "CHIY", "CHIZ", "THETX", "THETY", "THETZ", "MLCHIX",
+            "MLCHIY", "MLCHIZ"]
+COAST_NAV = ["ACCX", "ACCY", "ACCZ", "ACCT", "XDM", "YDM", "ZDM", "XS", "YS", "ZS", "1/R", "GX",
+             "GY", "GZ", "XDS", "YDS", "ZDS", "V", "DRAGX", "DRAGY", "DRAGZ", "ALT"]
+
+
+def _telemetry_requests(rows: np.ndarray, seq: Sequencer, n_powered: int) -> pa.Table:
+    """What the flight program asked to telemeter, and when (built from its variables).
+
+    Words of one group are spaced 0.1 ms apart after their cycle time so the order within a
+    computation cycle is kept (BTC first, ETC last); the issue-4 scheduler assigns real slots.
+    """
+    c = _COL
+    t = rows[:, 0]
+    tb = rows[:, c["TBN"]]
+    phase_of = np.where(tb <= 0, "prelaunch",
+                        np.where(tb <= 2, "boost", np.where(tb == 3, "sivb", "coast")))
+    parts: list[tuple] = []
+
+    def add_words(idx, names, start_s, step_s):
+        for q, nm in enumerate(names):
+            vals = rows[idx, c[nm]]
+            ok = ~np.isnan(vals)
+            n = int(ok.sum())
+            parts.append((t[idx][ok] + start_s + q * step_s, np.full(n, nm, dtype=object),
+                          vals[ok], np.full(n, "periodic", dtype=object), phase_of[idx][ok]))
+
+    def add_marker(idx, name, offset_s):
+        parts.append((t[idx] + offset_s, np.full(len(idx), name, dtype=object),
+                      np.zeros(len(idx)), np.full(len(idx), "periodic", dtype=object),
+                      phase_of[idx]))
+
+    slot = 1e-4
+    powered = np.zeros(len(t), bool)
+    powered[:n_powered] = True
+    # boost computation cycles: BTC, the boost list, ETC
+    major = np.where(powered & ~np.isnan(rows[:, c["XS"]]))[0]
+    add_marker(major, "BTC", 0.0)
+    add_words(major, BOOST_LIST, slot, slot)
+    add_marker(major, "ETC", (len(BOOST_LIST) + 1) * slot)
+    # fine gimbal angles, every powered minor loop (25/s)
+    add_words(np.where(powered)[0], ["FINEX", "FINEY", "FINEZ"], 0.0, 0.0)
+    # coast: the once-per-second group and the orbital-navigation group
+    coast = ~powered
+    if n_powered < len(t):
+        tc = t - t[n_powered]
+        once = np.where(coast & (np.abs(tc - np.round(tc)) < 1e-6))[0]
+        add_words(once, COAST_1S, 0.0, slot)
+        navrows = np.where(coast & ~np.isnan(rows[:, c["XS"]]))[0]
+        add_words(navrows, COAST_NAV, (len(COAST_1S) + 1) * slot, slot)
+    for ev in seq.events:
+        if ev.kind == "time_base":
+            parts.append((np.array([ev.t_grr_s]), np.array(["TBN"], dtype=object),
+                          np.array([ev.value]), np.array(["event"], dtype=object),
+                          np.array([ev.phase], dtype=object)))
+    tt = np.concatenate([p_[0] for p_ in parts])
+    order = np.argsort(tt, kind="stable")
+
+    def col(i):
+        return np.concatenate([p_[i] for p_ in parts])[order]
+
+    return pa.table({
+        "t_grr_s": pa.array(tt[order], pa.float64()),
+        "name": pa.array(col(1).astype(str)),
+        "value": pa.array(col(2).astype(float), pa.float64()),
+        "kind": pa.array(col(3).astype(str)),
+        "phase": pa.array(col(4).astype(str)),
+    })
+
+
+def _atomic_write(path: Path, writer) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        writer(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file ordinary permissions
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_run(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
+    """Write ``truth.parquet``, ``telemetry_requests.parquet`` and ``summary.json`` atomically.
+
+    Raises
+    ------
+    ArchiveError
+        The directory cannot be created or written.
+    """
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        paths = {"truth": out / "truth.parquet",
+                 "telemetry_requests": out / "telemetry_requests.parquet",
+                 "summary": out / "summary.json"}
+        _atomic_write(paths["truth"], lambda p: pq.write_table(result.table, p, compression="zstd"))
+        _atomic_write(paths["telemetry_requests"],
+                      lambda p: pq.write_table(result.telemetry_requests, p, compression="zstd"))
+
+        def _json(p):
+            with open(p, "w") as fh:
+                json.dump(result.summary, fh, indent=2, default=float)
+                fh.write("\n")
+        _atomic_write(paths["summary"], _json)
+    except OSError as exc:
+        raise ArchiveError(f"cannot write run to {out}: {exc}") from exc
+    return paths

@@ -1,0 +1,208 @@
+"""Scenario files: every mission constant of a simulation, in TOML (read with :mod:`tomllib`).
+
+The package default ``data/sa203.toml`` reproduces SA-203. A user file overrides any subset of its
+keys; a key the default does not have, or a value of the wrong kind, is a :class:`ScenarioError`
+that names the key and the file. All problems are reported together.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from lvdc.errors import ScenarioError
+
+__all__ = ["Scenario", "load_scenario", "default_scenario", "DEFAULT_SCENARIO_NAME"]
+
+DEFAULT_SCENARIO_NAME = "sa203.toml"
+
+# Keys that must be strictly positive (section, key).
+_POSITIVE = {
+    ("sib", "propellant_kg"), ("sib", "dry_kg"), ("sib", "engine_thrust_vac_n"),
+    ("sib", "isp_vac_m_s"), ("sib", "isp_sl_m_s"), ("sivb", "propellant_kg"),
+    ("sivb", "dry_kg"), ("sivb", "thrust_mr1_n"), ("sivb", "thrust_mr2_n"),
+    ("sivb", "vex_mr1_m_s"), ("sivb", "vex_mr2_m_s"), ("navigation", "major_loop_s"),
+    ("navigation", "orbital_step_s"), ("navigation", "accel_pulse_m_s"),
+    ("minor_loop", "rate_powered_hz"), ("minor_loop", "rate_coast_hz"),
+    ("igm", "vex1_m_s"), ("igm", "vex2_m_s"), ("igm", "terminal_velocity_m_s"),
+    ("igm", "terminal_radius_m"), ("earth", "mu_m3_s2"), ("earth", "equatorial_radius_m"),
+    ("run", "coast_truth_step_s"), ("control", "gain_powered_per_s"),
+    ("control", "gain_coast_per_s"),
+}
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class Scenario:
+    """A validated scenario: ``sections[name][key]`` plus attribute access ``scenario.sib``.
+
+    Attributes
+    ----------
+    source : where the values came from (``"<package>/sa203.toml"`` or a file path).
+    sections : the merged values, section -> key -> value (lists are tuples).
+    """
+
+    source: str
+    sections: dict
+
+    def __getattr__(self, name: str) -> Any:  # section access: scenario.sib.dry_kg
+        try:
+            return self.sections[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def replace(self, **overrides: dict) -> "Scenario":
+        """A copy with some keys replaced: ``s.replace(dispersions={"sib_thrust_fraction": 0.02})``."""
+        raw = _thaw(self.sections)
+        for section, values in overrides.items():
+            raw.setdefault(section, {}).update(values)
+        return _build(raw, self.source)
+
+
+class _Section(dict):
+    """A read-only mapping with attribute access."""
+
+    def __getattr__(self, key: str) -> Any:
+        try:
+            return self[key]
+        except KeyError:
+            raise AttributeError(key) from None
+
+    def __setitem__(self, key, value):  # pragma: no cover - immutability guard
+        raise TypeError("scenario sections are read-only")
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+def _freeze(value: Any) -> Any:
+    if isinstance(value, list):
+        return tuple(_freeze(v) for v in value)
+    if isinstance(value, dict):
+        return _Section({k: _freeze(v) for k, v in value.items()})
+    return value
+
+
+def _thaw(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_thaw(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _thaw(v) for k, v in value.items()}
+    return value
+
+
+def _default_raw() -> dict:
+    text = resources.files("lvdc.simulator").joinpath("data", DEFAULT_SCENARIO_NAME).read_text()
+    return tomllib.loads(text)
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "boolean"
+    if isinstance(value, (int, float)):
+        return "number"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, list):
+        return "array"
+    if isinstance(value, dict):
+        return "table"
+    return type(value).__name__
+
+
+def _merge(default: dict, user: dict, source: str, problems: list[str]) -> dict:
+    merged = copy.deepcopy(default)
+    for section, table in user.items():
+        if section not in default:
+            problems.append(f"{source}: unknown section [{section}] (expected one of "
+                            f"{', '.join(sorted(default))})")
+            continue
+        if not isinstance(table, dict):
+            problems.append(f"{source}: [{section}] must be a table, found {_kind(table)}")
+            continue
+        for key, value in table.items():
+            if key not in default[section]:
+                problems.append(f"{source}: unknown key {section}.{key}")
+                continue
+            want = _kind(default[section][key])
+            got = _kind(value)
+            if want != got:
+                problems.append(f"{source}: {section}.{key} must be a {want}, found {got} {value!r}")
+                continue
+            merged[section][key] = value
+    return merged
+
+
+def _validate(raw: dict, source: str, problems: list[str]) -> None:
+    for section, key in sorted(_POSITIVE):
+        value = raw[section][key]
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            problems.append(f"{source}: {section}.{key} must be > 0, found {value!r}")
+    for section, table in raw.items():
+        for key, value in table.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                problems.append(f"{source}: {section}.{key} must be finite, found {value!r}")
+    if raw["minor_loop"]["rate_coast_hz"] > 25.0:
+        problems.append(f"{source}: minor_loop.rate_coast_hz must be <= 25 (section III.G), "
+                        f"found {raw['minor_loop']['rate_coast_hz']!r}")
+    sib = raw["sib"]
+    if len(sib["cd_mach"]) != len(sib["cd_value"]) or len(sib["cd_mach"]) < 2:
+        problems.append(f"{source}: sib.cd_mach and sib.cd_value must have the same length >= 2")
+    if len(raw["igm"]["terminal_gravity_m_s2"]) != 3:
+        problems.append(f"{source}: igm.terminal_gravity_m_s2 must have 3 components")
+    if len(raw["sensors"]["accel_initial_phase_pulses"]) != 3 or \
+            any(not (x < 1.0) for x in raw["sensors"]["accel_initial_phase_pulses"]):
+        problems.append(f"{source}: sensors.accel_initial_phase_pulses must be 3 values < 1")
+    for i, bad in enumerate(raw["sensors"]["bad_readings"]):
+        if not isinstance(bad, dict) or set(bad) != {"t_grr_s", "axis", "counts"} or \
+                bad.get("axis") not in ("x", "y", "z"):
+            problems.append(f"{source}: sensors.bad_readings[{i}] must be "
+                            "{t_grr_s = <s>, axis = \"x\"|\"y\"|\"z\", counts = <int>}")
+    for key, value in raw["dispersions"].items():
+        if isinstance(value, (int, float)) and abs(value) >= 0.5:
+            problems.append(f"{source}: dispersions.{key} must be a fraction |x| < 0.5, found {value!r}")
+
+
+def _build(raw: dict, source: str) -> Scenario:
+    problems: list[str] = []
+    _validate(raw, source, problems)
+    if problems:
+        raise ScenarioError(f"{len(problems)} problem(s) in scenario:\n  " + "\n  ".join(problems))
+    return Scenario(source=source, sections=_freeze(raw))
+
+
+def default_scenario() -> Scenario:
+    """The SA-203 defaults (package data ``lvdc/simulator/data/sa203.toml``)."""
+    return _build(_default_raw(), f"<lvdc.simulator>/{DEFAULT_SCENARIO_NAME}")
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """Read a scenario TOML file over the defaults; ``None`` gives the defaults.
+
+    Raises
+    ------
+    ScenarioError
+        The file cannot be read or parsed, or any key is unknown, mistyped or out of range.
+    """
+    if path is None:
+        return default_scenario()
+    source = str(path)
+    try:
+        with open(path, "rb") as fh:
+            user = tomllib.load(fh)
+    except OSError as exc:
+        raise ScenarioError(f"{source}: cannot read scenario file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML ({exc})") from None
+    problems: list[str] = []
+    merged = _merge(_default_raw(), user, source, problems)
+    if problems:
+        raise ScenarioError(f"{len(problems)} problem(s) in scenario:\n  " + "\n  ".join(problems))
+    return _build(merged, source)

@@ -1,0 +1,157 @@
+"""Truth dynamics: translational motion with mass depletion in the GRR space-fixed (inertial) frame.
+
+State ``s = (x, y, z, xdot, ydot, zdot, m)`` in m, m/s, kg. Forces: zonal gravity J2..J4
+(:func:`lvdc.simulator.earth.gravity_zonal`), thrust along the body axis with the S-IB's loss
+against ambient pressure (F = F_vac - p A_e), aerodynamic drag on the Earth-relative velocity.
+Before liftoff the hold-down arms keep the vehicle turning with the Earth.
+
+The integrator is a fixed-step RK4, numba-compiled. It also returns the specific force integrated
+over the step (what the ST-124M-III accelerometers see) by the same quadrature.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from lvdc.simulator.earth import atmosphere, geodetic_altitude, gravity_zonal
+
+__all__ = ["P_SIZE", "rk4_step", "propagate_coast", "specific_force", "altitudes"]
+
+# Parameter vector layout (all floats)
+P_MU, P_A, P_J2, P_J3, P_J4, P_KX, P_KY, P_KZ, P_OMEGA, P_F = range(10)
+P_FVAC, P_AE, P_MDOT, P_UX, P_UY, P_UZ, P_AREA, P_HELD, P_CDCONST = range(10, 19)
+P_SIZE = 19
+
+
+@njit(cache=True)
+def _interp(x, xs, ys):
+    n = xs.shape[0]
+    if x <= xs[0]:
+        return ys[0]
+    if x >= xs[n - 1]:
+        return ys[n - 1]
+    for i in range(1, n):
+        if x < xs[i]:
+            w = (x - xs[i - 1]) / (xs[i] - xs[i - 1])
+            return ys[i - 1] + w * (ys[i] - ys[i - 1])
+    return ys[n - 1]
+
+
+@njit(cache=True)
+def _deriv(x, y, z, vx, vy, vz, m, p, cdm, cdv):
+    """Returns ax, ay, az (total), fx, fy, fz (specific force, non-gravitational), mdot."""
+    kx, ky, kz, om = p[P_KX], p[P_KY], p[P_KZ], p[P_OMEGA]
+    gx, gy, gz = gravity_zonal(x, y, z, kx, ky, kz, p[P_MU], p[P_A], p[P_J2], p[P_J3], p[P_J4])
+    if p[P_HELD] > 0.5:
+        # Hold-down: the Earth-relative velocity stays fixed in the rotating frame, a = omega x v.
+        ax = om * (ky * vz - kz * vy)
+        ay = om * (kz * vx - kx * vz)
+        az = om * (kx * vy - ky * vx)
+        return ax, ay, az, ax - gx, ay - gy, az - gz, p[P_MDOT]
+    h, lat = geodetic_altitude(x, y, z, kx, ky, kz, p[P_A], p[P_F])
+    pa, rho, sound = atmosphere(h)
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    if p[P_FVAC] > 0.0:
+        thrust = p[P_FVAC] - pa * p[P_AE]
+        if thrust < 0.0:
+            thrust = 0.0
+        fx = thrust / m * p[P_UX]
+        fy = thrust / m * p[P_UY]
+        fz = thrust / m * p[P_UZ]
+    if rho > 1e-14:
+        # Earth-relative velocity v - omega x r
+        rx = vx - om * (ky * z - kz * y)
+        ry = vy - om * (kz * x - kx * z)
+        rz = vz - om * (kx * y - ky * x)
+        vr = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if p[P_CDCONST] > 0.0:
+            cd = p[P_CDCONST]
+        else:
+            cd = _interp(vr / sound, cdm, cdv)
+        k = -0.5 * rho * vr * cd * p[P_AREA] / m
+        fx += k * rx
+        fy += k * ry
+        fz += k * rz
+    return gx + fx, gy + fy, gz + fz, fx, fy, fz, p[P_MDOT]
+
+
+@njit(cache=True)
+def specific_force(s, p, cdm, cdv):
+    """Specific force (m/s^2, 3) on the vehicle at state s: what an ideal accelerometer reads."""
+    r = _deriv(s[0], s[1], s[2], s[3], s[4], s[5], s[6], p, cdm, cdv)
+    return np.array([r[3], r[4], r[5]])
+
+
+@njit(cache=True)
+def rk4_step(s, dt, p, cdm, cdv, out):
+    """One RK4 step of length dt (s). Writes the new state to out[0:7], the sensed velocity
+    increment (integral of specific force, m/s) to out[7:10]."""
+    x, y, z, vx, vy, vz, m = s[0], s[1], s[2], s[3], s[4], s[5], s[6]
+    a1x, a1y, a1z, f1x, f1y, f1z, md = _deriv(x, y, z, vx, vy, vz, m, p, cdm, cdv)
+    h2 = 0.5 * dt
+    m2 = m - md * h2
+    a2x, a2y, a2z, f2x, f2y, f2z, _ = _deriv(x + h2 * vx, y + h2 * vy, z + h2 * vz,
+                                            vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z, m2,
+                                            p, cdm, cdv)
+    a3x, a3y, a3z, f3x, f3y, f3z, _ = _deriv(x + h2 * (vx + h2 * a1x), y + h2 * (vy + h2 * a1y),
+                                            z + h2 * (vz + h2 * a1z),
+                                            vx + h2 * a2x, vy + h2 * a2y, vz + h2 * a2z, m2,
+                                            p, cdm, cdv)
+    m4 = m - md * dt
+    a4x, a4y, a4z, f4x, f4y, f4z, _ = _deriv(x + dt * (vx + h2 * a2x), y + dt * (vy + h2 * a2y),
+                                            z + dt * (vz + h2 * a2z),
+                                            vx + dt * a3x, vy + dt * a3y, vz + dt * a3z, m4,
+                                            p, cdm, cdv)
+    d6 = dt / 6.0
+    out[0] = x + dt * vx + dt * d6 * (a1x + a2x + a3x)
+    out[1] = y + dt * vy + dt * d6 * (a1y + a2y + a3y)
+    out[2] = z + dt * vz + dt * d6 * (a1z + a2z + a3z)
+    out[3] = vx + d6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
+    out[4] = vy + d6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+    out[5] = vz + d6 * (a1z + 2.0 * a2z + 2.0 * a3z + a4z)
+    out[6] = m4
+    out[7] = d6 * (f1x + 2.0 * f2x + 2.0 * f3x + f4x)
+    out[8] = d6 * (f1y + 2.0 * f2y + 2.0 * f3y + f4y)
+    out[9] = d6 * (f1z + 2.0 * f2z + 2.0 * f3z + f4z)
+
+
+@njit(cache=True)
+def propagate_coast(s0, dt, n, p, cdm, cdv, substeps):
+    """Coast: n steps of dt (each split into ``substeps`` RK4 steps). Returns (n+1, 10):
+    state after each step and the sensed velocity increment of that step (row 0: s0, zeros)."""
+    res = np.zeros((n + 1, 10))
+    res[0, :7] = s0[:7]
+    cur = np.empty(10)
+    cur[:7] = s0[:7]
+    out = np.empty(10)
+    h = dt / substeps
+    for i in range(n):
+        dvx = 0.0
+        dvy = 0.0
+        dvz = 0.0
+        for _ in range(substeps):
+            rk4_step(cur, h, p, cdm, cdv, out)
+            cur[:7] = out[:7]
+            dvx += out[7]
+            dvy += out[8]
+            dvz += out[9]
+        res[i + 1, :7] = cur[:7]
+        res[i + 1, 7] = dvx
+        res[i + 1, 8] = dvy
+        res[i + 1, 9] = dvz
+    return res
+
+
+@njit(cache=True)
+def altitudes(states, kx, ky, kz, a, f):
+    """Height above the ellipsoid (m) for each row of an (n, >=3) state array."""
+    n = states.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = geodetic_altitude(states[i, 0], states[i, 1], states[i, 2], kx, ky, kz, a, f)[0]
+    return out
