@@ -238,10 +238,12 @@ def info_cmd(ctx: click.Context, recordings: tuple[str, ...], dict_path: str | N
 @click.option("--seed", default=0, show_default=True, type=int, help="Sensor-noise seed.")
 @click.option("--scenario", "scenario_path", type=click.Path(dir_okay=False), default=None,
               help="Scenario TOML overriding the packaged SA-203 defaults.")
+@click.option("--preset", "preset_deck", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Take the IGM and vehicle presets from an RTCC-style card deck (samples/decks/sa203_preset.deck).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.pass_context
 def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
-                 scenario_path: str | None, as_json: bool) -> None:
+                 scenario_path: str | None, preset_deck: str | None, as_json: bool) -> None:
     """Fly SA-203 (GRR, S-IB, S-IVB IGM burn, N orbits) and write the run files."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -249,6 +251,11 @@ def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
     from lvdc.simulator.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)
+    if preset_deck:
+        from lvdc.decoders.cards import presets_from_deck
+        from lvdc.mission import scenario_with_presets
+
+        scenario = scenario_with_presets(scenario, presets_from_deck(preset_deck))
     with Progress(TextColumn("simulating and recording"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=err_console, transient=as_json) as bar:
         task = bar.add_task("simulate", total=1.0)

@@ -87,3 +87,21 @@ def test_encode_unreadable_table_exits_1(tmp_path):
     r = CliRunner().invoke(cli, ["cards", "encode", str(bad), "--out", str(tmp_path / "x.deck")])
     assert r.exit_code == 1 and "cannot read table" in r.stderr
     assert not (tmp_path / "x.deck").exists()
+
+
+def test_a_simulation_from_the_preset_deck_matches_the_toml_defaults(tmp_path):
+    """Issue 8: `lvdc simulate --preset DECK` gives the same summary as the TOML defaults."""
+    from lvdc.decoders.cards import presets_from_deck
+    from lvdc.mission import scenario_with_presets
+    from lvdc.simulator.run import simulate
+    from lvdc.simulator.scenario import default_scenario
+
+    deck = DECKS / "sa203_preset.deck"
+    base = default_scenario()
+    from_deck = scenario_with_presets(base, presets_from_deck(deck))
+    a = simulate(base, orbits=0).summary
+    b = simulate(from_deck, orbits=0).summary
+    assert a["insertion"] == b["insertion"] and a["events"] == b["events"]
+    r = CliRunner().invoke(cli, ["simulate", "--out", str(tmp_path / "R"), "--orbits", "0.02", "--preset", str(deck),
+                                 "--json"])
+    assert r.exit_code == 0, r.output
