@@ -649,4 +649,19 @@ def plot_report(report: Report, out_dir: str | Path, *, aperture_lsb: int = 4, w
         f.savefig(p, dpi=90)
         plt.close(f)
         written.append(p)
+    fill_path = Path(report.run_dir) / "buffer_fill.parquet"
+    if fill_path.exists():  # written by the downlink (lvdc simulate): the compression buffer over the orbits
+        import pandas as pd
+
+        fill = pd.read_parquet(fill_path)
+        fig, ax = plt.subplots(figsize=(10, 3))
+        ax.step(fill["t_grr_s"] / 60.0, fill["words"], where="post")
+        ax.set_xlabel("mission time from GRR (min)")
+        ax.set_ylabel("compression buffer (LVDC words)")
+        ax.set_title("compression buffer fill: fills out of view, empties as passes dump it")
+        fig.tight_layout()
+        p = out / "buffer_fill.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        written.append(p)
     return written

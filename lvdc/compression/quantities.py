@@ -5,11 +5,10 @@ angles, guidance commands, components of space-fixed velocity, displacement and 
 accelerations, attitude error signals, and the pitch, yaw and roll signals to the auxiliary
 propulsion system" (``seeds/000_a1b0d42b7847570a.txt``, III.M).
 
-Identification codes and binary scales are those of the AS-206RAM telemetry list
-(``reference/as206ram-telemetry-ids.csv``) where that list has the quantity. The attitude-error and
-APS words are not in it: their codes here (mode 7, ``7000``-``7024``) are *provisional*, chosen
-from a mode the AS-206RAM list does not use, until the telemetry dictionary assigns real ones.
-When the dictionary lands, this table should be derived from it (one definition, STYLE.md).
+Derived from the telemetry dictionary (one definition, STYLE.md): the entries that carry a default
+codec are exactly the section III.M quantities (``tests/test_dictionary.py`` checks it). Their
+identification codes and binary scales are AS-206RAM's where that list has the quantity, and the
+dictionary's SA-203 additions (mode 3) for the attitude-error and APS words.
 """
 
 from __future__ import annotations
@@ -36,7 +35,7 @@ class CompressibleQuantity:
     id_code : int
         12-bit identification code (mode << 9 | channel), written as 4 octal digits.
     provisional_id : bool
-        True when the code is ours, not from the AS-206RAM list.
+        True when the code is an SA-203 addition of our dictionary, not from the AS-206RAM list.
     """
 
     mnemonic: str
@@ -57,36 +56,31 @@ class CompressibleQuantity:
         return f"{self.id_code:04o}"
 
 
-def _q(m, g, u, n, code, prov=False):
-    return CompressibleQuantity(mnemonic=m, group=g, unit=u, binary_scale=n, id_code=code, provisional_id=prov)
+# section III.M groups, in the document's order
+_GROUPS = (
+    ("inertial velocity", ("XDM", "YDM", "ZDM")),
+    ("gimbal angles", ("THETX", "THETY", "THETZ")),
+    ("guidance commands", ("CHIX", "CHIY", "CHIZ")),
+    ("space-fixed velocity", ("XDS", "YDS", "ZDS")),
+    ("displacement", ("XS", "YS", "ZS")),
+    ("gravitational acceleration", ("GX", "GY", "GZ")),
+    ("attitude error signals", ("ERRP", "ERRY", "ERRR")),
+    ("auxiliary propulsion system signals", ("APSP", "APSY", "APSR")),
+)
+
+
+def _from_dictionary() -> tuple[CompressibleQuantity, ...]:
+    from lvdc.telemetry.dictionary import default_dictionary
+
+    d = default_dictionary()
+    return tuple(
+        CompressibleQuantity(mnemonic=name, group=group, unit=d[name].unit, binary_scale=d[name].binary_scale,
+                             id_code=d[name].id_code, provisional_id=d[name].source == "SA-203")
+        for group, names in _GROUPS for name in names
+    )
 
 
 #: In the order of section III.M.
-COMPRESSIBLE: tuple[CompressibleQuantity, ...] = (
-    _q("XDM", "inertial velocity", "m/s", 14, 0o1024),
-    _q("YDM", "inertial velocity", "m/s", 14, 0o1030),
-    _q("ZDM", "inertial velocity", "m/s", 14, 0o1020),
-    _q("THETX", "gimbal angles", "pirad", 0, 0o0021),
-    _q("THETY", "gimbal angles", "pirad", 0, 0o0025),
-    _q("THETZ", "gimbal angles", "pirad", 0, 0o0015),
-    _q("CHIX", "guidance commands", "pirad", 0, 0o0005),
-    _q("CHIY", "guidance commands", "pirad", 0, 0o0011),
-    _q("CHIZ", "guidance commands", "pirad", 0, 0o0001),
-    _q("XDS", "space-fixed velocity", "m/s", 14, 0o0114),
-    _q("YDS", "space-fixed velocity", "m/s", 14, 0o0120),
-    _q("ZDS", "space-fixed velocity", "m/s", 14, 0o0110),
-    _q("XS", "displacement", "m", 23, 0o0044),
-    _q("YS", "displacement", "m", 23, 0o0050),
-    _q("ZS", "displacement", "m", 23, 0o0034),
-    _q("GX", "gravitational acceleration", "m/s^2", 4, 0o0064),
-    _q("GY", "gravitational acceleration", "m/s^2", 4, 0o0070),
-    _q("GZ", "gravitational acceleration", "m/s^2", 4, 0o0060),
-    _q("ERRP", "attitude error signals", "pirad", 0, 0o7000, True),
-    _q("ERRY", "attitude error signals", "pirad", 0, 0o7004, True),
-    _q("ERRR", "attitude error signals", "pirad", 0, 0o7010, True),
-    _q("APSP", "auxiliary propulsion system signals", "pirad", 0, 0o7014, True),
-    _q("APSY", "auxiliary propulsion system signals", "pirad", 0, 0o7020, True),
-    _q("APSR", "auxiliary propulsion system signals", "pirad", 0, 0o7024, True),
-)
+COMPRESSIBLE: tuple[CompressibleQuantity, ...] = _from_dictionary()
 
 BY_MNEMONIC: dict[str, CompressibleQuantity] = {q.mnemonic: q for q in COMPRESSIBLE}
