@@ -46,8 +46,7 @@ SAMPLE_SCHEMA = pa.schema([
     _field("t_grr_s", pa.float64(), "s", "mission time from guidance reference release"),
     _field("id_octal", _STR, "", "identification code, mode << 9 | channel, 4 octal digits"),
     _field("name", _STR, "", "dictionary mnemonic"),
-    _field("value", pa.float64(), "see unit", "engineering value in the quantity's unit"),
-    _field("unit", _STR, "", "unit of value"),
+    _field("value", pa.float64(), "see lvdc.units", "engineering value in the quantity's unit (lvdc.units)"),
     _field("raw", pa.uint32(), "", "the 26-bit data word as received (two's complement)"),
     _field("source", _STR, "", "realtime, or compressed (reconstructed from a compression dump)"),
     _field("pass_id", _STR, "", "station pass the sample was taken from"),
@@ -85,14 +84,20 @@ def _kv(dictionary: Dictionary, columns: dict, extra: dict | None = None) -> dic
     return meta
 
 
+# statistics (min/max per row group) where queries prune on them; computing them for every column
+# costs more than the encoding itself, and zstd level 1 compresses these columns as well as 3
+_STATS = ["time", "t_grr_s", "frame", "byte_offset", "cycle", "t_event_grr_s"]
+
+
 def _writer_props() -> dict:
     return dict(
         compression="zstd",
-        use_dictionary=["id_octal", "name", "unit", "source", "pass_id", "station", "kind", "file"],
+        compression_level=1,
+        use_dictionary=["id_octal", "name", "source", "pass_id", "station", "kind", "file"],
         column_encoding={"value": "BYTE_STREAM_SPLIT", "t_grr_s": "BYTE_STREAM_SPLIT",
                          "time": "DELTA_BINARY_PACKED",
                          "frame": "DELTA_BINARY_PACKED", "byte_offset": "DELTA_BINARY_PACKED"},
-        write_statistics=True,
+        write_statistics=_STATS,
     )
 
 
@@ -114,7 +119,9 @@ class SamplesWriter:
         self.info = info
         columns = {f.name: {"unit": f.metadata[b"unit"].decode(), "description": f.metadata[b"description"].decode()}
                    for f in SAMPLE_SCHEMA}
-        schema = SAMPLE_SCHEMA.with_metadata(_kv(dictionary, columns, {"pass": info.pass_id, "station": info.station}))
+        units = {m.name: m.unit for m in dictionary}  # the long table's value column has one unit per quantity
+        schema = SAMPLE_SCHEMA.with_metadata(_kv(dictionary, columns, {"pass": info.pass_id, "station": info.station,
+                                                                       "units": units}))
         props = _writer_props()
         props["use_dictionary"] = [c for c in props["use_dictionary"] if c in SAMPLE_SCHEMA.names]
         self._w = pq.ParquetWriter(self.tmp, schema, **props)
@@ -127,7 +134,6 @@ class SamplesWriter:
         for k, m in enumerate(dictionary):
             self._dense[m.id_code] = k
         self._names = pa.array([m.name for m in dictionary] + [""])
-        self._units = pa.array([m.unit for m in dictionary] + [""])
         self._octal = pa.array([m.id_octal for m in dictionary] + ["????"])
         self._source = {}
         self._pass = pa.array([info.pass_id])
@@ -158,7 +164,6 @@ class SamplesWriter:
             pa.DictionaryArray.from_arrays(dense, self._octal),
             pa.DictionaryArray.from_arrays(dense, self._names),
             pa.array(o(s.value)),
-            pa.DictionaryArray.from_arrays(dense, self._units),
             pa.array(o(s.data_bits)),
             pa.DictionaryArray.from_arrays(zeros, pa.array([source])),
             pa.DictionaryArray.from_arrays(zeros, self._pass),
@@ -242,9 +247,14 @@ class WideWriter:
                 continue
             sel = order[a:b]
             c, col = cyc[sel], self.col_of[ids[sel]]
-            rows, first = np.unique(c, return_index=True)
+            # c is non-decreasing (time order, stable split): rows start where it changes
+            start = np.empty(c.size, bool)
+            start[0] = True
+            np.not_equal(c[1:], c[:-1], out=start[1:])
+            first = np.flatnonzero(start)
+            rows = c[first]
             grid = np.full((len(self.groups[self.group_names[gi]]), rows.size), np.nan)
-            grid[col, np.searchsorted(rows, c)] = val[sel]  # later samples overwrite: last value in the cycle
+            grid[col, np.cumsum(start) - 1] = val[sel]  # later samples overwrite: last value in the cycle
             w, schema, _, _ = self._writer(gi)
             arrays = [pa.array(rows), pa.array(t[sel][first], _TS), pa.array(tg[sel][first])]
             arrays += [pa.array(grid[k]) for k in range(grid.shape[0])]
@@ -265,9 +275,9 @@ class WideWriter:
                     / f"station={self.info.station}" / f"pass-{self.info.index:02d}.parquet")
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f".{path.name}.tmp")
-            w = pq.ParquetWriter(tmp, schema, compression="zstd",
+            w = pq.ParquetWriter(tmp, schema, compression="zstd", compression_level=1,
                                  column_encoding={"time": "DELTA_BINARY_PACKED", "cycle": "DELTA_BINARY_PACKED"},
-                                 use_dictionary=False)
+                                 use_dictionary=False, write_statistics=["cycle", "time", "t_grr_s"])
             self._writers[gi] = (w, schema, tmp, path)
         return self._writers[gi]
 

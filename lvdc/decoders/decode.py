@@ -295,6 +295,19 @@ def emit_samples(infos: list[PassInfo], d: Dictionary, grr_ns: int, drop: dict[i
 
 
 def _samples_of(info: PassInfo, b: WordBatch, d: Dictionary, grr_ns: int, drop: np.ndarray, kept: np.ndarray):
+    if not drop.size and not kept.size and bool(b.parity_ok.all()) and not b.frames.status.any():
+        # the clean case (every frame good, every word's parity good, no overlap): no selection needed
+        n = len(b)
+        info.words_read += n
+        q = np.where(d.known(b.id_code), 0, Q_UNKNOWN_ID).astype(np.uint8)
+        q |= np.where(b.valid, 0, Q_INVALID).astype(np.uint8)
+        if info.station_grr_ns is None:
+            q |= Q_CLOCK_ASSUMED
+        corrected = b.t_ns - info.clock_offset_ns
+        info.words += n
+        yield SampleBatch(info=info, time_ns=corrected, t_grr_s=(corrected - grr_ns) / 1e9, id_code=b.id_code,
+                          data_bits=b.data_bits, value=b.value, quality=q, frame=b.frame, byte_offset=b.byte_offset)
+        return
     status = b.frame_status
     dup = status == FRAME_DUPLICATE
     info.words_in_duplicate_frames += int(dup.sum())
