@@ -707,7 +707,7 @@ def _assign_tli(cards: list[_Card], fmt: DeckFormat, issues: _Issues) -> None:
             if n > 1:
                 issues.add(c.card, 1, CARD_WIDTH_COLUMNS, "missing",
                            f"data set {group} begins at card {n}; " +
-                           (f"card 1 missing" if n == 2 else f"cards 1-{n - 1} missing"))
+                           ("card 1 missing" if n == 2 else f"cards 1-{n - 1} missing"))
         members.setdefault(group, []).append((c, ckey))
         if n < 1 or n > per_set:
             issues.add(c.card, *_id_col(fmt, "id_card_number"), "extra",

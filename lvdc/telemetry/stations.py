@@ -130,6 +130,12 @@ class PadFrame:
         return np.degrees(np.arcsin(np.clip(np.einsum("ij,ij->i", los, upv) / np.linalg.norm(los, axis=1), -1, 1)))
 
 
+def _crossing(t: np.ndarray, el: np.ndarray, i: int) -> float:
+    """Time where the elevation above the mask (el) crosses zero between samples i-1 and i."""
+    y0, y1 = el[i - 1], el[i]
+    return float(t[i - 1] + (t[i] - t[i - 1]) * (-y0) / (y1 - y0))
+
+
 def find_passes(frame: PadFrame, stations: list[Station], t_grr_s: np.ndarray, r_sf_m: np.ndarray,
                 mask_deg: float = 5.0) -> list[Pass]:
     """Station passes (elevation >= mask), AOS/LOS interpolated linearly between samples."""
@@ -148,13 +154,8 @@ def find_passes(frame: PadFrame, stations: list[Station], t_grr_s: np.ndarray, r
         if above[-1]:
             ends.append(len(t))
         for a, b in zip(starts, ends):
-            def cross(i: int) -> float:  # mask crossing between samples i-1 and i
-                if i <= 0 or i >= len(t):
-                    return float(t[min(max(i, 0), len(t) - 1)])
-                y0, y1 = el[i - 1], el[i]
-                return float(t[i - 1] + (t[i] - t[i - 1]) * (-y0) / (y1 - y0))
-            aos = float(t[0]) if a == 0 else cross(a)
-            los = float(t[-1]) if b == len(t) else cross(b)
+            aos = float(t[0]) if a == 0 else _crossing(t, el, a)
+            los = float(t[-1]) if b == len(t) else _crossing(t, el, b)
             out.append(Pass(st.code, aos, los, float(el[a:b].max() + mask_deg)))
     out.sort(key=lambda p: (p.aos_s, p.station))
     return out
