@@ -165,3 +165,18 @@ def test_channel_effects_damage_frames_and_the_decode_reconciles(mission_run, tm
     m = build_archive(paths, tmp_path / "arch")
     assert m["reconciles"] and m["status"] == "anomalies"
     assert m["totals"]["frames_bad"] > 0 and m["totals"]["words_quarantined_parity"] > 0
+
+
+def test_in_view_only_words_are_sent_only_in_view_in_coast(mission_run):
+    from lvdc.telemetry.downlink import IN_VIEW_ONLY
+
+    root, summary, _ = mission_run
+    sent = pd.read_parquet(root / "run" / "downlink_sent.parquet")
+    req = pd.read_parquet(root / "run" / "telemetry_requests.parquet")
+    coast0 = req.loc[req.phase == "coast", "t_grr_s"].min()
+    t = sent.t_ns / 1e9
+    view = np.zeros(len(sent), bool)
+    for p in summary["telemetry"]["passes"]:
+        view |= ((t >= p["aos_t_grr_s"]) & (t <= p["los_t_grr_s"])).to_numpy()
+    diag = sent.name.isin(IN_VIEW_ONLY).to_numpy() & (t >= coast0).to_numpy()
+    assert diag.any() and view[diag].all()

@@ -16,7 +16,8 @@ the LVDC or in any recording. Each slot carries, in this order of precedence:
    **compressed-data** word (the rest of the slots stay real-time);
 3. the **periodic** quantity whose latest value has waited longest, weighted by its class (time
    words 4, navigation, guidance and gimbals 2, the rest 1, the 25/s fine gimbal angles 0.5). A
-   quantity holds only its latest value: an older unsent value is *superseded*, and counted.
+   quantity holds only its latest value: an older unsent value is *superseded*, and counted. In
+   coast, the minor-loop diagnostics (:data:`IN_VIEW_ONLY`) compete only while a station is in view.
 
 The LVDC sends the current value of a variable when its slot comes (its telemetry reads memory at
 the PIO); TASEC, its clock, is read as the word is sent.
@@ -48,12 +49,15 @@ from lvdc.telemetry.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.telemetry.words import pack_telemetry_words
 
 __all__ = ["DownlinkConfig", "DownlinkResult", "plan_downlink", "write_recordings", "max_words_in_window",
-           "III_M_QUANTITIES", "QMS_PER_S"]
+           "III_M_QUANTITIES", "QMS_PER_S", "IN_VIEW_ONLY"]
 
 QMS_PER_S = 4063.5  # the real-time clock: 1 ms = 4.0635 qms (sa203-flight-facts.md section 6)
 III_M_QUANTITIES = ("XDM", "YDM", "ZDM", "THETX", "THETY", "THETZ", "CHIX", "CHIY", "CHIZ", "XDS", "YDS", "ZDS",
                     "XS", "YS", "ZS", "GX", "GY", "GZ", "ERRP", "ERRY", "ERRR", "APSP", "APSY", "APSR")
 _WEIGHT = {"time": 4.0, "navigation": 2.0, "guidance": 2.0, "gimbal": 2.0}
+# AS-206RAM orbital telemetry, group (c): words sent only while a ground station is in view
+# (sa203-flight-facts.md section 6: "the minor-loop error code, etc.")
+IN_VIEW_ONLY = frozenset({"ERRP", "ERRY", "ERRR", "DCHIX", "DCHIY", "DCHIZ", "LAD1", "LAD2", "LAD3", "LAD4", "LAD5"})
 _EVENT_NAMES = {"TBN", "T(I)", "INTT", "INTW", "DINT", "DINW", "DOUTT", "DOUTW", "SST", "SSW", "GCVT", "GCVW",
                 "TBA", "TBAW"}
 
@@ -301,8 +305,11 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
                 dump_turn = False
                 continue
         dump_turn = True
-        if latest:
-            best = max(latest, key=lambda n: ((ts - last_sent.get(n, -1e9)) * weight.get(n, 1.0), n))
+        # in coast, the minor-loop diagnostics are telemetered only while a station is in view
+        # (AS-206RAM's third orbital group); elsewhere every pending quantity competes
+        cands = latest if (view or ts < coast_start) else [n for n in latest if n not in IN_VIEW_ONLY]
+        if cands:
+            best = max(cands, key=lambda n: ((ts - last_sent.get(n, -1e9)) * weight.get(n, 1.0), n))
             _, val = latest.pop(best)
             sent_t.append(ts_ns)
             sent_name.append(best)
