@@ -9,7 +9,7 @@ million samples/s. The reconstruction side *is* vectorized in NumPy where the al
 (ZOP, ZOI, FOI are gathers and interpolations); only the closed-loop FOP decoder is a loop.
 
 Everything is integer arithmetic in LSB with ``<=`` comparisons, following section 1.2 of
-``/work/shared/reference/compression-anchors.md`` (the exact rules and their error proofs). The
+``shared/reference/compression-anchors.md`` (the exact rules and their error proofs). The
 kernels trust their inputs: ``lvdc.compression.codecs`` validates ranges once at the boundary so the
 products below cannot overflow int64 (|x| < 2**30, 0 <= K < 2**30, n < 2**31).
 """

@@ -1,6 +1,6 @@
 """The four classic redundancy-reduction codecs: ZOP, ZOI, FOP and FOI (fan).
 
-Definitions follow section 1.2 of ``/work/shared/reference/compression-anchors.md`` exactly, in
+Definitions follow section 1.2 of ``shared/reference/compression-anchors.md`` exactly, in
 integer LSB arithmetic with ``<=`` comparisons, so every reconstructed sample satisfies
 ``|x̂_i - x_i| <= K_i`` where ``K_i`` is the aperture half-width at sample ``i`` (it may vary with
 time: the downlink's buffer control widens it when the buffer fills, Medlin 1968).
