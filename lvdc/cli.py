@@ -296,7 +296,7 @@ def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
                   f"{tel['compressed_samples_taken']} taken, {tel['compressed_samples_dumped']} dumped, "
                   f"{tel['compressed_samples_lost']} lost (buffer high water {tel['buffer_high_water_words']} of "
                   f"{tel['buffer_words']} words)")
-    console.print(f"wrote {out_dir}/truth.parquet, telemetry_requests.parquet, summary.json and "
+    console.print(f"wrote {out_dir}/truth.parquet, events.parquet, telemetry_requests.parquet, summary.json and "
                   f"{len(tel['recordings'])} recordings in {out_dir}/recordings")
     ctx.exit(EXIT_OK)
 

@@ -1,7 +1,8 @@
 """Run a flight: GRR through S-IVB cutoff at the powered minor-loop rate, then N orbits of coast.
 
 ``simulate(scenario) -> SimulationResult``; ``write_run(result, out_dir)`` writes
-``truth.parquet``, ``telemetry_requests.parquet`` and ``summary.json`` atomically.
+``truth.parquet``, ``telemetry_requests.parquet``, ``events.parquet`` and ``summary.json``
+atomically.
 """
 
 from __future__ import annotations
@@ -18,16 +19,21 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from lvdc.errors import ArchiveError, SimulationError
+from lvdc.errors import ArchiveError, ScenarioError, SimulationError
 from lvdc.simulator import earth, truth
-from lvdc.simulator.flight_program import (FlightProgram, coast_commands,
-                                           coast_minor_loop, orbital_navigation, wrap_rad)
+from lvdc.simulator.flight_program import (
+    FlightProgram,
+    coast_commands,
+    coast_minor_loop,
+    orbital_navigation,
+    wrap_rad,
+)
 from lvdc.simulator.scenario import Scenario, default_scenario
-from lvdc.simulator.sequencing import Sequencer
+from lvdc.simulator.sequencing import Sequencer, emr_word, interrupt_table, switch_selector_table
 from lvdc.simulator.vehicle import Vehicle
 
 __all__ = ["SimulationResult", "simulate", "write_run", "orbit_elements", "FP_UNITS",
-           "TRUTH_UNITS"]
+           "TRUTH_UNITS", "EVENT_UNITS"]
 
 PI = math.pi
 
@@ -56,6 +62,14 @@ FP_UNITS: dict[str, str] = {
     "TCO": "s", "DRAGX": "m/s^2", "DRAGY": "m/s^2", "DRAGZ": "m/s^2",
 }
 _ANGLE_WORDS = {k for k, u in FP_UNITS.items() if u.startswith("pirad")}
+_FP_COLUMNS = list(FP_UNITS)
+# Event words (telemetry requests only, not truth-table columns): time word and identity word of
+# each event pair, and the error monitor register (docs/sequencing.md section 4)
+EVENT_UNITS: dict[str, str] = {
+    "T(I)": "s", "INTT": "s", "INTW": "1", "DINT": "s", "DINW": "1", "DOUTT": "s", "DOUTW": "1",
+    "SST": "s", "SSW": "1", "GCVT": "s", "GCVW": "1", "EMR": "1",
+}
+FP_UNITS.update(EVENT_UNITS)
 
 TRUTH_UNITS: dict[str, str] = {
     "truth_x_eci_m": "m", "truth_y_eci_m": "m", "truth_z_eci_m": "m",
@@ -67,7 +81,7 @@ TRUTH_UNITS: dict[str, str] = {
     "truth_flight_path_angle_deg": "deg",
 }
 _TRUTH_STORED = list(TRUTH_UNITS)[:14]
-COLUMNS = ["t_grr_s"] + list(TRUTH_UNITS) + list(FP_UNITS)
+COLUMNS = ["t_grr_s"] + list(TRUTH_UNITS) + _FP_COLUMNS
 _COL = {name: i for i, name in enumerate(COLUMNS)}
 
 
@@ -81,12 +95,14 @@ class SimulationResult:
     telemetry_requests : ``pyarrow.Table`` (t_grr_s, name, value, kind, phase).
     summary : dict (insertion, events, navigation errors), JSON-serializable.
     scenario : the scenario that was flown.
+    events : ``pyarrow.Table`` of every flight event (``RUN/events.parquet``; docs/sequencing.md).
     """
 
     table: pa.Table
     telemetry_requests: pa.Table
     summary: dict
     scenario: Scenario
+    events: pa.Table | None = None
 
 
 def orbit_elements(r, v, mu, north, launch_up=(0.0, 1.0, 0.0), equatorial_radius_m=6378166.0):
@@ -154,13 +170,9 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     k_north = earth.north_axis(m.launch_latitude_deg, m.firing_azimuth_deg)
     omega = e.rotation_rate_rad_s
     veh = Vehicle(sc)
-    seq = Sequencer({
-        2: [(seq_cfg.ieco_after_tb2_s, "IECO"), (seq_cfg.oeco_backup_after_tb2_s, "OECO_BACKUP")],
-        3: [(seq_cfg.ullage_ignition_after_tb3_s, "ULLAGE_IGNITION"),
-            (seq_cfg.separation_after_tb3_s, "SEPARATION"),
-            (seq_cfg.j2_start_after_tb3_s, "J2_START"),
-            (seq_cfg.j2_start_after_tb3_s + seq_cfg.jettison_after_ignition_s, "ULLAGE_JETTISON")],
-    })
+    faults = _check_faults(sc)
+    seq = Sequencer(_sequence_table(seq_cfg),
+                    readback={r["function"]: r["result"] for r in sc.faults.switch_selector_readback})
     fp = FlightProgram(sc, k_north)
     # truth parameters
     p = np.zeros(truth.P_SIZE)
@@ -194,7 +206,6 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     t_ign = m.t_grr_to_sib_ignition_s
     t_lo = m.t_grr_to_launch_commit_s + m.t_launch_commit_to_liftoff_s
     held = True
-    lifted_seen = False
     oeco_truth_t = None
     insertion_state = None
     max_steps = int(1200.0 / dt)
@@ -204,30 +215,30 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
                 "THETX", "THETY", "THETZ", "FINEX", "FINEY", "FINEZ", "ERRP", "ERRY", "ERRR",
                 "LAD1", "LAD2", "LAD3", "LAD4", "LAD5", "APSP", "APSY", "APSR"]
     ml_idx = [_COL[c] for c in ml_names]
-    seq.start_time_base(0, 0.0)
+    fl = _FlightEvents(sc, seq, veh, fp, s, faults)
+    fl.grr(0.0)
+    prev_counts = np.zeros(3)
     coast_start_t = None
     i = 0
     while True:
         t = i * dt
         if i >= max_steps:
             raise SimulationError(f"no S-IVB cutoff by t_grr = {t:.1f} s (guidance failed)")
-        # ---- discretes seen by the LVDC at this minor loop
-        if not lifted_seen and t >= t_lo - 1e-9:
-            lifted_seen = True
-            held = False
-            fp.liftoff(t)
-            seq.note(t, "LIFTOFF", "discrete_in")
-            seq.start_time_base(1, t)
-        if fp.tb2_t is None and lifted_seen and veh.sib_prop_kg <= veh.level_sensor_kg:
-            if fp.level_sensor_accepted(t):
-                seq.note(t, "S-IB LOW LEVEL SENSE", "discrete_in")
-                seq.start_time_base(2, t)
-        if oeco_truth_t is not None and fp.tb3_t is None:
-            fp.oeco(t)
-            seq.note(t, "S-IB OUTBOARD ENGINES OUT", "discrete_in")
-            seq.cancel("OECO_BACKUP")
-            seq.start_time_base(3, t)
-            fp.note_transient(t, 20.0)
+        # ---- signals seen by the LVDC at this minor loop (interrupts and polled discretes)
+        if held and t >= t_lo - 1e-9:
+            held = False  # the hold-down arms release (truth)
+            seq.note(t, "LIFTOFF (TRUTH)")
+            if not faults["liftoff_discrete_failed"]:
+                fl.liftoff_discrete(t)
+        if not fl.level_sensed and veh.sib_prop_kg <= veh.level_sensor_kg:
+            fl.level_sensed = True
+            seq.note(t, "S-IB LEVEL SENSORS DRY (TRUTH)")
+            if not faults["level_sensor_failed"]:
+                fl.on_interrupt(t, 2)
+        if oeco_truth_t is not None and not fl.oeco_signalled:
+            fl.oeco_signalled = True
+            if not faults["oeco_signal_failed"]:
+                fl.on_interrupt(t, 5)
         # ---- major loop (computation cycle) at its accelerometer sample time
         rec = {}
         if i % n_major == 0:
@@ -239,18 +250,22 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
                 _, axis, dc = bad.pop(0)
                 counts[axis] += dc
             rec = fp.navigate(t, counts)
+            fl.major_loop_backups(t, (counts - prev_counts) * pulse / fp.dt_major)
+            prev_counts = counts.copy()
             actions = fp.guidance(t, rec)
             for name, when in actions.items():
-                seq.schedule(when, name)
                 if name == "SIVB_CUTOFF":
+                    seq.schedule_action(when, "TB4_START", "velocity cutoff (IGM prediction)")
                     rec["TCO"] = when
+                else:
+                    seq.schedule(when, name)
             if fp.cutoff_t is None and fp.igm.freeze and math.isfinite(fp.predicted_cutoff_t):
                 rec.setdefault("TCO", fp.predicted_cutoff_t)
         # ---- minor-loop velocity test |V - V_T| <= delta (backs up the predicted cutoff time)
         if fp.igm.freeze and fp.cutoff_t is None and not fp.cutoff_scheduled:
             if fp.cutoff_velocity_check(t) >= -fp.delta:
                 fp.cutoff_scheduled = True
-                seq.schedule(t, "SIVB_CUTOFF")
+                seq.schedule_action(t, "TB4_START", "velocity cutoff |V - V_T| <= delta")
         # ---- minor loop: gimbal sampling, attitude error
         gim = (_quantize(att[0], res_gim), _quantize(att[1], res_gim), _quantize(att[2], res_gim))
         ep, ey, er = fp.minor_loop(gim)
@@ -290,8 +305,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
         t_b = t + dt
         thrust_rec = 0.0
         while t_a < t_b - 1e-12:
-            for tc, name in seq.pop_due(t_a):
-                s, insertion_state = _apply_command(name, tc, s, veh, fp, seq, insertion_state)
+            fl.issue_due(t_a)
             t_next = min(t_b, seq.next_time())
             if t_next <= t_a + 1e-12:
                 t_next = t_b
@@ -335,11 +349,9 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
             if depleting4:
                 veh.sivb_prop_kg = 0.0
                 seq.note(t_next, "S-IVB PROPELLANT DEPLETION", "truth")
-                if fp.cutoff_t is None:
-                    seq.schedule(t_next, "SIVB_CUTOFF")
+                fl.sivb_engine_out(t_next)
             t_a = t_next
-        for tc, name in seq.pop_due(t_b - 1e-9):
-            s, insertion_state = _apply_command(name, tc, s, veh, fp, seq, insertion_state)
+        fl.issue_due(t_b - 1e-9)
         rows[i, _COL["truth_thrust_vac_n"]] = thrust_rec
         att = new_att
         if math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2) < earth.FISCHER_A_M - 30000.0:
@@ -349,6 +361,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
         i += 1
 
     powered = rows[:n_powered]
+    insertion_state = fl.insertion_state
     # ---------------- coast: truth propagation, orbital navigation, coast minor loop ------
     ins = orbit_elements(insertion_state[0][:3], insertion_state[0][3:6], e.mu_m3_s2, k_north,
                          equatorial_radius_m=e.equatorial_radius_m)
@@ -358,6 +371,9 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     n_coast = max(0, int(math.floor((t_end - coast_start_t) / dtc)))
     coast = _coast(sc, fp, seq, s, att, coast_start_t, dtc, n_coast, p, cdm, cdv, k_north,
                    sensed + phase, bias, noise, rng, pulse, phase)
+    # the flight program's orbital events (time-base 4 outputs, TV sequence, ground commands, ...)
+    t_last = coast["t_ml"][-1] if n_coast > 0 else coast_start_t
+    fl.issue_due(float(t_last))
     table_rows = np.vstack([powered, coast["rows"]]) if n_coast > 0 else powered
     if progress is not None:
         progress(0.9)
@@ -379,45 +395,339 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     requests = _telemetry_requests(table_rows, seq, n_powered)
     if progress is not None:
         progress(1.0)
-    return SimulationResult(table=table, telemetry_requests=requests, summary=summary, scenario=sc)
+    return SimulationResult(table=table, telemetry_requests=requests, summary=summary, scenario=sc,
+                            events=seq.events_table())
 
 
-def _apply_command(name, tc, s, veh, fp, seq, insertion_state):
-    """Execute a switch-selector command on the truth vehicle and the flight program."""
-    if name == "IECO":
-        if veh.sib_engines > 4:
-            veh.sib_engines = 4
-        fp.note_transient(tc)
-    elif name == "OECO_BACKUP":
-        veh.sib_engines = 0
-        if fp.tb3_t is None:
-            fp.oeco(tc)
-            seq.start_time_base(3, tc)
-            fp.note_transient(tc, 20.0)
-    elif name == "ULLAGE_IGNITION":
-        veh.ullage_start_s = tc
-    elif name == "SEPARATION":
-        s = s.copy()
-        s[6] -= veh.separate()
-        fp.note_transient(tc)
-    elif name == "J2_START":
-        veh.j2_start_s = tc
-        seq.note(tc, "S-IVB IGNITION", "truth")
-        fp.note_transient(tc, veh.j2_ramp_s + 3.0)
-    elif name == "ULLAGE_JETTISON":
-        s = s.copy()
-        s[6] -= veh.jettison()
-    elif name == "MR_SHIFT":
-        veh.mr_shift_start_s = tc
-        fp.note_transient(tc, veh.mr_shift_s + 2.0)
-    elif name == "SIVB_CUTOFF":
-        if fp.cutoff_t is None:
-            veh.j2_cutoff_s = tc
-            fp.cutoff_t = tc
-            seq.start_time_base(4, tc)
-            fp.note_transient(tc, 5.0)
-            insertion_state = (s.copy(), tc, fp.cutoff_velocity_check(tc))
-    return s, insertion_state
+def _sequence_table(cfg):
+    """The switch-selector table with the scenario's [sequence] times for the outputs that fly the
+    vehicle (their defaults equal the table's; a scenario may move them)."""
+    offsets = {"IECO": cfg.ieco_after_tb2_s, "OECO_BACKUP": cfg.oeco_backup_after_tb2_s,
+               "ULLAGE_IGNITION": cfg.ullage_ignition_after_tb3_s,
+               "SEPARATION": cfg.separation_after_tb3_s, "J2_START": cfg.j2_start_after_tb3_s,
+               "ULLAGE_JETTISON": cfg.j2_start_after_tb3_s + cfg.jettison_after_ignition_s}
+    return tuple(dataclasses.replace(r, offset_s=float(offsets[r.function]))
+                 if r.function in offsets else r for r in switch_selector_table())
+
+
+_FAULT_KEYS = {"spurious_interrupts": {"t_grr_s", "number"}, "memory_errors": {"t_grr_s", "module"},
+               "switch_selector_readback": {"function", "result"}}
+
+
+def _check_faults(sc) -> dict:
+    """Validate the [faults], [ground] and sequencing settings once (ScenarioError names the key)."""
+    f = sc.faults
+    problems = []
+    for key, fields in _FAULT_KEYS.items():
+        for i, item in enumerate(getattr(f, key)):
+            if not isinstance(item, dict) or set(item) != fields:
+                problems.append(f"faults.{key}[{i}] must be a table with keys {sorted(fields)}")
+    ints = interrupt_table()
+    for i, item in enumerate(f.spurious_interrupts):
+        if isinstance(item, dict) and item.get("number") not in ints:
+            problems.append(f"faults.spurious_interrupts[{i}].number must be an LVDA line 1-12, "
+                            f"found {item.get('number')!r}")
+    for i, item in enumerate(f.memory_errors):
+        if isinstance(item, dict) and item.get("module") not in range(1, 7):
+            problems.append(f"faults.memory_errors[{i}].module must be 1-6, found {item.get('module')!r}")
+    functions = {r.function for r in switch_selector_table()}
+    for i, item in enumerate(f.switch_selector_readback):
+        if isinstance(item, dict) and (item.get("function") not in functions
+                                       or item.get("result") not in ("retry", "fail")):
+            problems.append(f"faults.switch_selector_readback[{i}] must name a function of the "
+                            "sequence table and result = \"retry\" | \"fail\", found "
+                            f"{dict(item)!r}")
+    cmds = sc.ground.commands
+    for i, c in enumerate(cmds):
+        ok = isinstance(c, dict) and c.get("command") in ("tv_update", "lh2_ullage_stop") \
+            and isinstance(c.get("t_grr_s"), (int, float))
+        if ok and c["command"] == "tv_update":
+            ok = set(c) == {"t_grr_s", "command", "time_reference_s", "station_interval_s"} \
+                and c["station_interval_s"] > 0
+        elif ok:
+            ok = set(c) == {"t_grr_s", "command"}
+        if not ok:
+            problems.append(f"ground.commands[{i}] must be {{t_grr_s, command = \"tv_update\", "
+                            "time_reference_s, station_interval_s > 0}} or {t_grr_s, command = "
+                            f"\"lh2_ullage_stop\"}}, found {c!r}")
+    for i, k in enumerate(f.corrupted_ground_commands):
+        if not isinstance(k, int) or not 0 <= k < len(cmds):
+            problems.append(f"faults.corrupted_ground_commands[{i}] must index ground.commands "
+                            f"(0-{len(cmds) - 1}), found {k!r}")
+    if sc.sequence.lh2_ullage_stop_source not in ("discrete", "ground", "none"):
+        problems.append("sequence.lh2_ullage_stop_source must be \"discrete\", \"ground\" or "
+                        f"\"none\", found {sc.sequence.lh2_ullage_stop_source!r}")
+    if problems:
+        raise ScenarioError(f"{len(problems)} problem(s) in scenario {sc.source}:\n  "
+                            + "\n  ".join(problems))
+    return {k: getattr(f, k) for k in ("liftoff_discrete_failed", "level_sensor_failed",
+                                       "oeco_signal_failed", "sivb_engine_out_interrupt_failed")}
+
+
+class _FlightEvents:
+    """The flight program's sequencing routines (docs/sequencing.md), and what outputs do.
+
+    Interrupt and discrete routines decide whether a signal is acted on (its line applies to SA-203
+    and the flight is in the signal's window); the backups run in the major loop; every output is
+    issued through the sequencer's switch-selector routine and executed here on the truth vehicle.
+    """
+
+    def __init__(self, sc, seq: Sequencer, veh: Vehicle, fp: FlightProgram, s, faults):
+        self.sc, self.seq, self.veh, self.fp, self.s = sc, seq, veh, fp, s
+        self.cfg = sc.sequence
+        self.faults = faults
+        self.insertion_state = None
+        self.level_sensed = False
+        self.oeco_signalled = False
+        self._low_thrust_cycles = 0
+        self.tv = {"reference_s": self.cfg.tv_time_reference_s,
+                   "interval_s": self.cfg.tv_station_interval_s, "updates": 0}
+        f = sc.faults
+        for it in f.spurious_interrupts:
+            seq.schedule_action(float(it["t_grr_s"]), "INTERRUPT", int(it["number"]), "spurious")
+        for it in f.memory_errors:
+            seq.schedule_action(float(it["t_grr_s"]), "TLC", int(it["module"]))
+        if f.sivb_engine_out_t_grr_s >= 0.0:
+            seq.schedule_action(float(f.sivb_engine_out_t_grr_s), "J2_FAILURE")
+        bad = set(f.corrupted_ground_commands)
+        for i, c in enumerate(sc.ground.commands):
+            seq.schedule_action(float(c["t_grr_s"]), "GROUND_COMMAND", dict(c), i in bad)
+        src = self.cfg.lh2_ullage_stop_source
+        if src == "discrete":
+            seq.schedule_action(self.cfg.lh2_ullage_stop_t_grr_s, "DIN", 17)
+        elif src == "ground":
+            seq.schedule_action(self.cfg.lh2_ullage_stop_t_grr_s, "GROUND_COMMAND",
+                                {"command": "lh2_ullage_stop"}, False)
+
+    # ---- prelaunch and the primary signals -------------------------------------------------
+    def grr(self, t: float) -> None:
+        """Prepare-for-GRR discrete, the GRR interrupt, TB0, the RCA 110A interrupt, the EMR."""
+        seq = self.seq
+        seq.discrete_in(t, 16, True, True, "GRR expected")
+        seq.interrupt(t, 7, True, "guidance reference release")
+        seq.start_time_base(0, t)
+        seq.discrete_out(t, 2, True, "GRR taken (to the RCA 110A)")
+        seq.error_monitor(t, 0, "clear at GRR")
+
+    def liftoff_discrete(self, t: float) -> None:
+        in_tb0 = self.fp.liftoff_t is None
+        self.seq.discrete_in(t, 24, True, in_tb0, "liftoff: TB1" if in_tb0 else "already in TB1")
+        if in_tb0:
+            self._tb1(t, "primary: liftoff discrete (DIN 24)")
+
+    def _tb1(self, t: float, status: str) -> None:
+        self.fp.liftoff(t)
+        self.seq.start_time_base(1, t, status)
+
+    def _tb2(self, t: float, status: str) -> None:
+        self.fp.tb2_t = t
+        self.seq.start_time_base(2, t, status)
+
+    def _tb3(self, t: float, status: str) -> None:
+        self.fp.oeco(t)
+        self.seq.cancel("OECO_BACKUP")
+        self.seq.start_time_base(3, t, status)
+        self.fp.note_transient(t, 20.0)
+
+    def _tb4(self, t: float, status: str) -> None:
+        fp, veh = self.fp, self.veh
+        if fp.cutoff_t is not None:
+            return
+        veh.j2_cutoff_s = min(veh.j2_cutoff_s, t)
+        fp.cutoff_t = t
+        self.seq.start_time_base(4, t, status)
+        fp.note_transient(t, 5.0)
+        self.insertion_state = (self.s.copy(), t, fp.cutoff_velocity_check(t))
+        # the TV coverage start sequence is armed in orbit (section III.I)
+        self._schedule_tv(t)
+
+    def on_interrupt(self, t: float, number: int, spurious: bool = False) -> None:
+        """The interrupt routine for LVDA line ``number``: act if applicable and in its window."""
+        fp, seq, veh = self.fp, self.seq, self.veh
+        line = seq.interrupts[number]
+        if not line.applicable:
+            seq.interrupt(t, number, False)
+            return
+        t1 = fp.liftoff_t
+        if number == 2:  # S-IB low level sense: TB2
+            v = math.sqrt(float(fp.v @ fp.v))
+            if fp.tb2_t is None and t1 is not None and t - t1 > self.cfg.tb2_min_tb1_s \
+                    and v > self.cfg.tb2_min_velocity_m_s:
+                seq.interrupt(t, 2, True, "TB2")
+                self._tb2(t, "primary: low-level-sense interrupt")
+            elif fp.tb2_t is not None:
+                seq.interrupt(t, 2, False, "TB2 already started")
+            else:
+                seq.interrupt(t, 2, False, "outside its window (TB1 + 132 s, V > 500 m/s)")
+        elif number == 5:  # S-I propellant depletion / outboard cutoff: TB3
+            if fp.tb3_t is None and t1 is not None and t - t1 > self.cfg.tb2_min_tb1_s:
+                seq.interrupt(t, 5, True, "TB3")
+                seq.discrete_in(t, 14, True, True, "outboard engines out confirmed")
+                if fp.tb2_t is None:
+                    self._tb2(t, "backup: outboard cutoff seen before TB2")
+                self._tb3(t, "primary: outboard-cutoff interrupt")
+            else:
+                seq.interrupt(t, 5, False, "TB3 already started" if fp.tb3_t is not None
+                              else "outside its window (TB1 + 132 s)")
+        elif number == 4:  # S-IVB engine out: TB4
+            if veh.j2_start_s <= t and fp.cutoff_t is None:
+                seq.interrupt(t, 4, True, "TB4")
+                self._tb4(t, "primary: S-IVB engine-out interrupt")
+            else:
+                seq.interrupt(t, 4, False, "no S-IVB burn in progress")
+        elif number == 7:
+            seq.interrupt(t, 7, False, "GRR already taken")
+        elif number == 8:
+            seq.interrupt(t, 8, False, "no command word in the receiver")
+        elif number == 9:
+            self._tlc(t, 1)
+        elif number == 3:
+            seq.interrupt(t, 3, False, "program re-cycle is honoured only before GRR")
+        elif number == 11:
+            seq.interrupt(t, 11, False, "no switch-selector output in progress")
+        else:  # 12: the minor loop runs on its own timer; a stray one is recorded only
+            seq.interrupt(t, number, False, "minor loop already timed")
+
+    def _tlc(self, t: float, module: int) -> None:
+        """TLC-simultaneous memory error: read the error monitor register, use the duplex copy."""
+        self.seq.interrupt(t, 9, True, f"memory error in module {module}: duplex copy used")
+        self.seq.error_monitor(t, emr_word(True, module, 0, True),
+                               f"TLC simultaneous error, module {module}, recovered")
+
+    def major_loop_backups(self, t: float, sensed_rate_m_s2: np.ndarray) -> None:
+        """Backups evaluated each computation cycle (docs/sequencing.md section 3)."""
+        fp, veh, cfg = self.fp, self.veh, self.cfg
+        if fp.liftoff_t is None:
+            if t >= cfg.liftoff_backup_after_grr_s - 1e-9 \
+                    and sensed_rate_m_s2[1] > cfg.liftoff_backup_accel_m_s2:
+                self._tb1(t, f"backup: vertical acceleration {sensed_rate_m_s2[1]:.2f} m/s^2 > "
+                             f"{cfg.liftoff_backup_accel_m_s2} m/s^2")
+            return
+        if fp.tb2_t is None and fp.tb3_t is None:
+            v = math.sqrt(float(fp.v @ fp.v))
+            if t - fp.liftoff_t >= cfg.tb2_backup_min_tb1_s and v > cfg.tb2_min_velocity_m_s \
+                    and fp.fm >= cfg.tb2_backup_fm_m_s2:
+                self._tb2(t, f"backup: F/M {fp.fm:.2f} m/s^2 >= {cfg.tb2_backup_fm_m_s2} m/s^2")
+        # the raw accelerometer rate, before the reasonableness test (which would reject the very
+        # thrust loss it has to see), below the limit for two cycles in a row
+        fm_raw = float(np.linalg.norm(sensed_rate_m_s2))
+        armed = veh.j2_start_s + cfg.sivb_engine_out_armed_after_j2_start_s <= t
+        low = armed and fp.cutoff_t is None and fm_raw < cfg.sivb_engine_out_fm_m_s2
+        if low and self._low_thrust_cycles >= 1:
+            self._tb4(t, f"backup: measured F/M {fm_raw:.2f} m/s^2 < "
+                         f"{cfg.sivb_engine_out_fm_m_s2} m/s^2 for two cycles (S-IVB engine out)")
+        self._low_thrust_cycles = self._low_thrust_cycles + 1 if low else 0
+
+    def sivb_engine_out(self, t: float) -> None:
+        """The J-2 stopped (depletion or failure): its interrupt, unless that has failed."""
+        if not self.faults["sivb_engine_out_interrupt_failed"]:
+            self.on_interrupt(t, 4)
+
+    # ---- TV coverage and ground commands ---------------------------------------------------
+    def _tv_starts(self) -> list[float]:
+        ref, dt = self.tv["reference_s"], self.tv["interval_s"]
+        return [ref + k * dt for k in range(self.cfg.tv_transmissions)]
+
+    def _schedule_tv(self, t: float) -> None:
+        for ts in self._tv_starts():
+            if ts >= t:
+                self.seq.schedule(ts, "TV_START")
+                self.seq.schedule(ts + self.cfg.tv_on_s, "TV_STOP")
+
+    def _ground_command(self, t: float, cmd: dict, corrupted: bool) -> None:
+        seq, fp = self.seq, self.fp
+        kind = cmd["command"]
+        seq.discrete_in(t, 2, True, True, "command word in the receiver")
+        seq.interrupt(t, 8, True, f"ground command {kind}")
+        seq.discrete_in(t, 2, False, True, "command word read")
+        n = self.tv["updates"]
+        if corrupted:
+            seq.ground_command(t, kind, "refused: command word failed its check", n)
+        elif fp.cutoff_t is None:
+            seq.ground_command(t, kind, "refused: not in orbit", n)
+        elif kind == "lh2_ullage_stop":
+            seq.ground_command(t, kind, "applied", n)
+            seq.schedule(t, "LH2_ULLAGE_STOP")
+        elif n >= self.cfg.tv_update_limit:
+            seq.ground_command(t, kind, "refused: update limit reached", n)
+        else:
+            # a transmission already started runs to its stop; later starts are replaced
+            running = [x for x in seq.pending("TV_STOP") if x - self.cfg.tv_on_s <= t]
+            seq.cancel("TV_START", after_s=t)
+            seq.cancel("TV_STOP", after_s=t)
+            for x in running:
+                seq.schedule(x, "TV_STOP")
+            self.tv.update(reference_s=float(cmd["time_reference_s"]),
+                           interval_s=float(cmd["station_interval_s"]), updates=n + 1)
+            self._schedule_tv(t)
+            # verification: read the stored start sequence back and compare with the command
+            stored = self._tv_starts()
+            sent = [float(cmd["time_reference_s"]) + k * float(cmd["station_interval_s"])
+                    for k in range(self.cfg.tv_transmissions)]
+            status = "applied, verified" if stored == sent else "refused: command word failed its check"
+            checksum = int(round(sum(stored))) & 0xFFF
+            seq.ground_command(t, kind, status, n + 1, checksum)
+
+    # ---- issuing ---------------------------------------------------------------------------
+    def issue_due(self, t: float) -> None:
+        """Issue every output and run every action due at or before ``t``, in time order."""
+        while (p := self.seq.pop_next(t)) is not None:
+            tc, kind, name, item = p
+            if kind == "ss":
+                if name is not None:
+                    self._execute(name, tc)
+            else:
+                self._action(tc, item)
+
+    def _action(self, tc: float, item: tuple) -> None:
+        name = item[0]
+        if name == "TB4_START":
+            self._tb4(tc, f"primary: {item[1]}")
+        elif name == "INTERRUPT":
+            self.on_interrupt(tc, item[1], spurious=True)
+        elif name == "TLC":
+            self._tlc(tc, item[1])
+        elif name == "J2_FAILURE":
+            if self.veh.j2_start_s <= tc < self.veh.j2_cutoff_s:
+                self.veh.j2_cutoff_s = tc
+                self.seq.note(tc, "S-IVB ENGINE FAILURE (TRUTH)")
+                self.sivb_engine_out(tc)
+        elif name == "GROUND_COMMAND":
+            self._ground_command(tc, item[1], item[2])
+        elif name == "DIN":
+            in_orbit = self.fp.cutoff_t is not None
+            self.seq.discrete_in(tc, item[1], True, in_orbit,
+                                 "LH2 ullaging stop" if in_orbit else "not in orbit")
+            if in_orbit:
+                self.seq.schedule(tc, "LH2_ULLAGE_STOP")
+
+    def _execute(self, name: str, tc: float) -> None:
+        """What a switch-selector output does to the truth vehicle and the flight program."""
+        veh, fp, s = self.veh, self.fp, self.s
+        if name == "IECO":
+            if veh.sib_engines > 4:
+                veh.sib_engines = 4
+                self.seq.discrete_in(tc, 15, True, True, "inboard engines out confirmed")
+            fp.note_transient(tc)
+        elif name == "OECO_BACKUP":
+            veh.sib_engines = 0
+            if fp.tb3_t is None:
+                self._tb3(tc, f"backup: timed, T2 + {self.cfg.oeco_backup_after_tb2_s} s")
+        elif name == "ULLAGE_IGNITION":
+            veh.ullage_start_s = tc
+        elif name == "SEPARATION":
+            s[6] -= veh.separate()
+            fp.note_transient(tc)
+            self.seq.discrete_in(tc, 12, True, True, "S-IB/S-IVB separation confirmed")
+        elif name == "J2_START":
+            veh.j2_start_s = tc
+            self.seq.note(tc, "S-IVB IGNITION", "truth")
+            fp.note_transient(tc, veh.j2_ramp_s + 3.0)
+        elif name == "ULLAGE_JETTISON":
+            s[6] -= veh.jettison()
+        elif name == "MR_SHIFT":
+            veh.mr_shift_start_s = tc
+            fp.note_transient(tc, veh.mr_shift_s + 2.0)
 
 
 def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, noise, rng, pulse,
@@ -538,12 +848,28 @@ def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, 
     return {"rows": rows, "nav": (ts, rs, vs), "t_ml": t_ml, "traj": traj}
 
 
+# switch-selector functions the simulator executes on the vehicle (summary events keep their times)
+_EXECUTED = {"IECO", "OECO_BACKUP", "ULLAGE_IGNITION", "SEPARATION", "J2_START", "ULLAGE_JETTISON",
+             "MR_SHIFT", "SIVB_CUTOFF"}
+
+
+def _cutoff_cause(seq) -> str:
+    tb4 = next((e_ for e_ in seq.events if e_.kind == "time_base" and e_.value == 4), None)
+    if any(e_.name == "S-IVB PROPELLANT DEPLETION" for e_ in seq.events):
+        return "S-IVB propellant depletion"
+    if tb4 is not None and "engine" in tb4.status:
+        return "S-IVB engine out"
+    return "velocity (IGM)"
+
+
 def _summary(sc, fp, seq, ins, insertion_state, rows, powered, coast, k_north, orbits, seed):
     c = _COL
     ev = {}
     for e_ in seq.events:
-        key = e_.name if e_.name != "TBN" else f"TB{int(e_.value)}"
-        ev.setdefault(key, e_.t_grr_s)
+        if e_.kind == "time_base":
+            ev.setdefault(f"TB{int(e_.value)}", e_.t_grr_s)
+        elif e_.kind == "truth" or (e_.kind == "switch_selector" and e_.name in _EXECUTED):
+            ev.setdefault(e_.name, e_.t_grr_s)
     t_lo = seq.time_base_starts.get(1)
     events = {k: {"t_grr_s": v, "t_liftoff_s": (v - t_lo) if t_lo is not None else None}
               for k, v in ev.items()}
@@ -593,12 +919,22 @@ def _summary(sc, fp, seq, ins, insertion_state, rows, powered, coast, k_north, o
             "inclination_error_deg": ins["inclination_deg"] - ig.inclination_deg,
             "descending_node_error_deg": ins["descending_node_deg"] - ig.descending_node_deg,
             "lvdc_velocity_check_m_s": vcheck,
-            "cutoff_cause": ("S-IVB propellant depletion"
-                             if any(e_.name == "S-IVB PROPELLANT DEPLETION" for e_ in seq.events)
-                             else "velocity (IGM)"),
+            "cutoff_cause": _cutoff_cause(seq),
             "node_definition": "east of the GRR launch meridian, in the equatorial plane (III.B)",
         },
         "events": events,
+        "sequencing": {
+            "time_bases": {f"TB{int(e_.value)}": {"t_grr_s": e_.t_grr_s, "how": e_.status}
+                           for e_ in seq.events if e_.kind == "time_base"},
+            "counts": {k: sum(1 for e_ in seq.events if e_.kind == k)
+                       for k in ("switch_selector", "interrupt", "discrete_in", "discrete_out",
+                                 "ground_command", "error_monitor")},
+            "switch_selector_failures": [{"t_grr_s": e_.t_grr_s, "function": e_.name,
+                                          "status": e_.status} for e_ in seq.events
+                                         if e_.kind == "switch_selector" and e_.status != "verified"],
+            "ground_commands": [{"t_grr_s": e_.t_grr_s, "command": e_.name, "status": e_.status}
+                                for e_ in seq.events if e_.kind == "ground_command"],
+        },
         "navigation_error": nav_err,
         "accelerometer_rejections": [{"t_grr_s": t, "axis": "xyz"[k], "reading_m_s": float(v)}
                                      for t, k, v in fp.rejections],
@@ -676,11 +1012,14 @@ def _telemetry_requests(rows: np.ndarray, seq: Sequencer, n_powered: int) -> pa.
         add_words(once, COAST_1S, 0.0, slot)
         navrows = np.where(coast & ~np.isnan(rows[:, c["XS"]]))[0]
         add_words(navrows, COAST_NAV, (len(COAST_1S) + 1) * slot, slot)
-    for ev in seq.events:
-        if ev.kind == "time_base":
-            parts.append((np.array([ev.t_grr_s]), np.array(["TBN"], dtype=object),
-                          np.array([ev.value]), np.array(["event"], dtype=object),
-                          np.array([ev.phase], dtype=object)))
+    # event words (III.J item 6): each event is a pair, time word then identity word, at its time
+    ev_req = seq.telemetry_requests()
+    if ev_req:
+        parts.append((np.array([r[0] for r in ev_req], float),
+                      np.array([r[1] for r in ev_req], dtype=object),
+                      np.array([r[2] for r in ev_req], float),
+                      np.full(len(ev_req), "event", dtype=object),
+                      np.array([r[3] for r in ev_req], dtype=object)))
     tt = np.concatenate([p_[0] for p_ in parts])
     order = np.argsort(tt, kind="stable")
 
@@ -712,7 +1051,8 @@ def _atomic_write(path: Path, writer) -> None:
 
 
 def write_run(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``truth.parquet``, ``telemetry_requests.parquet`` and ``summary.json`` atomically.
+    """Write ``truth.parquet``, ``telemetry_requests.parquet``, ``events.parquet`` and
+    ``summary.json`` atomically.
 
     Raises
     ------
@@ -728,6 +1068,10 @@ def write_run(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
         _atomic_write(paths["truth"], lambda p: pq.write_table(result.table, p, compression="zstd"))
         _atomic_write(paths["telemetry_requests"],
                       lambda p: pq.write_table(result.telemetry_requests, p, compression="zstd"))
+        if result.events is not None:
+            paths["events"] = out / "events.parquet"
+            _atomic_write(paths["events"],
+                          lambda p: pq.write_table(result.events, p, compression="zstd"))
 
         def _json(p):
             with open(p, "w") as fh:
