@@ -358,8 +358,9 @@ def compress_group() -> None:
               help="Quantity to analyze (repeatable; default: every section III.M quantity in the run).")
 @click.option("--aperture", "-k", "apertures", multiple=True, type=click.IntRange(min=0), metavar="LSB",
               help="Aperture half-width K in LSB (repeatable; default 1 2 4 8 16).")
-@click.option("--coverage", type=click.FloatRange(0.0, 1.0), default=0.0, show_default=True,
-              help="Fraction of the run in station view (budget = 200 words/min x time out of view).")
+@click.option("--coverage", type=click.FloatRange(0.0, 1.0), default=None,
+              help="Fraction of the run in station view (budget = 200 words/min x time out of view); "
+                   "default: from the run's station passes.")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Write the JSON report to this file (atomically).")
 @click.option("--plots", "plots_dir", type=click.Path(file_okay=False), default=None,

@@ -184,3 +184,13 @@ def test_cli_error_is_one_red_line(run_dir):
     res = CliRunner().invoke(cli, ["compress", "analyze", str(run_dir), "-q", "NOPE"])
     assert res.exit_code == 1
     assert "error:" in res.output and "NOPE" in res.output
+
+
+def test_coverage_comes_from_the_runs_station_passes(mission_run):
+    from lvdc.compression.analysis import run_coverage
+
+    root, summary, _ = mission_run
+    cov = run_coverage(root / "run")
+    passes = summary["telemetry"]["passes"]
+    assert 0.1 < cov < 0.6  # 35 passes of a few minutes each over six hours
+    assert cov <= sum(p["los_t_grr_s"] - p["aos_t_grr_s"] for p in passes) / 21548.0 + 1e-9

@@ -10,7 +10,8 @@ the flight program holds) and, for each codec and aperture, encodes it, lays it 
 per minute (mission document III.J). Compressed data is collected while no station is in view and
 dumped when one is (flight facts §6, inference), so this analysis books
 ``budget_words = 200 / 60 * duration_s * (1 - coverage)`` for the run, ``coverage`` being the
-fraction of time in station view (a parameter, 0 by default: the whole run counts as out of view).
+fraction of time in station view (by default read from the run's station passes in
+``summary.json``; 0 when it has none, so the whole run counts as out of view).
 ``fits_budget`` compares one quantity's words with the whole budget; :attr:`Report.totals` compares
 the sum over the analyzed quantities, which is the figure that matters for the link.
 """
@@ -349,6 +350,31 @@ def _ratio(a: float, b: float) -> float:
     return a / b if b > 0 else math.inf
 
 
+def run_coverage(run_dir: str | Path) -> float:
+    """Fraction of the run with a station in view, from the passes ``lvdc simulate`` recorded (0 if none)."""
+    path = Path(run_dir) / "summary.json"
+    if not path.exists():
+        return 0.0
+    try:
+        passes = sorted((float(p["aos_t_grr_s"]), float(p["los_t_grr_s"]))
+                        for p in json.loads(path.read_text())["telemetry"]["passes"])
+    except (KeyError, TypeError, ValueError):
+        return 0.0
+    t = load_truth(run_dir)["t_grr_s"].to_numpy()
+    duration = float(t[-1] - t[0]) if t.size > 1 else 0.0
+    if not passes or duration <= 0:
+        return 0.0
+    covered, lo0, hi0 = 0.0, passes[0][0], passes[0][1]
+    for lo, hi in passes[1:]:  # union of the (possibly overlapping) passes
+        if lo <= hi0:
+            hi0 = max(hi0, hi)
+        else:
+            covered += hi0 - lo0
+            lo0, hi0 = lo, hi
+    covered += hi0 - lo0
+    return min(1.0, covered / duration)
+
+
 def load_truth(run_dir: str | Path):
     """Read ``run_dir/truth.parquet`` as a pandas DataFrame.
 
@@ -391,7 +417,7 @@ def analyze_run(
     quantities: Sequence[str] | None = None,
     apertures_lsb: Iterable[int] = _DEFAULT_APERTURES_LSB,
     *,
-    coverage: float = 0.0,
+    coverage: float | None = None,
     methods: Sequence[str] = METHODS,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> Report:
@@ -405,8 +431,10 @@ def analyze_run(
         Mnemonics to analyze (default: every section III.M quantity present in the run).
     apertures_lsb : iterable of int
         Aperture half-widths K to try, LSB.
-    coverage : float
-        Fraction of the run in station view, 0..1 (budget assumption in the module docstring).
+    coverage : float, optional
+        Fraction of the run in station view, 0..1 (budget assumption in the module docstring). By
+        default it is read from the station passes in ``RUN/summary.json`` (written by ``lvdc
+        simulate``); 0 when the run has none.
     methods : sequence of str
         Subset of :data:`METHODS`.
     progress : callable, optional
@@ -424,6 +452,8 @@ def analyze_run(
     aps = tuple(int(a) for a in apertures_lsb)
     if not aps or min(aps) < 0:
         raise CompressionError(f"apertures must be non-negative integers, found {aps}")
+    if coverage is None:
+        coverage = run_coverage(run_dir)
     if not 0.0 <= coverage <= 1.0:
         raise CompressionError(f"coverage is a fraction of time in view, 0..1; found {coverage}")
     bad = [m for m in methods if m not in METHODS]
