@@ -174,8 +174,6 @@ def test_damage_decode_survives_and_undamaged_frames_match_the_clean_decode(pass
     s = _samples(tmp_path / "arch")
     c = _samples(tmp_path / "clean")
     trusted = s[(s.quality & Q_CRC_FRAME) == 0]
-    key = ["raw", "id_octal"]
-    merged = trusted.merge(c, on=["raw", "id_octal", "t_grr_s"], how="left", indicator=True) if False else None
     # every trusted sample of the damaged decode is a sample of the clean decode (same word, same time)
     ck = set(zip(c["raw"], c["id_octal"].astype(str), np.round(c["t_grr_s"], 2)))
     tk = list(zip(trusted["raw"], trusted["id_octal"].astype(str), np.round(trusted["t_grr_s"], 2)))
@@ -184,13 +182,10 @@ def test_damage_decode_survives_and_undamaged_frames_match_the_clean_decode(pass
     copy = next(p for p in m["passes"] if p["file"].endswith("bda-copy.lvdc"))
     assert copy["samples"] <= copy["words_read"] - copy["words_dropped_duplicate_received"]
     assert len(c) == clean["totals"]["samples"]
-    del key, merged
 
 
-def test_dictionary_mismatch_is_refused_unless_given(passes, tmp_path):
-    root, _ = passes
+def test_dictionary_mismatch_is_refused_unless_given(tmp_path):
     other = tmp_path / "other.csv"
-    text = (root.parent / "x").name  # noqa: F841 - placeholder to keep the fixture alive
     from importlib import resources
 
     csv_text = resources.files("lvdc.telemetry").joinpath("data/sa203.csv").read_text()

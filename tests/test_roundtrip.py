@@ -43,13 +43,10 @@ def test_every_received_realtime_word_is_in_the_archive_exactly_once_with_its_va
 
 
 def test_clock_offsets_found_per_station(mission_run):
+    from lvdc.telemetry.recording import RecordingReader
+
     root, _, manifest = mission_run
-    import struct  # noqa: F401
-
     for p in manifest["passes"]:
-        meta_off = None
-        from lvdc.telemetry.recording import RecordingReader
-
         with RecordingReader(p["file"]) as r:
             meta_off = r.header.metadata["station_clock_offset_ns"]
         assert abs(p["clock_offset_ns"] - meta_off) < 5_000_000, p["pass_id"]  # within 5 ms
