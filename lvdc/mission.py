@@ -59,6 +59,7 @@ def downlink_config(scenario, seed: int = 0):
         station_clock_sigma_ms=float(dl.get("station_clock_sigma_ms", 2.0)),
         bit_error_rate=float(dl.get("bit_error_rate", 0.0)),
         fade_s=float(dl.get("fade_s", 0.0)),
+        edge_dropout=float(dl.get("edge_dropout", 0.0)),
         launch_epoch_ns=epoch_ns,
         grr_before_liftoff_s=float(m["t_grr_to_launch_commit_s"]) + float(m["t_launch_commit_to_liftoff_s"]),
         seed=seed,

@@ -160,11 +160,15 @@ def test_channel_effects_damage_frames_and_the_decode_reconciles(mission_run, tm
     req = pd.read_parquet(root / "run" / "telemetry_requests.parquet")
     truth = pd.read_parquet(root / "run" / "truth.parquet")
     sel_r, sel_t = req.t_grr_s < 2000, truth.t_grr_s < 2000
-    r = plan_downlink(req[sel_r], truth[sel_t], config=DownlinkConfig(bit_error_rate=1e-4, fade_s=5.0, seed=3))
+    cfg = DownlinkConfig(bit_error_rate=1e-4, fade_s=5.0, edge_dropout=0.3, seed=3)
+    r = plan_downlink(req[sel_r], truth[sel_t], config=cfg)
     paths = write_recordings(r, tmp_path / "rec")
     m = build_archive(paths, tmp_path / "arch")
     assert m["reconciles"] and m["status"] == "anomalies"
     assert m["totals"]["frames_bad"] > 0 and m["totals"]["words_quarantined_parity"] > 0
+    assert m["totals"]["frames_missing"] > 0  # dropouts near AOS and LOS
+    again = write_recordings(plan_downlink(req[sel_r], truth[sel_t], config=cfg), tmp_path / "rec2")
+    assert [p.read_bytes() for p in paths] == [q.read_bytes() for q in again]  # seeded
 
 
 def test_in_view_only_words_are_sent_only_in_view_in_coast(mission_run):

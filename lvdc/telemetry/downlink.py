@@ -73,7 +73,8 @@ class DownlinkConfig:
     grr_before_liftoff_s: float = 5.0  # GRR at launch commit - 5 s; liftoff at commit (MDD III.A)
     station_clock_sigma_ms: float = 2.0  # each station's clock error, seeded
     bit_error_rate: float = 0.0  # channel effects, seeded per recording
-    fade_s: float = 0.0  # extra bit errors (x100) within this long after AOS and before LOS
+    fade_s: float = 0.0  # within this long after AOS and before LOS: bit errors x100 and dropouts
+    edge_dropout: float = 0.0  # probability that a frame within fade_s of AOS/LOS is lost
     seed: int = 0
 
     @property
@@ -92,6 +93,8 @@ class DownlinkConfig:
             raise ScenarioError(f"downlink.words_per_minute must be 1..14400, found {self.words_per_minute}")
         if self.buffer_words < 16:
             raise ScenarioError(f"downlink.buffer_words must be >= 16, found {self.buffer_words}")
+        if not 0 <= self.edge_dropout <= 1:
+            raise ScenarioError(f"downlink.edge_dropout must be in [0, 1], found {self.edge_dropout}")
         if not 0 <= self.bit_error_rate < 0.5:
             raise ScenarioError(f"downlink.bit_error_rate must be in [0, 0.5), found {self.bit_error_rate}")
 
@@ -411,9 +414,17 @@ def write_recordings(result: DownlinkResult, out_dir: str | Path, dictionary: Di
                             metadata={"mission": "SA-203", "pass": n, "aos_t_grr_s": p.aos_s, "los_t_grr_s": p.los_s,
                                       "max_elevation_deg": p.max_elevation_deg, "grr_utc_ns": cfg.grr_ns,
                                       "station_clock_offset_ns": clock_ns, "bit_error_rate": cfg.bit_error_rate,
+                                      "fade_s": cfg.fade_s, "edge_dropout": cfg.edge_dropout,
                                       "producer": "lvdc.telemetry.downlink"})
         counter, times, grid = frames_for_words(h, cfg.grr_ns + t[sel] + clock_ns, words[sel], start_ns=acq,
                                                 end_ns=cfg.grr_ns + hi + clock_ns)
+        if cfg.edge_dropout > 0 and cfg.fade_s > 0:
+            # dropouts near acquisition and loss of signal: whole frames never recorded
+            edge_frames = int(cfg.fade_s * 1e9 // h.frame_period_ns)
+            k = np.arange(counter.size)
+            near = (k < edge_frames) | (k >= counter.size - edge_frames)
+            keep = ~(near & (rng.random(counter.size) < cfg.edge_dropout))
+            counter, times, grid = counter[keep], times[keep], grid[keep]
         data = bytearray(pack_frames(h, counter, times, grid))
         if cfg.bit_error_rate > 0:
             nbits = len(data) * 8
