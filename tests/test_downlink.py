@@ -150,6 +150,9 @@ def test_whatever_is_not_sent_has_a_reason_and_counts_reconcile(mission_run):
     realtime_sent = int((sent.source == "realtime").sum())
     assert realtime_sent + len(ns) == len(req)
     assert sum(tel["words_sent_by_phase"].values()) == len(sent)
+    assert (sent.t_ns / 1e9 >= sent.t_request_s - 1e-9).all()  # nothing is sent before it is asked for
+    assert set(tel["words_queued_by_phase"]) == set(tel["words_sent_by_phase"])
+    assert 0 <= tel["event_words_max_wait_s"] < 60
 
 
 def test_channel_effects_damage_frames_and_the_decode_reconciles(mission_run, tmp_path):

@@ -231,7 +231,7 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
             return True, float(view_hi[k])
         return False, 0.0
 
-    sent_t, sent_name, sent_val, sent_src, sent_block = [], [], [], [], []
+    sent_t, sent_name, sent_val, sent_src, sent_block, sent_req = [], [], [], [], [], []
     events: list[tuple[float, int, str, float]] = []
     latest: dict[str, tuple[float, float]] = {}  # name -> (t requested, value)
     last_sent: dict[str, float] = {}
@@ -277,6 +277,7 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
             next_gap = next(gap_iter, None)
         if events:
             et, _, en, ev = heapq.heappop(events)
+            sent_req.append(et)
             sent_t.append(ts_ns)
             sent_name.append(en)
             sent_val.append(ev)
@@ -293,6 +294,7 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
                     dump.append((b["id"], 0, len(b["words"])))
             if dump:
                 bid, wi, nw = dump[0]
+                sent_req.append(blocks[bid]["t_ready_s"])
                 sent_t.append(ts_ns)
                 sent_name.append("CMPH" if wi < 6 else "CMPD")
                 sent_val.append(float(blocks[bid]["words"][wi]))
@@ -313,7 +315,8 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
         cands = latest if (view or ts < coast_start) else [n for n in latest if n not in IN_VIEW_ONLY]
         if cands:
             best = max(cands, key=lambda n: ((ts - last_sent.get(n, -1e9)) * weight.get(n, 1.0), n))
-            _, val = latest.pop(best)
+            t_req, val = latest.pop(best)
+            sent_req.append(t_req)
             sent_t.append(ts_ns)
             sent_name.append(best)
             sent_val.append(ts if best == "TASEC" else val)
@@ -338,7 +341,8 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
     lost_blocks = waiting + never_buffered + overflow_blocks
     lost_reasons = ([("mission ended before the buffer was dumped", waiting + never_buffered)] +
                     [("buffer full even at the widest aperture", overflow_blocks)])
-    sent = pd.DataFrame({"t_ns": np.array(sent_t, np.int64), "name": sent_name, "value": sent_val,
+    sent = pd.DataFrame({"t_ns": np.array(sent_t, np.int64), "t_request_s": np.array(sent_req, float),
+                         "name": sent_name, "value": sent_val,
                          "source": sent_src, "block": np.array(sent_block, np.int64)})
     ids = np.array([d[n].id_code for n in sent["name"]], np.int64) if len(sent) else np.empty(0, np.int64)
     bits = np.zeros(len(sent), np.uint32)
@@ -386,6 +390,14 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
     ph_sent = np.searchsorted(bounds, sent["t_ns"].to_numpy() / 1e9, "right") - 1
     ph_not = np.searchsorted(bounds, reasons["t_grr_s"].to_numpy(), "right") - 1
     st_stats["words_sent_by_phase"] = {labels[k]: int((ph_sent == k).sum()) for k in range(len(labels))}
+    # how long words waited for a slot (queued), per phase, and the event words' longest wait
+    wait = sent["t_ns"].to_numpy() / 1e9 - sent["t_request_s"].to_numpy()
+    st_stats["words_queued_by_phase"] = {
+        labels[k]: {"waited": int(((ph_sent == k) & (wait > 1e-9)).sum()),
+                    "mean_wait_s": float(wait[ph_sent == k].mean()) if (ph_sent == k).any() else 0.0}
+        for k in range(len(labels))}
+    ev_sent = sent["name"].isin(list(_EVENT_NAMES)).to_numpy()
+    st_stats["event_words_max_wait_s"] = float(wait[ev_sent].max()) if ev_sent.any() else 0.0
     st_stats["values_not_sent_by_phase"] = {labels[k]: int((ph_not == k).sum()) for k in range(len(labels))}
     fill = pd.DataFrame({"t_grr_s": fill_t, "words": fill_w})
     return DownlinkResult(cfg, passes, sent, reasons, comp, fill, st_stats)
