@@ -87,6 +87,7 @@ def test_parquet_types_metadata_and_readers(passes, tmp_path):
     schema = pq.read_schema(f)
     assert schema.field("t_grr_s").metadata[b"unit"] == b"s"
     assert md.row_group(0).column(0).compression == "ZSTD"
+    assert md.row_group(0).sorting_columns[0].column_index == 0  # declared sorted by time
     t = pq.read_table(f).column("time").to_numpy()
     assert np.all(np.diff(t.astype("int64")) >= 0)  # sorted by time
     wide = pd.read_parquet(tmp_path / "arch" / "groups" / "navigation")
@@ -233,3 +234,26 @@ def test_archive_is_replaced_atomically(passes, tmp_path):
     second = json.loads((out / "manifest.json").read_text())
     assert len(first["passes"]) == 1 and len(second["passes"]) == 3
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".arch")]
+
+
+def test_samples_file_is_sorted_even_when_batches_arrive_out_of_order(tmp_path):
+    from types import SimpleNamespace
+
+    from lvdc.archive.parquet import SamplesWriter
+    from lvdc.decoders.decode import SampleBatch
+
+    info = SimpleNamespace(station="BDA", index=0, pass_id="BDA-00")
+    w = SamplesWriter(tmp_path, "SA-203", info, D)
+
+    def batch(t0):
+        t = GRR_NS + np.arange(t0, t0 + 5, dtype=np.int64) * 10**9
+        n = t.size
+        return SampleBatch(info=info, time_ns=t, t_grr_s=(t - GRR_NS) / 1e9, id_code=np.full(n, 0o44, np.uint16),
+                           data_bits=np.arange(n, dtype=np.uint32), value=np.zeros(n), quality=np.zeros(n, np.uint8),
+                           frame=np.arange(n), byte_offset=np.arange(n))
+
+    w.write(batch(100))
+    w.write(batch(0))  # an earlier batch after a later one (frames out of order across buffers)
+    p = w.close()
+    t = pq.read_table(p).column("t_grr_s").to_numpy()
+    assert np.all(np.diff(t) >= 0) and t.size == 10

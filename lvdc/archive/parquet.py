@@ -124,6 +124,8 @@ class SamplesWriter:
                                                                        "units": units}))
         props = _writer_props()
         props["use_dictionary"] = [c for c in props["use_dictionary"] if c in SAMPLE_SCHEMA.names]
+        # every row group is sorted by time (and the file is rewritten sorted if batches overlap)
+        props["sorting_columns"] = [pq.SortingColumn(0)]
         self._w = pq.ParquetWriter(self.tmp, schema, **props)
         self.schema = schema
         self.rows = 0
@@ -181,7 +183,7 @@ class SamplesWriter:
             return None
         if not self.sorted:  # rare: frames out of order across batches; a pass fits in memory then
             table = pq.read_table(self.tmp).sort_by("time")
-            pq.write_table(table, self.tmp, **_writer_props())
+            pq.write_table(table, self.tmp, **_writer_props(), sorting_columns=[pq.SortingColumn(0)])
         os.replace(self.tmp, self.path)
         return self.path
 
