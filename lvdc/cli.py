@@ -244,7 +244,11 @@ def info_cmd(ctx: click.Context, recordings: tuple[str, ...], dict_path: str | N
 @click.pass_context
 def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
                  scenario_path: str | None, preset_deck: str | None, as_json: bool) -> None:
-    """Fly SA-203 (GRR, S-IB, S-IVB IGM burn, N orbits) and write the run files."""
+    """Fly SA-203 (GRR, S-IB, S-IVB IGM burn, N orbits), downlink it, and record the station passes.
+
+    Writes RUN/truth.parquet, events.parquet, telemetry_requests.parquet, summary.json, the downlink
+    tables and RUN/recordings/*.lvdc (one per station pass).
+    """
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from lvdc.mission import run_mission
