@@ -18,12 +18,21 @@ approach the error-bounded floor ``H(residual) - log2(2K+1)``: SZ, LFZip and JPE
    cells, which saves more than the wider aperture would. The K' used is recorded in the block.
 3. **Entropy coding** of ``q`` with an adaptive binary range coder (the carry-propagating
    "low/range/cache" coder used by LZMA, 32-bit range) with 15-bit probabilities, each the mean
-   of a fast (1/16) and a slow (1/128) estimator. Each ``q`` is binarized as a zero flag
-   (context: magnitudes of the two previous ``q``), optional "repeat the last non-zero q / its
-   negative" flags (switched per block by trial; they pay on APS pulses), a sign (context: the
-   previous sign) and an Exp-Golomb magnitude: a unary class with adaptive bins, then the mantissa
-   through a bit tree (context = the bits so far, top 10 bits), which learns the exact magnitudes
-   of lattice-valued residuals (resolver steps of ~520 LSB, accelerometer pulses).
+   of a fast and a slow estimator. Each ``q`` is binarized as a zero flag, optional "repeat the
+   last non-zero q / its negative" flags (they pay on APS pulses), a sign and an Exp-Golomb
+   magnitude: a unary class with adaptive bins, then the mantissa through a bit tree (context =
+   the bits so far, top 10 bits), which learns the exact magnitudes of lattice-valued residuals
+   (resolver steps of ~520 LSB, accelerometer pulses).
+4. **Coder switches**, chosen per block by trial and stored in the header's ``flags``: the
+   repeat flags (bit 0); the *context mode* (bits 1-2): 0 = magnitudes of the two previous q for
+   the zero flag and the previous sign for the sign, 1 = the signs of the last four q for the
+   zero, repeat and sign decisions (learns a limit cycle's ``+, -, 0, 0, 0``), 2 and 3 = *every*
+   decision hashed with the exact values of the last two / three q (the next residual of a ramp
+   wrapped modulo a resolver count, i.e. an attitude error or APS signal, is nearly fixed by the
+   previous few); and the *adaptation rate* (bits 3-4, :data:`RATES`), whose estimators count
+   (move by 1/(n + 2)) while a context is young. Predictor, aperture and repeat flags are searched
+   with mode 1 at rate 0, then modes 2 and 3 at rate 1 (with and without the repeat flags) are
+   tried with the winner's predictor and aperture.
 
    Why this coder rather than a static rANS or Golomb-Rice: it needs no frequency table in the
    header (headers dominate short blocks, anchors section 4.2 item 6), it adapts to the drifting
@@ -35,8 +44,8 @@ The encoder, quantizer and coder loops are ``numba`` compiled (inherently sequen
 prediction depends on the previous reconstruction, each coded bit on the coder state).
 
 The block is laid out in 26-bit words like the classic codecs (``layout.py``): the same six header
-words (``codec = dpcm``, the ``value_bits`` field holds the predictor index, bit 0 of ``flags``
-the repeat-flag switch, ``reference`` is ``x_0``), then ``n_changes``, ``(index, K)`` pairs for
+words (``codec = dpcm``, the ``value_bits`` field holds the predictor index, ``flags`` the coder
+switches, ``reference`` is ``x_0``), then ``n_changes``, ``(index, K)`` pairs for
 every aperture change (one pair for a constant aperture: the receiver needs ``K_i`` to rebuild
 the quantizer), the payload byte count, and the range-coder bytes packed big-endian into 26-bit
 words.
@@ -77,21 +86,45 @@ _PROBE_SAMPLES = 2048
 
 _PROB_BITS = 15  # probabilities of a 0 bit, in 1/32768
 _PROB_ONE = 1 << _PROB_BITS
-_FAST_SHIFT = 4  # two adaptation rates averaged: quick to follow boost/orbit changes,
-_SLOW_SHIFT = 7  # precise on long stationary stretches
+_PROB_MIN = 64  # coded probabilities are clamped to [64, 32704]/32768: <= 9 bits per decision
 _TOP = 1 << 24
 _MASK32 = 0xFFFFFFFF
 _N_UNARY = 40
 _TREE_BITS = 10  # mantissa bits coded with a bit tree (learns the exact magnitudes)
 _N_MANT = (1 << _TREE_BITS) + _N_UNARY
 # flat context layout: zero flag (9: the two previous |q|), sign (3: previous sign), repeat flags
-# (2 x 2), unary class (3 x 40), mantissa (40 x 1064)
+# (2 x 2), unary class (3 x 40), mantissa (40 x 1064); then context mode 1's sign-history contexts
+# (zero flag, 2 repeat flags, sign: 81 each); modes 2 and 3 add a hashed table after all these.
 _CTX_ZERO = 0
 _CTX_SIGN = 9
 _CTX_REP = 12
 _CTX_UNARY = 16
 _CTX_MANT = _CTX_UNARY + 3 * _N_UNARY
-_N_CTX = _CTX_MANT + _N_UNARY * _N_MANT
+_HIST_LEN = 4  # context mode 1: signs of the last 4 q
+_N_HIST = 3**_HIST_LEN
+_CTX_HZERO = _CTX_MANT + _N_UNARY * _N_MANT
+_CTX_HREP = _CTX_HZERO + _N_HIST
+_CTX_HSIGN = _CTX_HREP + 2 * _N_HIST
+_N_CTX = _CTX_HSIGN + _N_HIST
+_HASH_SIZE = 262139  # prime: hashed contexts of context modes 2 and 3
+
+#: Probability adaptation rates selectable per block (bits 3-4 of the coder flags), as
+#: ``(fast, slow, counting)``: each probability is the mean of two estimators that move by
+#: 2^-fast and 2^-slow of the way to each coded bit; with ``counting``, after n bits in a context,
+#: by 1/min(n + 2, 2^shift) instead (a new context learns at once, like a count).
+#: The encoder tries rates 0 and 1; 2 and 3 (3 is the fixed-rate coder used before) decode too.
+RATES: tuple[tuple[int, int, int], ...] = ((3, 5, 1), (2, 5, 1), (4, 6, 1), (4, 7, 0))
+# per rate: the divisors 2^fast and 2^slow, the count at which counting stops, and the offset added
+# to the count (2 when counting; 2^slow for fixed rates, so the divisors apply from the start)
+_RATES_ARR = np.array(
+    [(1 << f, 1 << s, (1 << s) if c else 0, 2 if c else 1 << s) for f, s, c in RATES], dtype=np.int64
+)
+_RECIP = np.array([0] + [(1 << 16) // d for d in range(1, 257)], dtype=np.int64)  # 2^16 // d
+#: Coder flags: bit 0 repeat flags, bits 1-2 context mode, bits 3-4 rate (bit 5 unused).
+_N_CODERS = 32
+_BASE_CODER = 1 << 1  # tried with every predictor and aperture: context mode 1, rate 0
+# then with the winner's predictor and aperture: modes 2 and 3 at rate 1, with and without repeat flags
+_ALT_CODERS = tuple(rep | (cm << 1) | (1 << 3) for cm in (2, 3) for rep in (0, 1))
 _RAMP_REBASE = 1 << 20  # the ramp re-anchors at least this often (keeps products inside int64)
 _WINDOW_REBASE = 1 << 16  # the same for the window-fit ramp (its sums are larger)
 _MAX_ALIGNED_APERTURE_LSB = 256  # largest reduced aperture tried for lattice alignment
@@ -101,23 +134,34 @@ _MAX_ALIGNED_APERTURE_LSB = 256  # largest reduced aperture tried for lattice al
 
 
 @njit(cache=True)
-def _new_model():
-    return np.full((_N_CTX, 2), _PROB_ONE // 2, dtype=np.int64)
+def _new_model(cm):
+    m = np.full((_N_CTX + (_HASH_SIZE if cm >= 2 else 0), 3), _PROB_ONE // 2, dtype=np.int64)
+    m[:, 2] = 0
+    return m
 
 
 @njit(cache=True)
 def _prob0(P, ctx):
-    return (P[ctx, 0] + P[ctx, 1]) >> 1
+    p = (P[ctx, 0] + P[ctx, 1]) >> 1
+    return min(max(p, _PROB_MIN), _PROB_ONE - _PROB_MIN)
 
 
 @njit(cache=True)
-def _adapt(P, ctx, bit):
+def _adapt(P, ctx, bit, sh):
+    # Each estimator moves by ~1/(n + 2) of the way while it has seen few bits (n = bits seen in
+    # this context), then by its fixed rate 2^-shift: a new context learns at once (as a count
+    # would), an old one averages. 1/d is applied as a multiplication by _RECIP[d] = 2^16 // d.
+    n = P[ctx, 2]
+    if n < sh[2]:
+        P[ctx, 2] = n + 1
+    rf = _RECIP[min(n + sh[3], sh[0])]
+    rs = _RECIP[min(n + sh[3], sh[1])]
     if bit == 0:
-        P[ctx, 0] += (_PROB_ONE - P[ctx, 0]) >> _FAST_SHIFT
-        P[ctx, 1] += (_PROB_ONE - P[ctx, 1]) >> _SLOW_SHIFT
+        P[ctx, 0] += ((_PROB_ONE - P[ctx, 0]) * rf) >> 16
+        P[ctx, 1] += ((_PROB_ONE - P[ctx, 1]) * rs) >> 16
     else:
-        P[ctx, 0] -= P[ctx, 0] >> _FAST_SHIFT
-        P[ctx, 1] -= P[ctx, 1] >> _SLOW_SHIFT
+        P[ctx, 0] -= (P[ctx, 0] * rf) >> 16
+        P[ctx, 1] -= (P[ctx, 1] * rs) >> 16
 
 
 @njit(cache=True)
@@ -140,21 +184,21 @@ def _shift_low(st, out):
 
 
 @njit(cache=True)
-def _enc_bit(st, out, P, ctx, bit):
+def _enc_bit(st, out, P, ctx, bit, sh):
     bound = (st[1] >> _PROB_BITS) * _prob0(P, ctx)
     if bit == 0:
         st[1] = bound
     else:
         st[0] += bound
         st[1] -= bound
-    _adapt(P, ctx, bit)
+    _adapt(P, ctx, bit, sh)
     while st[1] < _TOP:
         st[1] <<= 8
         _shift_low(st, out)
 
 
 @njit(cache=True)
-def _dec_bit(st, buf, P, ctx):
+def _dec_bit(st, buf, P, ctx, sh):
     # st = [range, code, pos]
     bound = (st[0] >> _PROB_BITS) * _prob0(P, ctx)
     if st[1] < bound:
@@ -164,7 +208,7 @@ def _dec_bit(st, buf, P, ctx):
         st[1] -= bound
         st[0] -= bound
         bit = 1
-    _adapt(P, ctx, bit)
+    _adapt(P, ctx, bit, sh)
     while st[0] < _TOP:
         st[0] <<= 8
         b = buf[st[2]] if st[2] < buf.shape[0] else 0
@@ -174,78 +218,107 @@ def _dec_bit(st, buf, P, ctx):
 
 
 @njit(cache=True)
-def _zero_ctx(q1, q2, zrun):
-    # Tried: splitting the all-zero context by the length of the zero run. It cost more bits on
-    # sparse channels (more contexts to learn) than it saved on staircases, so it is not used.
-    return min(abs(q1), 2) * 3 + min(abs(q2), 2)
+def _contexts(cm, q1, q2, hist):
+    """(zero-flag, first repeat-flag, sign) contexts of the next q in context modes 0 and 1.
+
+    Context mode 0: the magnitudes of the two previous q (zero flag), whether the previous q was 0
+    (repeat flags), the previous sign (sign). Context mode 1: the signs of the last
+    ``_HIST_LEN`` q (``hist``, base 3) for all three, which learns periodic patterns such as a
+    limit cycle's ``+, -, 0, 0, 0``. (Modes 2 and 3 hash every decision, see :func:`_hx`.)
+    """
+    if cm == 1:
+        return _CTX_HZERO + hist, _CTX_HREP + 2 * hist, _CTX_HSIGN + hist
+    zc = _CTX_ZERO + min(abs(q1), 2) * 3 + min(abs(q2), 2)
+    rc = _CTX_REP + (2 if q1 == 0 else 0)
+    sc = _CTX_SIGN + (1 if q1 > 0 else (2 if q1 < 0 else 0))
+    return zc, rc, sc
 
 
 @njit(cache=True)
-def _sign_ctx(q1, lastnz):
-    # Context: the previous q's sign (the last non-zero sign, tried too, did not pay).
-    return 1 if q1 > 0 else (2 if q1 < 0 else 0)
+def _next_hist(hist, q):
+    return (hist * 3 + (1 if q > 0 else (2 if q < 0 else 0))) % _N_HIST
 
 
 @njit(cache=True)
-def _enc_symbol(st, out, P, q, q1, q2, rep, zrun, lastnz):
+def _next_key(key, q, cm):
+    """Value-history key of context modes 2 (the last two q) and 3 (the last three), exact for
+    |q| < 1024 (larger q share the clipped value)."""
+    qc = min(max(q, -1023), 1023) + 1023
+    return (key * 2048 + qc) % (1 << (11 * cm))
+
+
+@njit(cache=True)
+def _hx(cm, key, d, ctx):
+    """Context of decision ``d`` (its index in the flat layout of mode 0): unchanged in modes 0 and
+    1; in modes 2 and 3 a hash of ``(d, key)`` into a table after the fixed contexts, so that every
+    decision is learned per exact value history (a lattice-valued residual's next value is often
+    nearly determined by the previous two or three: limit cycles, wrapped ramps)."""
+    if cm < 2:
+        return ctx
+    return _N_CTX + ((key % 65521) * 65537 + d * 7919) % _HASH_SIZE
+
+
+@njit(cache=True)
+def _enc_symbol(st, out, P, sh, cm, q, q1, q2, rep, hist, key):
     """Code one q. ``rep`` is the last non-zero q (0 before the first): two flags say "q == rep"
     and "q == -rep" first, so a repeated step (a resolver count, an APS pulse switching on and
     off) costs a fraction of a bit instead of a full magnitude."""
     a1 = abs(q1)
-    zc = _zero_ctx(q1, q2, zrun)
+    zc, rc, sc = _contexts(cm, q1, q2, hist)
     if q == 0:
-        _enc_bit(st, out, P, _CTX_ZERO + zc, 0)
+        _enc_bit(st, out, P, _hx(cm, key, 0, zc), 0, sh)
         return
-    _enc_bit(st, out, P, _CTX_ZERO + zc, 1)
+    _enc_bit(st, out, P, _hx(cm, key, 0, zc), 1, sh)
     if rep != 0:
-        rc = _CTX_REP + (2 if q1 == 0 else 0)
         if q == rep:
-            _enc_bit(st, out, P, rc, 1)
+            _enc_bit(st, out, P, _hx(cm, key, 1, rc), 1, sh)
             return
-        _enc_bit(st, out, P, rc, 0)
+        _enc_bit(st, out, P, _hx(cm, key, 1, rc), 0, sh)
         if q == -rep:
-            _enc_bit(st, out, P, rc + 1, 1)
+            _enc_bit(st, out, P, _hx(cm, key, 2, rc + 1), 1, sh)
             return
-        _enc_bit(st, out, P, rc + 1, 0)
-    sc = _sign_ctx(q1, lastnz)
-    _enc_bit(st, out, P, _CTX_SIGN + sc, 1 if q < 0 else 0)
+        _enc_bit(st, out, P, _hx(cm, key, 2, rc + 1), 0, sh)
+    _enc_bit(st, out, P, _hx(cm, key, 3, sc), 1 if q < 0 else 0, sh)
     mag = abs(q)
     c = 0
     while (mag >> (c + 1)) != 0:
         c += 1
     uc = _CTX_UNARY + min(a1, 2) * _N_UNARY
     for j in range(c):
-        _enc_bit(st, out, P, uc + min(j, _N_UNARY - 1), 1)
-    _enc_bit(st, out, P, uc + min(c, _N_UNARY - 1), 0)
+        u = min(j, _N_UNARY - 1)
+        _enc_bit(st, out, P, _hx(cm, key, _CTX_UNARY + u, uc + u), 1, sh)
+    u = min(c, _N_UNARY - 1)
+    _enc_bit(st, out, P, _hx(cm, key, _CTX_UNARY + u, uc + u), 0, sh)
     mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
     for j in range(c):
         slot = (mag >> (c - j)) if j < _TREE_BITS else (1 << _TREE_BITS) + j
-        _enc_bit(st, out, P, mc + slot, (mag >> (c - 1 - j)) & 1)
+        _enc_bit(st, out, P, _hx(cm, key, mc + slot, mc + slot), (mag >> (c - 1 - j)) & 1, sh)
 
 
 @njit(cache=True)
-def _dec_symbol(st, buf, P, q1, q2, rep, zrun, lastnz):
+def _dec_symbol(st, buf, P, sh, cm, q1, q2, rep, hist, key):
     a1 = abs(q1)
-    zc = _zero_ctx(q1, q2, zrun)
-    if _dec_bit(st, buf, P, _CTX_ZERO + zc) == 0:
+    zc, rc, sc = _contexts(cm, q1, q2, hist)
+    if _dec_bit(st, buf, P, _hx(cm, key, 0, zc), sh) == 0:
         return 0
     if rep != 0:
-        rc = _CTX_REP + (2 if q1 == 0 else 0)
-        if _dec_bit(st, buf, P, rc) == 1:
+        if _dec_bit(st, buf, P, _hx(cm, key, 1, rc), sh) == 1:
             return rep
-        if _dec_bit(st, buf, P, rc + 1) == 1:
+        if _dec_bit(st, buf, P, _hx(cm, key, 2, rc + 1), sh) == 1:
             return -rep
-    sc = _sign_ctx(q1, lastnz)
-    neg = _dec_bit(st, buf, P, _CTX_SIGN + sc) == 1
+    neg = _dec_bit(st, buf, P, _hx(cm, key, 3, sc), sh) == 1
     uc = _CTX_UNARY + min(a1, 2) * _N_UNARY
     c = 0
-    while _dec_bit(st, buf, P, uc + min(c, _N_UNARY - 1)) == 1:
+    while True:
+        u = min(c, _N_UNARY - 1)
+        if _dec_bit(st, buf, P, _hx(cm, key, _CTX_UNARY + u, uc + u), sh) == 0:
+            break
         c += 1
     mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
     mag = 1
     for j in range(c):
         slot = mag if j < _TREE_BITS else (1 << _TREE_BITS) + j
-        mag = (mag << 1) | _dec_bit(st, buf, P, mc + slot)
+        mag = (mag << 1) | _dec_bit(st, buf, P, _hx(cm, key, mc + slot, mc + slot), sh)
     return -mag if neg else mag
 
 
@@ -314,12 +387,20 @@ def _after(rec, i, order, look, pst, q, cs):
 
 
 @njit(cache=True)
-def _encode_kernel(x, k, order, look, use_rep, out):
-    """Quantize closed-loop and range-code; returns the number of bytes written into ``out``."""
+def _encode_kernel(x, k, order, look, coder, out):
+    """Quantize closed-loop and range-code; returns the number of bytes written into ``out``.
+
+    ``coder`` packs the coder switches as in the block's flags: bit 0 repeat flags, bits 1-2 the
+    context mode, bits 3-4 the index into :data:`RATES`.
+    """
     n = x.shape[0]
     if n == 0:
         return 0
-    P = _new_model()
+    use_rep = (coder & 1) != 0
+    cm = (coder >> 1) & 3
+    r = _RATES_ARR[(coder >> 3) & 3]
+    sh = r.copy()
+    P = _new_model(cm)
     st = np.array([0, _MASK32, 0, 1, 0], dtype=np.int64)
     rec = np.empty(n, dtype=np.int64)
     rec[0] = x[0]
@@ -332,38 +413,40 @@ def _encode_kernel(x, k, order, look, use_rep, out):
     q1 = 0
     q2 = 0
     rep = 0
-    zrun = 0
-    lastnz = 0
+    hist = 0
+    key = 0
     for i in range(1, n):
         p = _predict(rec, i, order, look, pst)
         s = 2 * k[i] + 1
         q = (x[i] - p + k[i]) // s  # floor: x - (p + q s) lies in [-K, K]
         rec[i] = p + q * s
-        _enc_symbol(st, out, P, q, q1, q2, rep, zrun, lastnz)
+        _enc_symbol(st, out, P, sh, cm, q, q1, q2, rep, hist, key)
         cs[i] = cs[i - 1] + rec[i]
         _after(rec, i, order, look, pst, q, cs)
         q2 = q1
         q1 = q
         if q != 0 and use_rep:
             rep = q
-        if q != 0:
-            lastnz = q
-            zrun = 0
-        else:
-            zrun += 1
+        hist = _next_hist(hist, q)
+        if cm >= 2:
+            key = _next_key(key, q, cm)
     for _ in range(5):
         _shift_low(st, out)
     return st[4]
 
 
 @njit(cache=True)
-def _decode_kernel(n, x0, k, order, look, use_rep, buf):
+def _decode_kernel(n, x0, k, order, look, coder, buf):
     """Inverse of :func:`_encode_kernel`: the reconstruction at every tick."""
     rec = np.empty(n, dtype=np.int64)
     if n == 0:
         return rec
+    use_rep = (coder & 1) != 0
+    cm = (coder >> 1) & 3
+    r = _RATES_ARR[(coder >> 3) & 3]
+    sh = r.copy()
     rec[0] = x0
-    P = _new_model()
+    P = _new_model(cm)
     st = np.array([_MASK32, 0, 0], dtype=np.int64)
     for _ in range(5):
         b = buf[st[2]] if st[2] < buf.shape[0] else 0
@@ -378,10 +461,10 @@ def _decode_kernel(n, x0, k, order, look, use_rep, buf):
     q1 = 0
     q2 = 0
     rep = 0
-    zrun = 0
-    lastnz = 0
+    hist = 0
+    key = 0
     for i in range(1, n):
-        q = _dec_symbol(st, buf, P, q1, q2, rep, zrun, lastnz)
+        q = _dec_symbol(st, buf, P, sh, cm, q1, q2, rep, hist, key)
         p = _predict(rec, i, order, look, pst)
         rec[i] = p + q * (2 * k[i] + 1)
         cs[i] = cs[i - 1] + rec[i]
@@ -390,11 +473,9 @@ def _decode_kernel(n, x0, k, order, look, use_rep, buf):
         q1 = q
         if q != 0 and use_rep:
             rep = q
-        if q != 0:
-            lastnz = q
-            zrun = 0
-        else:
-            zrun += 1
+        hist = _next_hist(hist, q)
+        if cm >= 2:
+            key = _next_key(key, q, cm)
     return rec
 
 
@@ -413,9 +494,12 @@ class DpcmCompressed:
         x_0, sent exactly in the header.
     predictor : int
         Index of the predictor in :data:`PREDICTORS`.
-    repeat_flags : bool
-        Whether the "q repeats the last non-zero q (or its negative)" flags are coded (chosen per
-        block by trial: they pay on pulses and repeated steps, cost on dense residuals).
+    coder : int
+        The entropy coder's switches, chosen per block by trial and stored as the header's
+        ``flags``: bit 0 codes the "q repeats the last non-zero q (or its negative)" flags (they
+        pay on pulses and repeated steps, cost on dense residuals), bits 1-2 the context mode
+        (0: magnitudes of the two previous q; 1: signs of the last four q), bits 3-4 the
+        adaptation rates (index into :data:`RATES`).
     aperture_changes : numpy.ndarray
         ``(m, 2)`` int64 rows ``(tick, K)``: the aperture from that tick on (first row at tick 0).
     payload : bytes
@@ -427,11 +511,16 @@ class DpcmCompressed:
     n_samples: int
     first_lsb: int
     predictor: int
-    repeat_flags: bool
+    coder: int
     aperture_changes: np.ndarray
     payload: bytes
     t_first_s: float = 0.0
     period_s: float = 1.0
+
+    @property
+    def repeat_flags(self) -> bool:
+        """Whether the repeat flags are coded (bit 0 of :attr:`coder`)."""
+        return bool(self.coder & 1)
 
     @property
     def n_words(self) -> int:
@@ -483,30 +572,30 @@ def _effective_apertures(x: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-def _best_predictor(x: np.ndarray, k: np.ndarray, predictors, out: np.ndarray) -> tuple[int, int, bool]:
-    """(bytes, predictor index, repeat flags) of the cheapest coding of x at apertures k."""
+def _best_predictor(
+    x: np.ndarray, k: np.ndarray, predictors, out: np.ndarray, coders=(_BASE_CODER, _BASE_CODER | 1)
+) -> tuple[int, int, int]:
+    """(bytes, predictor index, coder) of the cheapest coding of x at apertures k, over ``coders``."""
     n = x.shape[0]
     if len(predictors) > N_FULL_TRIALS and n > 3 * _PROBE_SAMPLES:
         # Choose by coding three probe stretches (start, middle, end) with every predictor, then
         # code the whole block with the best few: ~4x cheaper than trying all (the chosen
-        # predictor is recorded, so decoding never guesses).
+        # predictor is recorded, so decoding never guesses). The probes use the cheapest coder
+        # (context mode 0, no repeat flags).
         starts = (0, (n - _PROBE_SAMPLES) // 2, n - _PROBE_SAMPLES)
         probe = []
         for pi in predictors:
             order, look = PREDICTORS[pi]
             probe.append(sum(_encode_kernel(x[s0 : s0 + _PROBE_SAMPLES], k[s0 : s0 + _PROBE_SAMPLES],
-                                            order, look, False, out) for s0 in starts))
+                                            order, look, 0, out) for s0 in starts))
         predictors = tuple(predictors[j] for j in np.argsort(probe, kind="stable")[:N_FULL_TRIALS])
-    best = (-1, 0, False)
+    best = (-1, 0, 0)
     for pi in predictors:
         order, look = PREDICTORS[pi]
-        for use_rep in (False, True):
-            nb = _encode_kernel(x, k, order, look, use_rep, out)
+        for coder in coders:
+            nb = _encode_kernel(x, k, order, look, coder, out)
             if best[0] < 0 or nb < best[0]:
-                best = (nb, int(pi), use_rep)
-    # leave the winner's bytes in ``out``
-    order, look = PREDICTORS[best[1]]
-    _encode_kernel(x, k, order, look, best[2], out)
+                best = (nb, int(pi), coder)
     return best
 
 
@@ -556,21 +645,29 @@ def dpcm_encode(
         )
     n = x.shape[0]
     # Worst case per sample: <= 71 binary decisions (zero, 2 repeat flags, sign, 34 unary, 33
-    # mantissa), each at probability >= 71/32768 (< 8.9 bits): < 80 bytes. The buffer never overflows.
+    # mantissa), each at probability >= _PROB_MIN/32768 (<= 9 bits): < 80 bytes. The buffer never
+    # overflows.
     out = np.empty(n * 96 + 64, dtype=np.uint8)
-    best: tuple[int, int, bool, np.ndarray] | None = None
-    best_bytes = b""
+    best: tuple[int, int, int, np.ndarray] | None = None
     for k_eff in _effective_apertures(x, k):
-        nb, pi, use_rep = _best_predictor(x, k_eff, predictors, out)
+        nb, pi, coder = _best_predictor(x, k_eff, predictors, out, (_BASE_CODER, _BASE_CODER | 1))
         if best is None or nb < best[0]:
-            best = (nb, pi, use_rep, k_eff)
-            best_bytes = out[:nb].tobytes()
+            best = (nb, pi, coder, k_eff)
     assert best is not None
+    # then the value-history context modes, with the winner's predictor and aperture
+    order, look = PREDICTORS[best[1]]
+    for coder in _ALT_CODERS:
+        nb = _encode_kernel(x, best[3], order, look, coder, out)
+        if nb < best[0]:
+            best = (nb, best[1], coder, best[3])
+    order, look = PREDICTORS[best[1]]
+    nb = _encode_kernel(x, best[3], order, look, best[2], out)
+    best_bytes = out[:nb].tobytes()
     return DpcmCompressed(
         n_samples=int(n),
         first_lsb=int(x[0]) if n else 0,
         predictor=best[1],
-        repeat_flags=best[2],
+        coder=best[2],
         aperture_changes=_aperture_changes(best[3]),
         payload=best_bytes,
         t_first_s=float(t_first_s),
@@ -584,7 +681,7 @@ def dpcm_reconstruct(compressed: DpcmCompressed) -> np.ndarray:
     k = _expand_aperture(c.aperture_changes, c.n_samples)
     buf = np.frombuffer(c.payload, dtype=np.uint8)
     order, look = PREDICTORS[c.predictor]
-    return _decode_kernel(c.n_samples, c.first_lsb, k, order, look, c.repeat_flags, buf).astype(np.float64)
+    return _decode_kernel(c.n_samples, c.first_lsb, k, order, look, c.coder, buf).astype(np.float64)
 
 
 def pack_dpcm(compressed: DpcmCompressed, id_code: int) -> np.ndarray:
@@ -607,7 +704,7 @@ def pack_dpcm(compressed: DpcmCompressed, id_code: int) -> np.ndarray:
         id_code=id_code,
         codec="dpcm",
         value_bits=c.predictor,
-        flags=int(c.repeat_flags),
+        flags=int(c.coder),
         t_first_s=c.t_first_s,
         period_s=c.period_s,
         n_samples=c.n_samples,
@@ -624,8 +721,8 @@ def unpack_dpcm(words) -> tuple[BlockHeader, DpcmCompressed, int]:
     if h.codec != "dpcm":
         raise CompressionError(f"expected a dpcm block, found codec {h.codec}")
     end = N_HEADER_WORDS + h.n_data_words
-    if end > w.shape[0] or h.value_bits >= len(PREDICTORS):
-        raise CompressionError("dpcm block is cut short or names an unknown predictor")
+    if end > w.shape[0] or h.value_bits >= len(PREDICTORS) or h.flags >= _N_CODERS:
+        raise CompressionError("dpcm block is cut short or names an unknown predictor or coder")
     data = w[N_HEADER_WORDS:end]
     m = int(data[0])
     changes = data[1 : 1 + 2 * m].reshape(m, 2)
@@ -637,7 +734,7 @@ def unpack_dpcm(words) -> tuple[BlockHeader, DpcmCompressed, int]:
         n_samples=h.n_samples,
         first_lsb=h.reference_lsb,
         predictor=h.value_bits,
-        repeat_flags=bool(h.flags & 1),
+        coder=int(h.flags),
         aperture_changes=changes.astype(np.int64),
         payload=payload,
         t_first_s=h.t_first_s,

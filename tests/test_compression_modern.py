@@ -1,0 +1,121 @@
+"""Tests of the modern codec's entropy-coder switches (context modes, adaptation rates).
+
+Every one of the 32 coder settings the block's flags can name must decode exactly (lossless at
+K = 0, within K otherwise) and survive the 26-bit packing; the encoder's choice among them must pay
+on the channels it was added for (limit cycles, wrapped ramps: sparse or switching residuals).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from lvdc.compression.modern import (
+    PREDICTORS,
+    RATES,
+    DpcmCompressed,
+    _aperture_changes,
+    _encode_kernel,
+    dpcm_encode,
+    dpcm_reconstruct,
+    pack_dpcm,
+    unpack_dpcm,
+)
+from lvdc.errors import CompressionError
+
+N_CODERS = 32
+LEGACY_CODER = 3 << 3  # context mode 0 at the fixed rates (4, 7): the coder before the switches
+
+
+@st.composite
+def lattice_signals(draw):
+    """Signals with few distinct residuals: resolver staircases, limit cycles, wrapped ramps, noise."""
+    n = draw(st.integers(2, 400))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    kind = draw(st.sampled_from(["cycle", "wrapped", "stairs", "noise", "big"]))
+    i = np.arange(n)
+    if kind == "cycle":
+        x = 520 * np.isin(i % 5, (1,)).astype(np.int64)
+    elif kind == "wrapped":
+        x = -32000 + (293 * i + int(rng.integers(0, 520))) % 520 + rng.integers(-2, 3, n)
+    elif kind == "stairs":
+        x = 520 * np.cumsum(rng.integers(-1, 2, n))
+    elif kind == "noise":
+        x = rng.integers(-5000, 5000, n)
+    else:
+        x = rng.choice([-(2**25) + 1, 2**25 - 1, 0], n)
+    return np.asarray(x, dtype=np.int64)
+
+
+def _code(x, k, predictor, coder):
+    """Encode with one predictor and one coder setting (the encoder's search bypassed)."""
+    kk = np.full(x.size, k, dtype=np.int64)
+    out = np.empty(x.size * 96 + 64, dtype=np.uint8)
+    order, look = PREDICTORS[predictor]
+    nb = _encode_kernel(x, kk, order, look, coder, out)
+    return DpcmCompressed(
+        n_samples=x.size,
+        first_lsb=int(x[0]),
+        predictor=predictor,
+        coder=coder,
+        aperture_changes=_aperture_changes(kk),
+        payload=out[:nb].tobytes(),
+    )
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(x=lattice_signals(), k=st.sampled_from([0, 1, 4, 30]),
+       predictor=st.integers(0, len(PREDICTORS) - 1))
+def test_every_coder_setting_decodes_within_bound(x, k, predictor):
+    for coder in range(N_CODERS):
+        c = _code(x, k, predictor, coder)
+        rec = dpcm_reconstruct(c)
+        if k == 0:
+            assert np.array_equal(rec, x.astype(np.float64)), coder
+        else:
+            assert np.all(np.abs(rec - x) <= k), coder
+
+
+def test_every_coder_setting_packs_and_unpacks():
+    i = np.arange(300)
+    x = (-32000 + (293 * i) % 520).astype(np.int64)
+    for coder in range(N_CODERS):
+        c = _code(x, 4, 3, coder)
+        h, c2, _ = unpack_dpcm(pack_dpcm(c, 0o3064))
+        assert h.flags == coder and c2.coder == coder and c2.repeat_flags == bool(coder & 1)
+        assert c2.payload == c.payload
+        assert np.array_equal(dpcm_reconstruct(c2), dpcm_reconstruct(c))
+
+
+def test_unpack_rejects_unknown_coder():
+    c = dpcm_encode(np.arange(50) * 7, 2)
+    words = pack_dpcm(c, 0o0044)
+    words[0] |= 0b100000  # flags bit 5: no such coder
+    with pytest.raises(CompressionError, match="coder"):
+        unpack_dpcm(words)
+
+
+def test_rates_are_valid():
+    assert len(RATES) == 4
+    for fast, slow, counting in RATES:
+        assert 1 <= fast <= slow <= 8 and counting in (0, 1)
+
+
+@pytest.mark.parametrize("kind", ["cycle", "wrapped"])
+def test_history_contexts_pay_on_switching_channels(kind):
+    """A limit cycle (+520, -520, 0, 0, 0: simulator THETX in boost) and a ramp wrapped modulo a
+    resolver count (simulator APSP) cost far less than with the fixed-context, fixed-rate coder."""
+    i = np.arange(6000)
+    if kind == "cycle":
+        x = np.where(i < 3000, 520 * (i % 5 == 1), 0).astype(np.int64)
+    else:
+        x = (-32000 + (2934 * i // 10) % 520).astype(np.int64)
+    c = dpcm_encode(x, 4)
+    assert np.all(np.abs(dpcm_reconstruct(c) - x) <= 4)
+    assert ((c.coder >> 1) & 3) != 0  # a history context mode was chosen
+    legacy = min(
+        len(_code(x, 4, p, LEGACY_CODER | rep).payload) for p in range(len(PREDICTORS)) for rep in (0, 1)
+    )
+    assert len(c.payload) <= 0.8 * legacy
