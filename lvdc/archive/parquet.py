@@ -191,11 +191,15 @@ class SamplesWriter:
 class WideWriter:
     """One wide table per measurement group and pass: one row per LVDC telemetry cycle.
 
+    Rows are buffered per group and written in row groups of at least :attr:`ROW_GROUP_ROWS`.
+
     A cycle starts at each BTC word (begin of telemetry cycle, AS-206RAM); words before a pass's
     first BTC form cycle 0. A row holds the cycle's start (time and mission time of the group's
     first word in it) and, for each quantity of the group, the last value received in that cycle
     (NaN if none). Rows stream out as cycles close; the open cycle is carried to the next batch.
     """
+
+    ROW_GROUP_ROWS = 1 << 17
 
     def __init__(self, root: Path, mission: str, info, dictionary: Dictionary):
         self.root, self.mission, self.info, self.d = root, mission, info, dictionary
@@ -214,6 +218,7 @@ class WideWriter:
         self._carry = None  # (ids, value, time_ns, t_grr_s) of the open cycle
         self._carry_cycle = 0
         self._writers: dict[int, tuple] = {}  # group index -> (ParquetWriter, schema, tmp, path)
+        self._pending: dict[int, list] = {}  # group index -> row batches not yet written
 
     def add(self, s: SampleBatch) -> None:
         if not len(s):
@@ -260,7 +265,15 @@ class WideWriter:
             w, schema, _, _ = self._writer(gi)
             arrays = [pa.array(rows), pa.array(t[sel][first], _TS), pa.array(tg[sel][first])]
             arrays += [pa.array(grid[k]) for k in range(grid.shape[0])]
-            w.write_table(pa.Table.from_arrays(arrays, schema=schema))
+            pend = self._pending.setdefault(gi, [])
+            pend.append(pa.Table.from_arrays(arrays, schema=schema))
+            if sum(x.num_rows for x in pend) >= self.ROW_GROUP_ROWS:  # row groups of >= 128 k rows
+                self._flush(gi)
+
+    def _flush(self, gi: int) -> None:
+        pend = self._pending.pop(gi, [])
+        if pend:
+            self._writers[gi][0].write_table(pa.concat_tables(pend))
 
     def _writer(self, gi: int):
         if gi not in self._writers:
@@ -290,6 +303,7 @@ class WideWriter:
         self._carry = None
         out = []
         for gi in sorted(self._writers):
+            self._flush(gi)
             w, _, tmp, path = self._writers[gi]
             w.close()
             os.replace(tmp, path)
