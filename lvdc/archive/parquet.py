@@ -85,14 +85,15 @@ def _kv(dictionary: Dictionary, columns: dict, extra: dict | None = None) -> dic
 
 
 # statistics (min/max per row group) where queries prune on them; computing them for every column
-# costs more than the encoding itself, and zstd level 1 compresses these columns as well as 3
+# costs more than the encoding itself. zstd at its fast level -1: 4 % larger files than level 3, in
+# about half the time (bench/bench_archive.py)
 _STATS = ["time", "t_grr_s", "frame", "byte_offset", "cycle", "t_event_grr_s"]
 
 
 def _writer_props() -> dict:
     return dict(
         compression="zstd",
-        compression_level=1,
+        compression_level=-1,
         use_dictionary=["id_octal", "name", "source", "pass_id", "station", "kind", "file"],
         column_encoding={"value": "BYTE_STREAM_SPLIT", "t_grr_s": "BYTE_STREAM_SPLIT",
                          "time": "DELTA_BINARY_PACKED",
@@ -263,7 +264,8 @@ class WideWriter:
             grid = np.full((len(self.groups[self.group_names[gi]]), rows.size), np.nan)
             grid[col, np.cumsum(start) - 1] = val[sel]  # later samples overwrite: last value in the cycle
             w, schema, _, _ = self._writer(gi)
-            arrays = [pa.array(rows), pa.array(t[sel][first], _TS), pa.array(tg[sel][first])]
+            head = sel[first]  # the first sample of each row
+            arrays = [pa.array(rows), pa.array(t[head], _TS), pa.array(tg[head])]
             arrays += [pa.array(grid[k]) for k in range(grid.shape[0])]
             pend = self._pending.setdefault(gi, [])
             pend.append(pa.Table.from_arrays(arrays, schema=schema))
@@ -290,7 +292,7 @@ class WideWriter:
                     / f"station={self.info.station}" / f"pass-{self.info.index:02d}.parquet")
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f".{path.name}.tmp")
-            w = pq.ParquetWriter(tmp, schema, compression="zstd", compression_level=1,
+            w = pq.ParquetWriter(tmp, schema, compression="zstd", compression_level=-1,
                                  column_encoding={"time": "DELTA_BINARY_PACKED", "cycle": "DELTA_BINARY_PACKED"},
                                  use_dictionary=False, write_statistics=["cycle", "time", "t_grr_s"])
             self._writers[gi] = (w, schema, tmp, path)
