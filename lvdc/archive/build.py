@@ -24,8 +24,9 @@ from lvdc import __version__
 from lvdc.archive.parquet import EVENT_PAIRS, SamplesWriter, WideWriter, atomic_write_text, write_table
 from lvdc.decoders.decode import PassInfo, emit_pass, expand_paths, find_duplicates, survey
 from lvdc.decoders.station import utc_iso
-from lvdc.errors import ArchiveError, LvdcError, RecordingError
+from lvdc.errors import LvdcError, RecordingError
 from lvdc.telemetry.dictionary import Dictionary
+from lvdc.telemetry.recording import RecordingReader
 
 __all__ = ["build_archive"]
 
@@ -183,8 +184,6 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
     readable, unreadable = [], []
     for p in paths:
         try:
-            from lvdc.telemetry.recording import RecordingReader
-
             RecordingReader(p).close()
             readable.append(p)
         except LvdcError as exc:
@@ -432,9 +431,3 @@ def _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, 
         "duplicate_rule": "same id and data bits, mission times within the tolerance; the trusted copy wins, "
                           "then the earlier-acquiring pass",
     }
-
-
-def check_out_dir(path: str | Path) -> None:
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise ArchiveError(f"{p} exists and is not a directory")

@@ -12,7 +12,7 @@ The pipeline, in three streaming passes over the recordings (each in bounded mem
    three word periods, 12.5 ms). The copy that wins is the trusted one (a good frame beats one
    recovered from a CRC-failed frame); between equals, the pass that acquired first. The loser is
    dropped and counted; the winner carries ``Q_ALSO_RECEIVED``.
-3. **Emit**: decode each recording again and hand its samples (winners only) to a sink batch by
+3. **Emit** (:func:`emit_pass`): decode each recording again and hand its samples (winners only) to a sink batch by
    batch: the archive writer streams them to Parquet.
 
 Words whose parity fails are quarantined: they are issue rows with their raw bytes, never samples.
@@ -45,7 +45,6 @@ __all__ = [
     "SampleBatch",
     "survey",
     "find_duplicates",
-    "emit_samples",
     "emit_pass",
     "expand_paths",
 ]
@@ -284,14 +283,6 @@ def emit_pass(info: PassInfo, d: Dictionary, grr_ns: int, drop: dict[int, set[in
             yield from _samples_of(info, b, d, grr_ns, drop_arr, kept_arr)
         info.issues = list(reader.issues)
         info.stats = reader.stats.as_dict()
-
-
-def emit_samples(infos: list[PassInfo], d: Dictionary, grr_ns: int, drop: dict[int, set[int]],
-                 kept: dict[int, set[int]], *, progress: Callable[[int], None] | None = None
-                 ) -> Iterator[SampleBatch]:
-    """Pass 3 over every pass, in acquisition order."""
-    for info in infos:
-        yield from emit_pass(info, d, grr_ns, drop, kept, progress=progress)
 
 
 def _samples_of(info: PassInfo, b: WordBatch, d: Dictionary, grr_ns: int, drop: np.ndarray, kept: np.ndarray):

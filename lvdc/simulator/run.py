@@ -787,10 +787,8 @@ def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, 
     rows[:, c["truth_pitch_rad"]] = outc[:, 12]
     rows[:, c["truth_yaw_rad"]] = outc[:, 13]
     rows[:, c["truth_roll_rad"]] = outc[:, 14]
-    cmdr = np.where(active[:, None], cmd, np.nan)
-    # commands (pitch, yaw, roll) -> CHIX (pitch), CHIZ (yaw), CHIY (roll)
-    hold = fp.chi
-    cmd_out = np.where(active[:, None], cmdr, hold[None, :])
+    # commands (pitch, yaw, roll) -> CHIX (pitch), CHIZ (yaw), CHIY (roll); held where inactive
+    cmd_out = np.where(active[:, None], cmd, fp.chi[None, :])
     rows[:, c["CHIX"]] = cmd_out[:, 0] / PI
     rows[:, c["CHIZ"]] = cmd_out[:, 1] / PI
     rows[:, c["CHIY"]] = cmd_out[:, 2] / PI

@@ -219,7 +219,7 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
     rt = req["t_grr_s"].to_numpy()
     rn = req["name"].to_numpy()
     rv = req["value"].to_numpy()
-    is_event = (req["kind"].to_numpy() == "event") | np.isin(rn, list(_EVENT_NAMES & set(rn)) if len(rn) else [])
+    is_event = (req["kind"].to_numpy() == "event") | np.isin(rn, list(_EVENT_NAMES))
     slot = cfg.slot_ns
     n_slots = int(t_end * 1e9 // slot) + 1
     view_lo = np.array([a for a, _ in views]) if views else np.empty(0)
