@@ -32,7 +32,14 @@ from lvdc.decoders._match import match_words
 from lvdc.decoders.station import WordBatch, check_dictionary, iter_words
 from lvdc.errors import RecordingError
 from lvdc.telemetry.dictionary import Dictionary
-from lvdc.telemetry.recording import FRAME_CRC_FAILED, FRAME_DUPLICATE, FRAME_GOOD, Issue, RecordingReader
+from lvdc.telemetry.recording import (
+    FRAME_CRC_FAILED,
+    FRAME_DUPLICATE,
+    FRAME_GOOD,
+    Issue,
+    RecordingReader,
+)
+from lvdc.telemetry.words import split_fields
 
 __all__ = [
     "Q_CRC_FRAME",
@@ -156,9 +163,7 @@ def survey(paths: list[Path], dictionary: Dictionary | None, *, progress: Callab
                         w = fb.words[good]
                         row, slot = np.nonzero((w >> np.uint64(28)) == np.uint64(tasec))
                         if row.size:
-                            words = w[row, slot]
-                            ok = (np.bitwise_count(words) & np.uint8(1)).astype(bool)
-                            bits = ((words >> np.uint64(2)) & np.uint64(0x3FFFFFF)).astype(np.uint32)
+                            _, bits, _, ok = split_fields(w[row, slot])
                             value = d[tasec].decode(bits[ok])
                             t_w = t[row[ok]] + slot[ok].astype(np.int64) * period
                             offsets.append(t_w - np.rint(value * 1e9).astype(np.int64))

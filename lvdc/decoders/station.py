@@ -16,8 +16,15 @@ import numpy as np
 
 from lvdc.errors import DictionaryMismatchError
 from lvdc.telemetry.dictionary import Dictionary, default_dictionary
-from lvdc.telemetry.recording import FRAME_CRC_FAILED, FRAME_GOOD, ISSUE_KINDS, FrameBatch, Issue, RecordingReader
-from lvdc.telemetry.words import FILL_WORD
+from lvdc.telemetry.recording import (
+    FRAME_CRC_FAILED,
+    FRAME_GOOD,
+    ISSUE_KINDS,
+    FrameBatch,
+    Issue,
+    RecordingReader,
+)
+from lvdc.telemetry.words import FILL_WORD, split_fields
 
 __all__ = ["WordBatch", "iter_words", "summarize_recording", "check_dictionary", "utc_iso"]
 
@@ -119,10 +126,7 @@ def iter_words(reader: RecordingReader, dictionary: Dictionary) -> Iterator[Word
         keep = w != FILL_WORD
         index = None if keep.all() else np.flatnonzero(keep)
         word = w if index is None else w[index]
-        id_code = (word >> np.uint64(28)).astype(np.uint16)
-        data_bits = ((word >> np.uint64(2)).astype(np.uint32)) & np.uint32(0x3FFFFFF)
-        valid = (word & np.uint64(2)) != 0
-        parity_ok = (np.bitwise_count(word) & np.uint8(1)).astype(bool)
+        id_code, data_bits, valid, parity_ok = split_fields(word)
         batch = WordBatch(fb, index, word, id_code, data_bits, valid, parity_ok,
                           dictionary.decode(id_code, data_bits), period)
         if not parity_ok.all():

@@ -182,6 +182,13 @@ EVENTS_SCHEMA = pa.schema([
 ])
 
 
+
+def _status(applicable: bool, acted: bool, why: str) -> str:
+    """How an interrupt or discrete input was handled: inapplicable lines are never acted on."""
+    if not applicable:
+        return "ignored: not applicable to SA-203"
+    return ("acted" + (f": {why}" if why else "")) if acted else f"ignored: {why}"
+
 class Sequencer:
     """Time bases, the switch-selector routine and the event record.
 
@@ -291,24 +298,16 @@ class Sequencer:
     def interrupt(self, t_grr_s: float, number: int, acted: bool, why: str = "") -> None:
         """Record interrupt ``number`` (table 1) and whether the flight program acted on it."""
         line = self.interrupts[number]
-        if not line.applicable:
-            status = "ignored: not applicable to SA-203"
-        else:
-            status = "acted" + (f": {why}" if why else "") if acted else f"ignored: {why}"
         self._record(t_grr_s, line.name, float(number), "interrupt", code=line.pattern,
-                     status=status)
+                     status=_status(line.applicable, acted, why))
 
     def discrete_in(self, t_grr_s: float, number: int, on: bool, acted: bool, why: str = "") -> None:
         """Record a change of discrete input ``number`` (table 2); DINW is the register after it."""
         line = self.discretes[("in", number)]
         bit = 1 << (number - 1)
         self.din_register = (self.din_register | bit) if on else (self.din_register & ~bit)
-        if not line.applicable:
-            status = "ignored: not applicable to SA-203"
-        else:
-            status = "acted" + (f": {why}" if why else "") if acted else f"ignored: {why}"
         self._record(t_grr_s, line.name, float(number), "discrete_in", code=self.din_register,
-                     status=status)
+                     status=_status(line.applicable, acted, why))
 
     def discrete_out(self, t_grr_s: float, number: int, on: bool, why: str = "") -> None:
         """Issue discrete output ``number`` (table 3); DOUTW is the register after it."""

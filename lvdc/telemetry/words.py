@@ -37,6 +37,7 @@ __all__ = [
     "raw_from_bits_ones_complement",
     "pack_telemetry_words",
     "unpack_telemetry_words",
+    "split_fields",
     "parity_ok",
     "FILL_WORD",
     "FILL_ID",
@@ -149,6 +150,20 @@ def pack_telemetry_words(
     return word | _odd_parity_bit(word)
 
 
+def split_fields(words: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The fields readers need, in one pass each: ``(id_code, data_bits, valid, parity_ok)``.
+
+    For words read from 5-byte slots (never wider than 40 bits); :func:`unpack_telemetry_words`
+    adds mode and tag and also rejects wider words.
+    """
+    w = np.asarray(words, dtype=np.uint64)
+    id_code = (w >> np.uint64(28)).astype(np.uint16)
+    data_bits = (w >> np.uint64(2)).astype(np.uint32) & np.uint32(_DATA_MASK)
+    valid = (w & np.uint64(2)) != 0
+    odd = (np.bitwise_count(w) & np.uint8(1)).astype(bool)
+    return id_code, data_bits, valid, odd
+
+
 def unpack_telemetry_words(words: np.ndarray) -> dict[str, np.ndarray]:
     """Split 40-bit telemetry words into their fields.
 
@@ -156,13 +171,14 @@ def unpack_telemetry_words(words: np.ndarray) -> dict[str, np.ndarray]:
     ``data_bits`` (uint32), ``valid`` (bool), ``parity_ok`` (bool).
     """
     w = np.asarray(words, dtype=np.uint64)
-    id_code = (w >> np.uint64(28)).astype(np.uint16) & 0o7777
+    id_code, data_bits, valid, _ = split_fields(w)
+    id_code &= 0o7777
     return {
         "id_code": id_code,
         "mode": (id_code >> 9).astype(np.uint8),
         "tag": id_code & 0o777,
-        "data_bits": ((w >> np.uint64(2)) & np.uint64(_DATA_MASK)).astype(np.uint32),
-        "valid": ((w >> np.uint64(1)) & np.uint64(1)).astype(bool),
+        "data_bits": data_bits,
+        "valid": valid,
         "parity_ok": parity_ok(w),
     }
 
