@@ -61,8 +61,11 @@ def ratios(run_dir: Path) -> None:
     rep = analyze_run(run_dir, apertures_lsb=(APERTURE_LSB,))
     print(f"\nbits per sample at K = {APERTURE_LSB} LSB on {run_dir} ({rep.duration_s:.0f} s; "
           f"26-bit raw words = 26; sz3 {'installed' if rep.sz3_available else 'NOT installed'})")
-    print(f"{'qty':6} {'best':4} {'classic':>8} {'dpcm':>7} {'sz3':>7} {'fl_d1':>7} {'floor':>7} "
-          f"{'cls/d1':>7} {'dpcm/d1':>7} {'dpcm/fl':>7} {'dp/sz3':>6} {'zstd':>7} {'pq-dbp':>7} {'pq-bss':>7}")
+    print("classic: best of zop/zoi/fop/foi in LVDC words; ideal: the best classic codec's tuples under an "
+          "ideal zero-order code (a lower bound for any per-tuple layout of them)")
+    print(f"{'qty':6} {'best':4} {'classic':>8} {'ideal':>7} {'dpcm':>7} {'sz3':>7} {'fl_d1':>7} {'floor':>7} "
+          f"{'cls/d1':>7} {'idl/d1':>7} {'cls/fl':>7} {'idl/fl':>7} {'dpcm/d1':>7} {'dpcm/fl':>7} {'dp/sz3':>6} "
+          f"{'zstd':>7} {'pq-dbp':>7} {'pq-bss':>7}")
     lossless = {b.quantity: b for b in rep.lossless}
 
     def r(v: float) -> str:
@@ -70,9 +73,11 @@ def ratios(run_dir: Path) -> None:
 
     for s in rep.summary(APERTURE_LSB):
         b = lossless[s["quantity"]]
-        print(f"{s['quantity']:6} {s['best_classic']:4} {s['best_classic_bits']:8.3f} {s['dpcm_bits']:7.3f} "
-              f"{s['sz3_bits']:7.3f} {s['floor_d1_bits']:7.3f} {s['floor_bits']:7.3f} "
-              f"{r(s['classic_over_floor_d1']):>7} {r(s['dpcm_over_floor_d1']):>7} {r(s['dpcm_over_floor']):>7} "
+        print(f"{s['quantity']:6} {s['best_classic']:4} {s['best_classic_bits']:8.3f} {s['classic_ideal_bits']:7.3f} "
+              f"{s['dpcm_bits']:7.3f} {s['sz3_bits']:7.3f} {s['floor_d1_bits']:7.3f} {s['floor_bits']:7.3f} "
+              f"{r(s['classic_over_floor_d1']):>7} {r(s['classic_ideal_over_floor_d1']):>7} "
+              f"{r(s['classic_over_floor']):>7} {r(s['classic_ideal_over_floor']):>7} "
+              f"{r(s['dpcm_over_floor_d1']):>7} {r(s['dpcm_over_floor']):>7} "
               f"{r(s['dpcm_over_sz3']):>6} {b.zstd_raw_bits:7.3f} {b.parquet_delta_binary_packed_bits:7.3f} "
               f"{b.parquet_byte_stream_split_bits:7.3f}")
     print("\nall quantities together vs the budget "

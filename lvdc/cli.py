@@ -396,15 +396,22 @@ def compress_analyze(ctx, run, quantities, apertures, coverage, out_path, plots_
         click.echo(json.dumps(report.to_dict(), indent=1))
     else:
         for k in aps:
-            table = Table(title=f"K = {k} LSB: bits per sample (26-bit words = 26)")
-            for col in ("quantity", "best classic", "bits", "dpcm", "sz3", "floor", "classic/floor"):
-                table.add_column(col, justify="left" if col in ("quantity", "best classic") else "right")
+            table = Table(title=f"K = {k} LSB: bits per sample (26-bit words = 26)",
+                          caption="classic: the best of zop/zoi/fop/foi in LVDC words; ideal: the best "
+                                  "classic codec's tuples under an ideal zero-order code; ×floor: bits over "
+                                  "the floor (- where the floor estimate is 0)")
+            for col in ("qty", "classic", "bits", "ideal", "dpcm", "sz3", "floor", "×floor", "ideal×fl"):
+                table.add_column(col, justify="left" if col in ("qty", "classic") else "right")
+
+            def ratio(v: float) -> str:
+                return f"{v:.2f}" if v != float("inf") else "-"
+
             for row in report.summary(k):
-                ratio = row["classic_over_floor"]
                 table.add_row(
                     row["quantity"], row["best_classic"], f"{row['best_classic_bits']:.3f}",
-                    f"{row['dpcm_bits']:.3f}", f"{row['sz3_bits']:.3f}", f"{row['floor_bits']:.3f}",
-                    f"{ratio:.2f}" if ratio != float("inf") else "-",
+                    f"{row['classic_ideal_bits']:.3f}", f"{row['dpcm_bits']:.3f}", f"{row['sz3_bits']:.3f}",
+                    f"{row['floor_bits']:.3f}", ratio(row["classic_over_floor"]),
+                    ratio(row["classic_ideal_over_floor"]),
                 )
             console.print(table)
         totals = Table(title=f"all quantities: budget {report.budget_words:.0f} words")

@@ -40,7 +40,7 @@ def report(run_dir):
 def test_public_api_is_exact():
     assert sorted(compression.__all__) == sorted(
         [
-            "BUDGET_WORDS_PER_MIN", "CODECS", "COMPRESSIBLE", "METHODS", "BlockHeader", "CodecResult",
+            "BUDGET_WORDS_PER_MIN", "CODECS", "COMPRESSIBLE", "METHODS", "BlockHeader", "CodecResult", "PREDICTORS", "TupleCoding", "best_coding",
             "CompressedSeries", "CompressibleQuantity", "DpcmCompressed", "EncodedSeries", "Report",
             "analyze_run", "count_words", "decode", "dpcm_encode", "dpcm_reconstruct", "encode",
             "encode_series", "pack_block", "pack_dpcm", "plot_report", "reconstruct", "tuple_words",
@@ -194,3 +194,23 @@ def test_coverage_comes_from_the_runs_station_passes(mission_run):
     passes = summary["telemetry"]["passes"]
     assert 0.1 < cov < 0.6  # 35 passes of a few minutes each over six hours
     assert cov <= sum(p["los_t_grr_s"] - p["aos_t_grr_s"] for p in passes) / 21548.0 + 1e-9
+
+
+def test_floor_tries_the_parabola():
+    # An orbit-like smooth curve (cubic) with 1 LSB noise: the second difference still ramps over
+    # 60 LSB, the third is noise only, so the floor comes from the third difference.
+    t = np.arange(5000.0)
+    x = np.round(0.002 * t**3 + np.random.default_rng(5).normal(0, 1, t.size)).astype(np.int64)
+    fl = baselines.floor_bits(x, 4)
+    assert fl.h0_d3 < fl.h0_d2 - 1.0
+    assert fl.floor == pytest.approx(fl.h0_d3 - np.log2(9), abs=0.02)
+
+
+def test_ideal_tuple_code_is_below_every_classic_measurement(report):
+    for r in report.results:
+        if r.method in compression.CODECS:
+            assert 0.0 <= r.ideal_bits_per_sample <= r.bits_per_sample
+        else:
+            assert np.isnan(r.ideal_bits_per_sample)
+    for row in report.summary(4):
+        assert row["classic_ideal_bits"] <= row["best_classic_bits"]

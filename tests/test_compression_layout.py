@@ -16,7 +16,11 @@ from lvdc.compression import CODECS, encode, reconstruct
 from lvdc.compression.layout import (
     DATA_FIELD_BITS,
     N_HEADER_WORDS,
+    PREDICTORS,
+    SYLLABLE_BITS,
     BlockHeader,
+    TupleCoding,
+    best_coding,
     count_words,
     pack_block,
     tuple_words,
@@ -43,37 +47,94 @@ def word_signals(draw):
     return np.clip(x, -WORD_MAX_LSB - 1, WORD_MAX_LSB).astype(np.int64)
 
 
+@st.composite
+def codings(draw):
+    unit = draw(st.sampled_from([DATA_FIELD_BITS, SYLLABLE_BITS]))
+    return TupleCoding(
+        unit_bits=unit, predictor=draw(st.sampled_from(PREDICTORS)), value_bits=draw(st.integers(1, unit - 1))
+    )
+
+
 @pytest.mark.parametrize("codec", CODECS)
 @settings(max_examples=80, deadline=None)
-@given(x=word_signals(), k=st.integers(0, 30), value_bits=st.none() | st.integers(1, 25))
-def test_pack_unpack_round_trip(codec, x, k, value_bits):
+@given(x=word_signals(), k=st.integers(0, 30), coding=st.none() | codings())
+def test_pack_unpack_round_trip(codec, x, k, coding):
     c = encode(x, k, codec, t_first_s=812.5, period_s=0.1)
-    words = pack_block(c, 0o0044, value_bits)
-    assert len(words) == count_words(c.index, c.value_lsb, value_bits)
-    assert tuple_words(c.index, c.value_lsb, value_bits).sum() + N_HEADER_WORDS == len(words)
+    words = pack_block(c, 0o0044, coding)
+    assert len(words) == count_words(c.index, c.value_lsb, coding)
+    assert np.ceil(tuple_words(c.index, c.value_lsb, coding).sum()) + N_HEADER_WORDS == len(words)
     assert int(words.max()) < 2**DATA_FIELD_BITS
     h, c2, used = unpack_block(words)
     assert used == len(words)
     assert h.id_code == 0o0044 and h.codec == codec and h.n_samples == x.size
+    if coding is not None:
+        assert TupleCoding.from_header(h.value_bits, h.flags) == coding
     assert np.array_equal(c2.index, c.index) and np.array_equal(c2.value_lsb, c.value_lsb)
     assert np.array_equal(reconstruct(c2), reconstruct(c))
 
 
-def test_best_value_bits_is_the_cheapest():
-    c = encode(np.cumsum(np.full(1000, 300)) % 70000, 4, "zop")
+def _all_codings():
+    for unit in (DATA_FIELD_BITS, SYLLABLE_BITS):
+        for pred in PREDICTORS:
+            for w in range(1, unit):
+                yield TupleCoding(unit_bits=unit, predictor=pred, value_bits=w)
+
+
+@pytest.mark.parametrize(
+    "x",
+    [
+        np.cumsum(np.full(1000, 300)) % 70000,  # a sawtooth: hold, wide field
+        np.cumsum(np.cumsum(np.full(800, 3))),  # a parabola: the quadratic predictor
+        np.repeat(np.arange(40) * 7, 25),  # a staircase: long gaps, small steps
+    ],
+)
+def test_best_coding_is_the_cheapest(x):
+    c = encode(x, 4, "fop")
     best = count_words(c.index, c.value_lsb)
-    assert best == min(count_words(c.index, c.value_lsb, w) for w in range(1, 26))
+    assert best == count_words(c.index, c.value_lsb, best_coding(c.index, c.value_lsb))
+    assert best == min(count_words(c.index, c.value_lsb, cd) for cd in _all_codings())
 
 
-def test_long_gaps_use_skip_words():
-    # a constant over 2**20 ticks with value_bits=20 leaves a 6-bit time field (max 63 ticks)
+def test_syllables_halve_a_ramp_with_jitter_and_the_predictor_follows_it():
+    # A velocity-like ramp (2,000 LSB per tick) with +-100 LSB accelerometer jitter: every sample is
+    # sent at K = 4. One word per tuple in the version-1 layout; the line through the last two
+    # tuples leaves a residual of ~+-200 LSB, so a syllable per tuple holds it (9 value bits, 4 dt).
+    rng = np.random.default_rng(7)
+    x = np.cumsum(2000 + rng.integers(-100, 101, 3000))
+    c = encode(x, 4, "foi")
+    assert c.n_sent > 2500
+    v1 = count_words(c.index, c.value_lsb, TupleCoding(DATA_FIELD_BITS, "hold", 13))
+    cod = best_coding(c.index, c.value_lsb)
+    assert cod.unit_bits == SYLLABLE_BITS and cod.predictor in ("linear", "quadratic")
+    assert count_words(c.index, c.value_lsb) <= 0.52 * v1
+
+
+def test_version_1_blocks_still_read():
+    # flags = 0: word units, hold - the layout recordings of format version 1 carry; built by hand.
+    idx, val = [0, 3, 4], [100, 90, 2**24]
+    h = BlockHeader(id_code=0o0044, codec="zop", value_bits=10, t_first_s=0.0, period_s=1.0,
+                    n_samples=5, n_data_words=4, reference_lsb=100).pack()
+    half = 1 << 9
+    data = [(0 << 16) | 1, ((-10 & 0x3FF) << 16) | 3, (half << 16) | 1, 2**24]
+    _, c, used = unpack_block(np.concatenate([h, np.array(data, dtype=np.uint32)]))
+    assert used == N_HEADER_WORDS + 4
+    assert c.index.tolist() == idx and c.value_lsb.tolist() == val
+
+
+def test_long_gaps_use_skip_units():
+    # a constant over 5,000 ticks with value_bits=20 leaves a 6-bit time field (max 63 ticks)
     x = np.zeros(5000, dtype=np.int64)
     x[-1] = 5
     c = encode(x, 0, "zop")
-    words = pack_block(c, 0o1024, value_bits=20)
+    words = pack_block(c, 0o1024, TupleCoding(DATA_FIELD_BITS, "hold", 20))
     assert len(words) == N_HEADER_WORDS + 1 + (4999 - 1) // 63 + 1
     _, c2, _ = unpack_block(words)
     assert c2.index.tolist() == [0, 4999]
+    # the same in syllables (value_bits 7 -> 6-bit time field): half the words, rounded up
+    words = pack_block(c, 0o1024, TupleCoding(SYLLABLE_BITS, "hold", 7))
+    assert len(words) == N_HEADER_WORDS + (1 + (4999 - 1) // 63 + 1 + 1) // 2
+    _, c2, _ = unpack_block(words)
+    assert c2.index.tolist() == [0, 4999] and c2.value_lsb.tolist() == [0, 5]
 
 
 def test_stream_of_blocks_and_header_times():
@@ -109,3 +170,58 @@ def test_dpcm_block_round_trip(x, k):
     h, c2, used = unpack_dpcm(words)
     assert used == len(words) and h.codec == "dpcm"
     assert np.array_equal(dpcm_reconstruct(c2), dpcm_reconstruct(c))
+
+
+@pytest.mark.parametrize("codec", CODECS)
+@settings(max_examples=60, deadline=None)
+@given(x=word_signals(), k=st.integers(0, 30), coding=st.none() | codings(), data=st.data())
+def test_damaged_blocks_raise_or_decode_inside_the_block(codec, x, k, coding, data):
+    # A flipped bit anywhere (header or data) or a cut: either a CompressionError naming the
+    # block, or tuples a receiver can use (every tick inside the block, a full-length reconstruction).
+    words = pack_block(encode(x, k, codec), 0o0044, coding).astype(np.int64)
+    how = data.draw(st.sampled_from(["flip", "flip2", "cut"]))
+    if how == "cut":
+        words = words[: data.draw(st.integers(0, len(words) - 1))]
+    else:
+        for _ in range(1 if how == "flip" else 2):
+            pos = data.draw(st.integers(0, len(words) - 1))
+            words[pos] ^= 1 << data.draw(st.integers(0, DATA_FIELD_BITS - 1))
+    try:
+        h, c2, used = unpack_block(words)
+    except CompressionError as exc:
+        assert str(exc)
+        return
+    assert used <= len(words)
+    assert c2.index.size == 0 or (c2.index[0] >= 0 and c2.index[-1] < h.n_samples)
+    r = reconstruct(c2)
+    assert r.shape == (h.n_samples,) and np.all(np.isfinite(r))
+
+
+def test_bad_flags_and_cut_escapes_raise():
+    c = encode(np.random.default_rng(3).integers(-(2**24), 2**24, 100), 0, "zop")
+    words = pack_block(c, 0o0044, TupleCoding(SYLLABLE_BITS, "linear", 4))  # every tuple escapes
+    h = BlockHeader.unpack(words)
+    bad = BlockHeader(id_code=h.id_code, codec=h.codec, value_bits=h.value_bits, t_first_s=h.t_first_s,
+                      period_s=h.period_s, n_samples=h.n_samples, n_data_words=h.n_data_words,
+                      reference_lsb=h.reference_lsb, flags=0b001000).pack()
+    with pytest.raises(CompressionError, match="does not define"):
+        unpack_block(np.concatenate([bad, words[N_HEADER_WORDS:]]))
+    # the last tuple is an escape: its two value syllables cut off (the header says fewer words)
+    cut = BlockHeader(id_code=h.id_code, codec=h.codec, value_bits=h.value_bits, t_first_s=h.t_first_s,
+                      period_s=h.period_s, n_samples=h.n_samples, n_data_words=h.n_data_words - 1,
+                      reference_lsb=h.reference_lsb, flags=h.flags).pack()
+    with pytest.raises(CompressionError, match="escape at data unit"):
+        unpack_block(np.concatenate([cut, words[N_HEADER_WORDS:-1]]))
+
+
+@pytest.mark.parametrize("codec", CODECS)
+@settings(max_examples=40, deadline=None)
+@given(x=word_signals(), k=st.integers(0, 30), coding=st.none() | codings())
+def test_no_layout_goes_below_the_ideal_tuple_code(codec, x, k, coding):
+    # baselines.ideal_tuple_bits is a lower bound for every coding of the same tuples: each tuple
+    # is one fixed codeword of its (gap, residual) pair, so the data bits are >= M * H0(pairs).
+    from lvdc.compression.baselines import ideal_tuple_bits
+
+    c = encode(x, k, codec)
+    data_bits = DATA_FIELD_BITS * (count_words(c.index, c.value_lsb, coding) - N_HEADER_WORDS)
+    assert ideal_tuple_bits(c.index, c.value_lsb, c.n_samples) <= data_bits + 1e-6

@@ -25,7 +25,10 @@ from lvdc.compression.analysis import (
 )
 from lvdc.compression.codecs import CODECS, CompressedSeries, decode, encode, reconstruct
 from lvdc.compression.layout import (
+    PREDICTORS,
     BlockHeader,
+    TupleCoding,
+    best_coding,
     count_words,
     pack_block,
     tuple_words,
@@ -41,6 +44,8 @@ __all__ = [
     "COMPRESSIBLE",
     "METHODS",
     "BlockHeader",
+    "PREDICTORS",
+    "TupleCoding",
     "CodecResult",
     "CompressedSeries",
     "CompressibleQuantity",
@@ -48,6 +53,7 @@ __all__ = [
     "EncodedSeries",
     "Report",
     "analyze_run",
+    "best_coding",
     "count_words",
     "decode",
     "dpcm_encode",

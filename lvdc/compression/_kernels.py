@@ -175,3 +175,132 @@ def foi_encode(x, k, out_idx):
         out_idx[m] = n - 1
         m += 1
     return m
+
+
+# ---- tuple-value prediction for the word layout (layout.py) ---------------------------------
+# The receiver of a classic block knows every tuple it has already read, so the layout codes each
+# tuple's value as its difference from a prediction made from the previous tuples (hold, line or
+# parabola through the last one, two or three), which is what makes two tuples fit one 26-bit
+# word. Encoder and receiver call the same function on the same exact integers, so they agree.
+
+_P_MIN = -(1 << 25)
+_P_MAX = (1 << 25) - 1
+
+
+@njit(cache=True)
+def _predict_tuple(n_hist, ta, va, tb, vb, tc, vc, t, mode):
+    """Prediction at tick ``t`` from the last ``n_hist`` (1..3) tuples, newest (tc, vc).
+
+    mode 0 holds vc; mode 1 continues the line through (tb, vb), (tc, vc), rounded half up in
+    exact integers; mode 2 continues the parabola through all three (float64, the same operations
+    on both sides). Clamped to the 26-bit word so that the residual stays bounded.
+    """
+    if mode == 0 or n_hist == 1:
+        return vc
+    g = t - tc
+    if mode == 1 or n_hist == 2:
+        g2 = tc - tb
+        num = 2 * (vc - vb) * g + g2
+        p = vc + num // (2 * g2)
+    else:
+        g2 = float(tc - tb)
+        g1 = float(tb - ta)
+        d1 = (vc - vb) / g2
+        d0 = (vb - va) / g1
+        gf = float(g)
+        q = vc + gf * d1 + gf * (gf + g2) * (d1 - d0) / (g1 + g2)
+        if not q < 3.0e7:  # also catches NaN
+            q = 3.0e7
+        if q < -3.0e7:
+            q = -3.0e7
+        p = np.int64(np.floor(q + 0.5))
+    if p < _P_MIN:
+        return _P_MIN
+    if p > _P_MAX:
+        return _P_MAX
+    return p
+
+
+@njit(cache=True)
+def tuple_residuals(idx, val, ref, mode):
+    """Residual of each tuple value against its prediction (history starts at (-1, ref))."""
+    m = idx.shape[0]
+    out = np.empty(m, dtype=np.int64)
+    ta, va, tb, vb, tc, vc = -1, ref, -1, ref, -1, ref
+    n_hist = 1
+    for i in range(m):
+        out[i] = val[i] - _predict_tuple(n_hist, ta, va, tb, vb, tc, vc, idx[i], mode)
+        ta, va, tb, vb, tc, vc = tb, vb, tc, vc, idx[i], val[i]
+        if n_hist < 3:
+            n_hist += 1
+    return out
+
+
+@njit(cache=True)
+def tuple_values(idx, resid, is_escape, escape_value, ref, mode):
+    """Inverse of :func:`tuple_residuals`; an escaped tuple takes its absolute value instead."""
+    m = idx.shape[0]
+    out = np.empty(m, dtype=np.int64)
+    ta, va, tb, vb, tc, vc = -1, ref, -1, ref, -1, ref
+    n_hist = 1
+    for i in range(m):
+        if is_escape[i]:
+            v = escape_value[i]
+        else:
+            v = _predict_tuple(n_hist, ta, va, tb, vb, tc, vc, idx[i], mode) + resid[i]
+        out[i] = v
+        ta, va, tb, vb, tc, vc = tb, vb, tc, vc, idx[i], v
+        if n_hist < 3:
+            n_hist += 1
+    return out
+
+
+@njit(cache=True)
+def parse_units(units, unit_bits, value_bits, ext_units):
+    """Read delta units (words or 13-bit syllables) into tuples.
+
+    Returns (n_tuples, tick, resid, is_escape, escape_value, status, bad_unit): status 0 when
+    every unit was read, 1 when an escape at unit ``bad_unit`` has no room for its extension.
+    The extension of an escape is ``ext_units`` units holding the signed 26-bit value, high first.
+    """
+    n = units.shape[0]
+    tb = unit_bits - value_bits
+    max_dt = (1 << tb) - 1
+    half = 1 << (value_bits - 1)
+    tick = np.empty(n, dtype=np.int64)
+    resid = np.empty(n, dtype=np.int64)
+    is_esc = np.zeros(n, dtype=np.bool_)
+    esc_val = np.zeros(n, dtype=np.int64)
+    t = -1
+    m = 0
+    pos = 0
+    while pos < n:
+        u = units[pos]
+        dt = u & max_dt
+        dv = (u >> tb) & ((1 << value_bits) - 1)
+        if dv >= half:
+            dv -= 1 << value_bits
+        if dt == 0:
+            t += max_dt
+            pos += 1
+            continue
+        t += dt
+        tick[m] = t
+        if dv == -half:
+            if pos + ext_units >= n:
+                return m, tick, resid, is_esc, esc_val, 1, pos
+            v = 0
+            for j in range(ext_units):
+                v = (v << unit_bits) | units[pos + 1 + j]
+            v &= (1 << 26) - 1
+            if v >= 1 << 25:
+                v -= 1 << 26
+            is_esc[m] = True
+            esc_val[m] = v
+            resid[m] = 0
+            pos += 1 + ext_units
+        else:
+            resid[m] = dv
+            pos += 1
+        m += 1
+    return m, tick, resid, is_esc, esc_val, 0, -1

@@ -209,6 +209,9 @@ class CodecResult:
     within_bound: bool
     words_per_min: float
     fits_budget: bool
+    #: Classic codecs: the same tuples under an ideal zero-order code (``baselines.ideal_tuple_bits``,
+    #: headers excluded), bits per original sample; NaN for dpcm and SZ3.
+    ideal_bits_per_sample: float = math.nan
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -221,6 +224,7 @@ class FloorResult:
     floor_d1_bits: float
     h0_d1_bits: float
     h0_d2_bits: float
+    h0_d3_bits: float
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -284,6 +288,7 @@ class Report:
             if not classic:
                 continue
             best = min(classic, key=lambda r: r.bits_per_sample)
+            ideal = min(classic, key=lambda r: r.ideal_bits_per_sample)
             dp = self.result(q, "dpcm", aperture_lsb)
             sz = self.result(q, "sz3", aperture_lsb)
             fl = self.floor(q, aperture_lsb)
@@ -293,13 +298,18 @@ class Report:
                     "quantity": q,
                     "best_classic": best.method,
                     "best_classic_bits": best.bits_per_sample,
+                    "classic_ideal": ideal.method,
+                    "classic_ideal_bits": ideal.ideal_bits_per_sample,
                     "dpcm_bits": dp.bits_per_sample if dp else math.nan,
                     "sz3_bits": sz.bits_per_sample if sz else math.nan,
                     "floor_bits": floor,
                     "floor_d1_bits": fl.floor_d1_bits if fl else math.nan,
                     "classic_over_floor": _ratio(best.bits_per_sample, floor),
+                    "classic_ideal_over_floor": _ratio(ideal.ideal_bits_per_sample, floor),
                     "dpcm_over_floor": _ratio(dp.bits_per_sample, floor) if dp else math.nan,
                     "classic_over_floor_d1": _ratio(best.bits_per_sample, fl.floor_d1_bits)
+                    if fl else math.nan,
+                    "classic_ideal_over_floor_d1": _ratio(ideal.ideal_bits_per_sample, fl.floor_d1_bits)
                     if fl else math.nan,
                     "dpcm_over_floor_d1": _ratio(dp.bits_per_sample, fl.floor_d1_bits)
                     if dp and fl else math.nan,
@@ -508,7 +518,7 @@ def analyze_run(
             floors.append(
                 FloorResult(
                     quantity=name, aperture_lsb=k, floor_bits=fl.floor, floor_d1_bits=fl.floor_d1,
-                    h0_d1_bits=fl.h0_d1, h0_d2_bits=fl.h0_d2,
+                    h0_d1_bits=fl.h0_d1, h0_d2_bits=fl.h0_d2, h0_d3_bits=fl.h0_d3,
                 )
             )
             for m in methods:
@@ -538,6 +548,13 @@ def analyze_run(
                 max_e, rms_e, max_t = _errors(recon, x, truth_lsb)
                 words = enc.n_words
                 bits = DATA_FIELD_BITS * words / max(n, 1)
+                ideal = (
+                    sum(
+                        baselines.ideal_tuple_bits(b.compressed.index, b.compressed.value_lsb, b.stop - b.start)
+                        for b in enc.blocks
+                    ) / max(n, 1)
+                    if m in CODECS else math.nan
+                )
                 results.append(
                     CodecResult(
                         quantity=name, method=m, aperture_lsb=k, n_samples=n, n_sent=enc.n_sent,
@@ -547,7 +564,7 @@ def analyze_run(
                         sample_ratio=n / max(enc.n_sent, 1), max_error_lsb=max_e,
                         rms_error_lsb=rms_e, max_error_truth_lsb=max_t, max_error_unit=max_e * q.lsb,
                         within_bound=max_e <= k + 1e-9, words_per_min=words / minutes,
-                        fits_budget=words <= budget_words,
+                        fits_budget=words <= budget_words, ideal_bits_per_sample=ideal,
                     )
                 )
         if progress is not None:

@@ -15,8 +15,10 @@ good coder removes anyway.
 * :func:`floor_bits` - the error-bounded information floor of the anchors' section 4.1:
   ``H0(prediction residual) - log2(2K + 1)``, an upper estimate of the Shannon lower bound for
   integer data with max error K, clamped at 0. The residual is the first difference (the
-  anchors' own sanity check, ``floor_d1``); the second difference is reported too, and the floor is
-  the smaller of the two (both are upper estimates of the floor, so the smaller is the better one).
+  anchors' own sanity check, ``floor_d1``); the second and third differences (line and parabola
+  predictors) are tried too, and the floor is the smallest (each is an upper estimate of the
+  floor, so the smallest is the best one). The third difference matters on the navigation words:
+  in orbit they are smooth curves, and their second difference overstates the floor about 3x.
 
   The ``log2(2K+1)`` term is the counting bound: one reconstruction value stands for at most
   2K+1 distinct integers. When the residual only takes values on a coarse lattice (a staircase
@@ -25,6 +27,11 @@ good coder removes anyway.
   largest number of observed residual values inside any window of width 2K+1 (``c_K = 2K+1`` for
   dense residuals, so the anchors' formula is the special case). ``floor`` uses ``c_K``; without it
   the floor of a staircase is 0 although every step costs information.
+* :func:`ideal_tuple_bits` - what the tuples a classic codec chose would cost under an ideal
+  zero-order code of their positions and value residuals (no headers): the best any fixed-table
+  variable-length layout of those tuples can do (Huffman, the Apollo "2-9" value code of APL 1969),
+  so it shows how much of a classic codec's distance to the floor is its sample selection and how
+  much is the word layout.
 """
 
 from __future__ import annotations
@@ -37,9 +44,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from lvdc.compression.codecs import as_samples
+from lvdc.compression.layout import PREDICTORS, tuple_residuals
 from lvdc.errors import CompressionError
 
 __all__ = [
+    "ideal_tuple_bits",
     "ZSTD_LEVEL",
     "Floor",
     "entropy_bits",
@@ -154,19 +163,24 @@ class Floor:
 
     Attributes
     ----------
-    h0_d1, h0_d2 : float
-        H0 of the first and second differences of the integer samples.
+    h0_d1, h0_d2, h0_d3 : float
+        H0 of the first, second and third differences of the integer samples.
     floor_d1 : float
         ``max(0, h0_d1 - log2(2K+1))``: the anchors' definition (section 4.1 sanity check).
     floor : float
-        ``max(0, min over d1, d2 of H0 - log2(c_K))``: lattice-aware (``c_K`` below) and using the
-        better of the two predictors; not always below ``floor_d1`` (on a lattice ``c_K < 2K+1``).
+        ``max(0, min over d1, d2, d3 of H0 - log2(c_K))``: lattice-aware (``c_K`` below) and using
+        the best of the three predictors; not always below ``floor_d1`` (on a lattice ``c_K < 2K+1``).
     """
 
     h0_d1: float
     h0_d2: float
+    h0_d3: float
     floor_d1: float
     floor: float
+
+
+#: Differences tried by the floor: hold, line and parabola predictors (orders 1-3).
+_FLOOR_ORDERS = 3
 
 
 def _window_count(residual: np.ndarray, k: int) -> int:
@@ -191,13 +205,52 @@ def floor_bits(x_lsb, aperture_lsb: int) -> Floor:
     k = int(aperture_lsb)
     if k < 0:
         raise CompressionError(f"aperture must be >= 0 LSB, found {aperture_lsb}")
-    d1 = np.diff(x)
-    d2 = np.diff(x, 2)
-    h1 = entropy_bits(d1) if x.size > 1 else 0.0
-    h2 = entropy_bits(d2) if x.size > 2 else h1
+    h = []
+    est = []
+    for order in range(1, _FLOOR_ORDERS + 1):
+        if x.size > order:
+            d = np.diff(x, order)
+            h.append(entropy_bits(d))
+            est.append(h[-1] - math.log2(_window_count(d, k)))
+        else:  # too short for this difference: fall back to the previous order
+            h.append(h[-1] if h else 0.0)
+            est.append(est[-1] if est else 0.0)
     cell = math.log2(2 * k + 1)
-    best = min(
-        h1 - math.log2(_window_count(d1, k)),
-        h2 - math.log2(_window_count(d2, k)) if x.size > 2 else h1,
-    )
-    return Floor(h0_d1=h1, h0_d2=h2, floor_d1=max(0.0, h1 - cell), floor=max(0.0, best))
+    return Floor(h0_d1=h[0], h0_d2=h[1], h0_d3=h[2], floor_d1=max(0.0, h[0] - cell), floor=max(0.0, min(est)))
+
+
+def _binary_entropy(p: float) -> float:
+    return 0.0 if p <= 0.0 or p >= 1.0 else -(p * math.log2(p) + (1.0 - p) * math.log2(1.0 - p))
+
+
+def ideal_tuple_bits(index, value, n_samples: int) -> float:
+    """Bits for a block's tuples under an ideal zero-order code (total, headers excluded).
+
+    Two idealized codes, the cheaper counted, each with the best of the layout's predictors:
+    every tuple's (tick gap, value residual) pair from one memoryless table, ``M * H0(pairs)``
+    (the anchors' "ideal gap code", section 1.3, with the value word replaced by its entropy); or a
+    memoryless send/skip flag per sample plus the residuals, ``N * H_b(M/N) + M * H0(residual)``.
+    The word layout codes each pair with a fixed codeword (its skip units, delta unit and any
+    escape), so it can never go below the first: this is the best any per-tuple, one-table layout
+    of these tuples can do (a Huffman table, the Apollo "2-9" value code of APL 1969).
+
+    Parameters
+    ----------
+    index, value : array_like of int
+        The transmitted tuples (tick, LSB).
+    n_samples : int
+        Original samples the block covers.
+    """
+    idx = np.asarray(index, dtype=np.int64)
+    m = int(idx.size)
+    if m == 0 or n_samples <= 0:
+        return 0.0
+    if m > n_samples:
+        raise CompressionError(f"{m} tuples cannot come from {n_samples} samples")
+    flags = n_samples * _binary_entropy(m / n_samples)
+    best = math.inf
+    for p in PREDICTORS:
+        gaps, resid = tuple_residuals(idx, value, p)
+        pairs = (gaps << 28) | (resid + (1 << 27))  # gaps < 2**27, |resid| <= 2**26: one int64 key
+        best = min(best, m * entropy_bits(pairs), flags + m * entropy_bits(resid))
+    return float(best)

@@ -1,36 +1,47 @@
 """Compressed-data word layout: how a block of transmitted tuples is laid out in 26-bit LVDC words.
 
 Bits are counted from this layout (``count_words`` equals ``len(pack_block(...))``), never from an
-idealized formula. The layout is declared once, as data (:data:`HEADER_WORDS`, :data:`DATA_WORD`),
+idealized formula. The layout is declared once, as data (:data:`HEADER_WORDS`, :class:`TupleCoding`),
 and the same declaration packs and unpacks (STYLE.md, "one definition serves both ways").
 
 Why this shape. The AS-206RAM compression utilities reduce a word's precision to a 12-13 bit field
 and merge it with other bits into a "compressed data word" (``sa203-flight-facts.md`` section 6,
 UGCOMP/UACOMP/CMDATA); the buffer layout itself is not public, so this one is ours. Each word's
 26-bit data field (``lvdc-telemetry.md``: the 40-bit telemetry word carries 26 data bits plus
-3 mode, 9 tag, validity and parity bits) holds either a header field or a *delta word*: the change in
-value since the previous tuple (``value_bits`` wide, signed) and the time-tag delta in ticks
-(``26 - value_bits`` wide, unsigned) - a run-length time code (anchors section 1.3). ``value_bits``
-is chosen per block to minimize the word count and declared in the header, so slow channels get
-long time fields and fast ones wide value fields.
+3 mode, 9 tag, validity and parity bits) holds either a header field or delta *units*: a whole word,
+or a 13-bit syllable (half a word, the size of an LVDC instruction), two per word. A delta unit
+holds the tuple's value residual (``value_bits`` wide, signed: the value minus the receiver's
+prediction from the tuples before it) and its time-tag delta in ticks (the rest, unsigned) - a
+run-length time code (anchors section 1.3). The unit, the predictor and ``value_bits`` are chosen
+per block to minimize the words and declared in H1, so slow channels get long time fields, fast
+ones wide value fields, and a ramp whose every sample is sent (navigation words at K = 4 LSB)
+fits a syllable per tuple.
 
 Block = 6 header words, then data words::
 
     H1  id_code:12 | codec:3 | value_bits:5 | flags:6     identification code (4 octal digits);
-                                                          flags 0 for the classic codecs
+                                                          flags: bit 0 syllable units, bits 1-2
+                                                          predictor (hold, linear, quadratic)
     H2  t_first:26                 mission time of tick 0, B15 seconds (LSB 2**-10 s, like TASEC)
     H3  period:26                  tick period, LSB 2**-20 s (max 64 s)
     H4  n_samples:26               original samples (ticks) covered by the block
     H5  n_data_words:26            data words that follow (so a reader can skip the block)
-    H6  reference:26 (signed)      value the first delta is taken from (the first tuple's value)
+    H6  reference:26 (signed)      value the first prediction is made from (the first tuple's value)
 
-    D   dv:value_bits (signed) | dt:26-value_bits          delta word: tuple at prev+dt, value prev+dv
-        dv = -2**(value_bits-1)    value escape: the next word is the full 26-bit value (signed)
-        dt = 0                     time skip: advance 2**(26-value_bits)-1 ticks, no tuple (dv = 0)
+    D   dv:value_bits (signed) | dt:unit-value_bits   delta unit: tuple at prev+dt, value
+                                                      prediction+dv
+        dv = -2**(value_bits-1)    value escape: the next 26 bits (one word, or two syllables,
+                                   high first) are the full signed value
+        dt = 0                     time skip: advance 2**(unit-value_bits)-1 ticks, no tuple (dv = 0)
 
-The previous tuple starts at tick -1 with the reference value, so the first tuple is an ordinary
-delta word. Each word costs 40 bits on the link; ``bits_per_sample`` below counts the 26-bit data
-field, so the bit compression ratio is against one 26-bit raw word per original sample.
+Predictions come from the previous tuples, starting from a virtual tuple (-1, reference): hold
+(the last value), linear (the line through the last two, rounded half up in exact integers) or
+quadratic (the parabola through the last three, float64; encoder and receiver run the same
+compiled function on the same integers, ``_kernels.tuple_residuals`` / ``tuple_values``). A
+block of syllables with an odd count ends in one zero syllable, which reads as a time skip with no
+tuple after it. ``flags == 0`` (word units, hold) is exactly the layout of format version 1, so
+older recordings read unchanged. Each word costs 40 bits on the link; ``bits_per_sample`` counts
+the 26-bit data field, so the bit compression ratio is against one 26-bit raw word per sample.
 """
 
 from __future__ import annotations
@@ -39,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lvdc.compression import _kernels
 from lvdc.compression.codecs import CODECS, CompressedSeries
 from lvdc.errors import CompressionError
 
@@ -52,7 +64,11 @@ __all__ = [
     "PERIOD_LSB_S",
     "Field",
     "BlockHeader",
-    "best_value_bits",
+    "SYLLABLE_BITS",
+    "PREDICTORS",
+    "TupleCoding",
+    "best_coding",
+    "tuple_residuals",
     "count_words",
     "tuple_words",
     "pack_block",
@@ -174,66 +190,183 @@ class BlockHeader:
         )
 
 
-def _deltas(index: np.ndarray, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    idx = np.asarray(index, dtype=np.int64)
-    val = np.asarray(value, dtype=np.int64)
-    if idx.size == 0:
-        return idx, val
-    gaps = np.diff(idx, prepend=-1)
-    dv = np.diff(val, prepend=val[0])
-    return gaps, dv
+# ---- tuple coding: unit, predictor, value field ---------------------------------------------
+
+#: Bits of a syllable, half an LVDC word (the computer's instructions are 13-bit syllables, and the
+#: AS-206RAM compression utilities cut a value to a 12-13-bit field before merging it).
+SYLLABLE_BITS = 13
+#: Tuple-value predictors, by their code in bits 1-2 of H1 ``flags`` (see :class:`TupleCoding`).
+PREDICTORS: tuple[str, ...] = ("hold", "linear", "quadratic")
+_FLAG_SYLLABLE = 0b000001
+_FLAG_PREDICTOR_SHIFT = 1
+_FLAG_KNOWN = 0b000111
 
 
-def _words_for(gaps: np.ndarray, dv: np.ndarray, value_bits: int) -> int:
-    max_dt = (1 << (DATA_FIELD_BITS - value_bits)) - 1
-    half = 1 << (value_bits - 1)
-    skips = int(np.sum((gaps - 1) // max_dt))
-    escapes = int(np.count_nonzero((dv <= -half) | (dv >= half)))
-    return int(gaps.shape[0]) + skips + escapes
+@dataclass(frozen=True, slots=True)
+class TupleCoding:
+    """How a classic block codes its tuples, declared in H1 (``value_bits`` and ``flags``).
 
-
-def best_value_bits(index, value) -> int:
-    """The ``value_bits`` (1..25) that gives the fewest data words for these tuples (ties: narrowest)."""
-    gaps, dv = _deltas(index, value)
-    if gaps.size == 0:
-        return 1
-    costs = [_words_for(gaps, dv, w) for w in range(1, DATA_FIELD_BITS)]
-    return 1 + int(np.argmin(costs))
-
-
-def tuple_words(index, value, value_bits: int | None = None) -> np.ndarray:
-    """Data words each tuple occupies (skip words before it, its delta word, an escape's extension).
-
-    With ``CompressedSeries.emit_index`` this gives when words enter a buffer; the block's
-    ``N_HEADER_WORDS`` come on top. ``tuple_words(...).sum() + N_HEADER_WORDS == count_words(...)``.
+    ``unit_bits`` is 26 (one delta word per tuple) or 13 (a syllable per tuple, two per word, the
+    first in the high half). ``predictor`` says what the receiver predicts each value from (the last
+    tuple, or the line or parabola through the last two or three); the delta field holds the value
+    minus that prediction. ``flags == 0`` (word units, hold) is the layout of format version 1.
     """
-    gaps, dv = _deltas(index, value)
-    if gaps.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    w = best_value_bits(index, value) if value_bits is None else value_bits
-    max_dt = (1 << (DATA_FIELD_BITS - w)) - 1
-    half = 1 << (w - 1)
-    return ((gaps - 1) // max_dt + 1 + ((dv <= -half) | (dv >= half))).astype(np.int64)
+
+    unit_bits: int = DATA_FIELD_BITS
+    predictor: str = "hold"
+    value_bits: int = 13
+
+    def __post_init__(self):
+        if self.unit_bits not in (DATA_FIELD_BITS, SYLLABLE_BITS):
+            raise CompressionError(f"unit_bits must be {DATA_FIELD_BITS} or {SYLLABLE_BITS}, found {self.unit_bits}")
+        if self.predictor not in PREDICTORS:
+            raise CompressionError(f"predictor must be one of {', '.join(PREDICTORS)}, found {self.predictor!r}")
+        if not 1 <= self.value_bits <= self.unit_bits - 1:
+            raise CompressionError(
+                f"value_bits must be in [1, {self.unit_bits - 1}] for {self.unit_bits}-bit units, "
+                f"found {self.value_bits}"
+            )
+
+    @property
+    def flags(self) -> int:
+        """The H1 ``flags`` field: bit 0 syllable units, bits 1-2 the predictor code."""
+        syl = _FLAG_SYLLABLE if self.unit_bits == SYLLABLE_BITS else 0
+        return syl | (PREDICTORS.index(self.predictor) << _FLAG_PREDICTOR_SHIFT)
+
+    @property
+    def ext_units(self) -> int:
+        """Units after an escape that hold the full signed 26-bit value."""
+        return DATA_FIELD_BITS // self.unit_bits
+
+    @property
+    def max_dt(self) -> int:
+        """Largest tick step of one delta unit (and the advance of a time-skip unit)."""
+        return (1 << (self.unit_bits - self.value_bits)) - 1
+
+    @classmethod
+    def from_header(cls, value_bits: int, flags: int) -> "TupleCoding":
+        """The coding an H1 declares; a flag this layout does not define is an error."""
+        if flags & ~_FLAG_KNOWN:
+            raise CompressionError(f"classic block flags {flags:06b} set bits this layout does not define")
+        code = (flags >> _FLAG_PREDICTOR_SHIFT) & 0b11
+        if code >= len(PREDICTORS):
+            raise CompressionError(f"classic block flags {flags:06b} name no predictor (code {code})")
+        unit = SYLLABLE_BITS if flags & _FLAG_SYLLABLE else DATA_FIELD_BITS
+        return cls(unit_bits=unit, predictor=PREDICTORS[code], value_bits=value_bits)
 
 
-def count_words(index, value, value_bits: int | None = None) -> int:
+def _tuples(index, value) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    idx = np.ascontiguousarray(index, dtype=np.int64)
+    val = np.ascontiguousarray(value, dtype=np.int64)
+    if idx.shape != val.shape:
+        raise CompressionError(f"tuple index {idx.shape} and value {val.shape} differ in shape")
+    if idx.size and (idx[0] < 0 or np.any(np.diff(idx) <= 0)):
+        raise CompressionError("tuple ticks must be non-negative and strictly increasing")
+    gaps = np.diff(idx, prepend=-1)
+    return idx, val, gaps
+
+
+def _residuals(idx: np.ndarray, val: np.ndarray, predictor: str) -> np.ndarray:
+    ref = int(val[0]) if val.size else 0
+    return _kernels.tuple_residuals(idx, val, ref, PREDICTORS.index(predictor))
+
+
+def tuple_residuals(index, value, predictor: str = "hold") -> tuple[np.ndarray, np.ndarray]:
+    """Tick gaps and value residuals of tuples as the layout codes them (before field widths).
+
+    ``gaps[i]`` is the tick step from the previous tuple (the first from tick -1) and ``resid[i]``
+    the value minus the receiver's prediction from the previous tuples (:data:`PREDICTORS`).
+    """
+    if predictor not in PREDICTORS:
+        raise CompressionError(f"predictor must be one of {', '.join(PREDICTORS)}, found {predictor!r}")
+    idx, val, gaps = _tuples(index, value)
+    return gaps, _residuals(idx, val, predictor)
+
+
+def _escapes(resid: np.ndarray, value_bits: int) -> np.ndarray:
+    half = 1 << (value_bits - 1)
+    return (resid <= -half) | (resid >= half)
+
+
+def _units_per_tuple(gaps: np.ndarray, resid: np.ndarray, coding: TupleCoding) -> np.ndarray:
+    """Units each tuple occupies: its skip units, its delta unit and an escape's extension."""
+    skips = (gaps - 1) // coding.max_dt
+    return skips + 1 + coding.ext_units * _escapes(resid, coding.value_bits)
+
+
+def _words(n_units: int, unit_bits: int) -> int:
+    return n_units if unit_bits == DATA_FIELD_BITS else (n_units + 1) // 2
+
+
+def best_coding(index, value) -> TupleCoding:
+    """The coding with the fewest data words for these tuples.
+
+    Every predictor, both units and every value width are counted (vectorized: the escapes of all
+    widths come from one histogram of residual bit lengths). Ties go to the earlier of hold,
+    linear, quadratic; word units before syllables; the narrower value field.
+    """
+    idx, val, gaps = _tuples(index, value)
+    if idx.size == 0:
+        return TupleCoding()
+    long_gaps = gaps[gaps > 1] - 1
+    best: tuple[int, TupleCoding] | None = None
+    for pred in PREDICTORS:
+        r = np.abs(_residuals(idx, val, pred))
+        # escape at width w <=> |r| >= 2**(w-1) <=> bit_length(|r|) >= w
+        bl = np.frexp(r.astype(np.float64))[1]
+        hist = np.bincount(bl, minlength=DATA_FIELD_BITS + 2)
+        at_least = np.cumsum(hist[::-1])[::-1]  # at_least[w] = tuples with bit length >= w
+        for unit in (DATA_FIELD_BITS, SYLLABLE_BITS):
+            ext = DATA_FIELD_BITS // unit
+            for w in range(1, unit):
+                max_dt = (1 << (unit - w)) - 1
+                skips = int(np.sum(long_gaps // max_dt)) if long_gaps.size else 0
+                words = _words(idx.size + skips + ext * int(at_least[w]), unit)
+                if best is None or words < best[0]:
+                    best = (words, TupleCoding(unit_bits=unit, predictor=pred, value_bits=w))
+    assert best is not None
+    return best[1]
+
+
+def _coding(index, value, coding: TupleCoding | None) -> TupleCoding:
+    return best_coding(index, value) if coding is None else coding
+
+
+def tuple_words(index, value, coding: TupleCoding | None = None) -> np.ndarray:
+    """Data words each tuple occupies (its skip units, delta unit and an escape's extension).
+
+    Syllables count half a word, so the values are multiples of 1/2 (float64). With
+    ``CompressedSeries.emit_index`` this gives when words enter a buffer; the block's
+    ``N_HEADER_WORDS`` come on top, and a block of an odd number of syllables is padded to a whole
+    word: ``ceil(tuple_words(...).sum()) + N_HEADER_WORDS == count_words(...)``.
+    """
+    idx, val, gaps = _tuples(index, value)
+    if idx.size == 0:
+        return np.zeros(0, dtype=np.float64)
+    c = _coding(idx, val, coding)
+    units = _units_per_tuple(gaps, _residuals(idx, val, c.predictor), c)
+    return units * (c.unit_bits / DATA_FIELD_BITS)
+
+
+def count_words(index, value, coding: TupleCoding | None = None) -> int:
     """Words (header included) that :func:`pack_block` emits for these tuples.
 
     Parameters
     ----------
     index, value : array_like of int
         Tick index and value (LSB) of each transmitted tuple.
-    value_bits : int, optional
-        Width of the delta-word value field; the cheapest one when omitted.
+    coding : TupleCoding, optional
+        Unit, predictor and value width; the cheapest (:func:`best_coding`) when omitted.
     """
-    gaps, dv = _deltas(index, value)
-    if gaps.size == 0:
+    idx, val, gaps = _tuples(index, value)
+    if idx.size == 0:
         return N_HEADER_WORDS
-    w = best_value_bits(index, value) if value_bits is None else value_bits
-    return N_HEADER_WORDS + _words_for(gaps, dv, w)
+    c = _coding(idx, val, coding)
+    units = int(_units_per_tuple(gaps, _residuals(idx, val, c.predictor), c).sum())
+    return N_HEADER_WORDS + _words(units, c.unit_bits)
 
 
-def pack_block(compressed: CompressedSeries, id_code: int, value_bits: int | None = None) -> np.ndarray:
+def pack_block(compressed: CompressedSeries, id_code: int, coding: TupleCoding | None = None) -> np.ndarray:
     """Lay out one compressed block as 26-bit data words (uint32 array, header first).
 
     Parameters
@@ -242,8 +375,8 @@ def pack_block(compressed: CompressedSeries, id_code: int, value_bits: int | Non
         The tuples from :func:`lvdc.compression.codecs.encode`.
     id_code : int
         12-bit identification code of the quantity (mode and channel, e.g. ``0o0044`` for XS).
-    value_bits : int, optional
-        Width of the value field of a delta word (1..25); the cheapest when omitted.
+    coding : TupleCoding, optional
+        Unit, predictor and value-field width; the cheapest when omitted.
 
     Raises
     ------
@@ -251,30 +384,34 @@ def pack_block(compressed: CompressedSeries, id_code: int, value_bits: int | Non
         If a value does not fit a 26-bit word or a header field overflows.
     """
     c = compressed
-    idx = np.asarray(c.index, dtype=np.int64)
-    val = np.asarray(c.value_lsb, dtype=np.int64)
+    idx, val, gaps = _tuples(c.index, c.value_lsb)
     if val.size and (val.min() < _VMIN or val.max() > _VMAX):
         raise CompressionError(f"tuple values must fit a signed 26-bit word [{_VMIN}, {_VMAX}]")
-    w = best_value_bits(idx, val) if value_bits is None else int(value_bits)
-    if not 1 <= w <= DATA_FIELD_BITS - 1:
-        raise CompressionError(f"value_bits must be in [1, {DATA_FIELD_BITS - 1}], found {w}")
-    gaps, dv = _deltas(idx, val)
-    tb = DATA_FIELD_BITS - w
-    max_dt = (1 << tb) - 1
+    cod = _coding(idx, val, coding)
+    resid = _residuals(idx, val, cod.predictor) if idx.size else np.zeros(0, np.int64)
+    ub, w = cod.unit_bits, cod.value_bits
+    tb = ub - w
     half = 1 << (w - 1)
-    esc = (dv <= -half) | (dv >= half)
-    skips = (gaps - 1) // max_dt
-    dt_last = gaps - skips * max_dt
-    # Word count per tuple: skips, the delta word, and an escape extension.
-    per = skips + 1 + esc
-    n_data = int(per.sum())
-    data = np.zeros(n_data, dtype=np.uint32)
-    start = np.cumsum(per) - per  # first word of each tuple
-    # Skip words are all zero (dv = 0, dt = 0): the zero fill already holds them.
-    delta_pos = start + skips
-    dv_field = np.where(esc, -half, dv) & ((1 << w) - 1)
-    data[delta_pos] = ((dv_field << tb) | dt_last).astype(np.uint32)
-    data[delta_pos[esc] + 1] = (val[esc] & _MASK26).astype(np.uint32)
+    esc = _escapes(resid, w)
+    skips = (gaps - 1) // cod.max_dt
+    dt_last = gaps - skips * cod.max_dt
+    per = skips + 1 + cod.ext_units * esc
+    n_units = int(per.sum())
+    units = np.zeros(n_units + (n_units & 1 if ub == SYLLABLE_BITS else 0), dtype=np.int64)
+    start = np.cumsum(per) - per
+    # Skip units are all zero (dv = 0, dt = 0): the zero fill already holds them (and the pad).
+    pos = start + skips
+    dv_field = np.where(esc, -half, resid) & ((1 << w) - 1)
+    units[pos] = (dv_field << tb) | dt_last
+    ev = val[esc] & _MASK26
+    if cod.ext_units == 1:
+        units[pos[esc] + 1] = ev
+    else:
+        units[pos[esc] + 1] = ev >> SYLLABLE_BITS
+        units[pos[esc] + 2] = ev & ((1 << SYLLABLE_BITS) - 1)
+    if ub == SYLLABLE_BITS:
+        units = (units[0::2] << SYLLABLE_BITS) | units[1::2]
+    data = units.astype(np.uint32)
     header = BlockHeader(
         id_code=id_code,
         codec=c.codec,
@@ -282,10 +419,31 @@ def pack_block(compressed: CompressedSeries, id_code: int, value_bits: int | Non
         t_first_s=c.t_first_s,
         period_s=c.period_s,
         n_samples=c.n_samples,
-        n_data_words=n_data,
+        n_data_words=int(data.shape[0]),
         reference_lsb=int(val[0]) if val.size else 0,
+        flags=cod.flags,
     ).pack()
     return np.concatenate([header, data])
+
+
+def _check_ticks(h: BlockHeader, index: np.ndarray) -> None:
+    """The tuples a receiver needs: inside the block, from tick 0 (ZOP, FOP, fan) and to its last
+    tick (ZOI, fan), as every encoder emits them; anything else is damage."""
+    where = f"block of quantity {h.id_code:04o} ({h.codec}, {h.n_samples} samples)"
+    if h.n_samples == 0:
+        if index.size:
+            raise CompressionError(f"{where} holds {index.size} tuples")
+        return
+    if index.size == 0:
+        raise CompressionError(f"{where} holds no tuple")
+    if index[-1] >= h.n_samples:
+        raise CompressionError(f"{where} has a tuple at tick {int(index[-1])}, beyond its last sample")
+    if h.codec in ("zop", "fop", "foi") and index[0] != 0:
+        raise CompressionError(f"{where} starts at tick {int(index[0])}; its first tuple must be tick 0")
+    if h.codec in ("zoi", "foi") and index[-1] != h.n_samples - 1:
+        raise CompressionError(
+            f"{where} ends at tick {int(index[-1])}; its last tuple must be tick {h.n_samples - 1}"
+        )
 
 
 def unpack_block(words) -> tuple[BlockHeader, CompressedSeries, int]:
@@ -302,7 +460,7 @@ def unpack_block(words) -> tuple[BlockHeader, CompressedSeries, int]:
     Raises
     ------
     CompressionError
-        If the block is cut short or a word is malformed.
+        If the block is cut short, a flag or word is malformed, or a tuple falls outside the block.
     """
     w_arr = np.asarray(words, dtype=np.int64)
     h = BlockHeader.unpack(w_arr)
@@ -314,48 +472,29 @@ def unpack_block(words) -> tuple[BlockHeader, CompressedSeries, int]:
         )
     if h.codec == "dpcm":
         raise CompressionError("a dpcm block is unpacked by lvdc.compression.modern.unpack_dpcm")
-    data = w_arr[N_HEADER_WORDS:end]
-    wb = h.value_bits
-    tb = DATA_FIELD_BITS - wb
-    max_dt = (1 << tb) - 1
-    half = 1 << (wb - 1)
-    dt = data & max_dt
-    dv = (data >> tb) & ((1 << wb) - 1)
-    dv = np.where(dv >= half, dv - (1 << wb), dv)
-    # Classify words sequentially-free: an escape's extension word follows its delta word; an
-    # extension word can look like anything, so mark them by position.
-    is_ext = np.zeros(data.shape[0], dtype=bool)
-    esc_word = (dv == -half) & (dt != 0)
-    # An extension follows an escape word that is not itself an extension. Extensions are rare and
-    # never chain, so resolve with a short forward scan over escape candidates only.
-    for pos in np.flatnonzero(esc_word):
-        if not is_ext[pos]:
-            if pos + 1 >= data.shape[0]:
-                raise CompressionError(f"escape word at data word {pos} has no extension word")
-            is_ext[pos + 1] = True
-    real = ~is_ext
-    esc_real = esc_word & real
-    is_skip = real & (dt == 0)
-    is_tuple = real & ~is_skip
-    advance = np.where(is_skip, max_dt, np.where(is_tuple, dt, 0))
-    tick = np.cumsum(advance) - 1
-    index = tick[is_tuple]
-    ext_val = data[np.flatnonzero(esc_real) + 1]
-    ext_val = np.where(ext_val >= 1 << 25, ext_val - (1 << 26), ext_val)
-    # Values: cumulative deltas from the reference, reset to the absolute value at each escape.
-    tup_dv = dv[is_tuple]
-    tup_esc = esc_real[is_tuple]
-    value = np.empty(tup_dv.shape[0], dtype=np.int64)
-    if value.size:
-        absval = np.zeros(value.shape[0], dtype=np.int64)
-        absval[tup_esc] = ext_val
-        seg = np.cumsum(tup_esc)  # which escape segment each tuple belongs to
-        base = np.concatenate([[h.reference_lsb], absval[tup_esc]])[seg]
-        d = np.where(tup_esc, 0, tup_dv)
-        # cumulative sum within each segment
-        cs = np.cumsum(d)
-        seg_start_cs = np.concatenate([[0], cs[tup_esc]])[seg]
-        value[:] = base + cs - seg_start_cs
+    cod = TupleCoding.from_header(h.value_bits, h.flags)
+    data = w_arr[N_HEADER_WORDS:end] & _MASK26
+    if cod.unit_bits == SYLLABLE_BITS:
+        units = np.empty(2 * data.shape[0], dtype=np.int64)
+        units[0::2] = data >> SYLLABLE_BITS
+        units[1::2] = data & ((1 << SYLLABLE_BITS) - 1)
+    else:
+        units = data
+    m, tick, resid, is_esc, esc_val, status, bad = _kernels.parse_units(
+        np.ascontiguousarray(units), cod.unit_bits, cod.value_bits, cod.ext_units
+    )
+    if status:
+        raise CompressionError(
+            f"block of quantity {h.id_code:04o}: escape at data unit {bad} has no room for its "
+            f"{cod.ext_units}-unit value"
+        )
+    index = tick[:m]
+    _check_ticks(h, index)
+    value = _kernels.tuple_values(
+        index, resid[:m], is_esc[:m], esc_val[:m], h.reference_lsb, PREDICTORS.index(cod.predictor)
+    )
+    if m and (value.min() < _VMIN or value.max() > _VMAX):
+        raise CompressionError(f"block of quantity {h.id_code:04o} decodes to a value outside the 26-bit word")
     comp = CompressedSeries(
         codec=h.codec,
         n_samples=h.n_samples,
