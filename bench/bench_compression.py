@@ -19,7 +19,16 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from lvdc.compression import CODECS, dpcm_encode, dpcm_reconstruct, encode, reconstruct  # noqa: E402
+from lvdc.compression import (  # noqa: E402
+    CODECS,
+    best_coding,
+    dpcm_encode,
+    dpcm_reconstruct,
+    encode,
+    pack_block,
+    reconstruct,
+    unpack_block,
+)
 from lvdc.compression.analysis import analyze_run  # noqa: E402
 
 N_SAMPLES = 5_000_000
@@ -49,6 +58,18 @@ def throughput() -> None:
         te = _best_of(lambda: encode(x, APERTURE_LSB, codec))
         td = _best_of(lambda: reconstruct(c))
         print(f"{codec:6} {N_SAMPLES / te / 1e6:17.1f} {N_SAMPLES / td / 1e6:17.1f} {c.n_sent:10,}")
+    # the word layout on ZOP's tuples: choosing the coding (every unit, predictor, width and table
+    # threshold), packing, and reading back
+    c = encode(x, APERTURE_LSB, "zop")
+    pack_block(encode(x[:1000], APERTURE_LSB, "zop"), 0o0044)  # compile / load cache
+    tc = _best_of(lambda: best_coding(c.index, c.value_lsb), 1)
+    coding = best_coding(c.index, c.value_lsb)
+    tp = _best_of(lambda: pack_block(c, 0o0044, coding), 1)
+    words = pack_block(c, 0o0044, coding)
+    tu = _best_of(lambda: unpack_block(words), 1)
+    print(f"layout {c.n_sent:,} ZOP tuples -> {len(words):,} words ({26 * len(words) / N_SAMPLES:.2f} bits/sample, "
+          f"{coding}): choose {c.n_sent / tc / 1e6:.2f}, pack {c.n_sent / tp / 1e6:.2f}, "
+          f"unpack {c.n_sent / tu / 1e6:.1f} M tuples/s")
     m = 1_000_000
     dpcm_reconstruct(dpcm_encode(x[:100], APERTURE_LSB))  # compile / load cache, both ends
     te = _best_of(lambda: dpcm_encode(x[:m], APERTURE_LSB), 1)

@@ -15,6 +15,8 @@ from hypothesis import strategies as st
 from lvdc.compression import CODECS, encode, reconstruct
 from lvdc.compression.layout import (
     DATA_FIELD_BITS,
+    CODED,
+    CODED_MIN_COUNTS,
     N_HEADER_WORDS,
     PREDICTORS,
     SYLLABLE_BITS,
@@ -49,10 +51,9 @@ def word_signals(draw):
 
 @st.composite
 def codings(draw):
-    unit = draw(st.sampled_from([DATA_FIELD_BITS, SYLLABLE_BITS]))
-    return TupleCoding(
-        unit_bits=unit, predictor=draw(st.sampled_from(PREDICTORS)), value_bits=draw(st.integers(1, unit - 1))
-    )
+    unit = draw(st.sampled_from([DATA_FIELD_BITS, SYLLABLE_BITS, CODED]))
+    width = st.integers(0, 31) if unit == CODED else st.integers(1, unit - 1)
+    return TupleCoding(unit_bits=unit, predictor=draw(st.sampled_from(PREDICTORS)), value_bits=draw(width))
 
 
 @pytest.mark.parametrize("codec", CODECS)
@@ -62,7 +63,10 @@ def test_pack_unpack_round_trip(codec, x, k, coding):
     c = encode(x, k, codec, t_first_s=812.5, period_s=0.1)
     words = pack_block(c, 0o0044, coding)
     assert len(words) == count_words(c.index, c.value_lsb, coding)
-    assert np.ceil(tuple_words(c.index, c.value_lsb, coding).sum()) + N_HEADER_WORDS == len(words)
+    tw = tuple_words(c.index, c.value_lsb, coding).sum() + N_HEADER_WORDS
+    if coding is not None and coding.unit_bits != CODED:
+        assert np.ceil(tw) == len(words)
+    assert tw <= len(words)
     assert int(words.max()) < 2**DATA_FIELD_BITS
     h, c2, used = unpack_block(words)
     assert used == len(words)
@@ -74,10 +78,12 @@ def test_pack_unpack_round_trip(codec, x, k, coding):
 
 
 def _all_codings():
-    for unit in (DATA_FIELD_BITS, SYLLABLE_BITS):
-        for pred in PREDICTORS:
+    for pred in PREDICTORS:
+        for unit in (DATA_FIELD_BITS, SYLLABLE_BITS):
             for w in range(1, unit):
                 yield TupleCoding(unit_bits=unit, predictor=pred, value_bits=w)
+        for t in CODED_MIN_COUNTS:
+            yield TupleCoding(unit_bits=CODED, predictor=pred, value_bits=t)
 
 
 @pytest.mark.parametrize(
@@ -95,18 +101,23 @@ def test_best_coding_is_the_cheapest(x):
     assert best == min(count_words(c.index, c.value_lsb, cd) for cd in _all_codings())
 
 
-def test_syllables_halve_a_ramp_with_jitter_and_the_predictor_follows_it():
-    # A velocity-like ramp (2,000 LSB per tick) with +-100 LSB accelerometer jitter: every sample is
-    # sent at K = 4. One word per tuple in the version-1 layout; the line through the last two
-    # tuples leaves a residual of ~+-200 LSB, so a syllable per tuple holds it (9 value bits, 4 dt).
+def test_syllables_halve_a_ramp_with_jitter_and_the_code_table_goes_further():
+    # A velocity-like ramp (2,000 LSB per tick) with +-100 LSB accelerometer jitter: nearly every
+    # sample is sent at K = 4. One word per tuple in the version-1 layout; the line through the
+    # last two tuples leaves ~+-200 LSB, so a syllable per tuple holds it (9 value bits, 4 dt); a
+    # Huffman table of the 201 tick-to-tick changes (hold) needs ~7.7 bits a tuple.
     rng = np.random.default_rng(7)
     x = np.cumsum(2000 + rng.integers(-100, 101, 3000))
     c = encode(x, 4, "foi")
     assert c.n_sent > 2500
     v1 = count_words(c.index, c.value_lsb, TupleCoding(DATA_FIELD_BITS, "hold", 13))
-    cod = best_coding(c.index, c.value_lsb)
-    assert cod.unit_bits == SYLLABLE_BITS and cod.predictor in ("linear", "quadratic")
-    assert count_words(c.index, c.value_lsb) <= 0.52 * v1
+    syl = min(count_words(c.index, c.value_lsb, TupleCoding(SYLLABLE_BITS, p, w))
+              for p in PREDICTORS for w in range(1, SYLLABLE_BITS))
+    assert syl <= 0.52 * v1
+    best = best_coding(c.index, c.value_lsb)
+    assert best.unit_bits == CODED and best.predictor == "hold"
+    assert count_words(c.index, c.value_lsb) < 0.75 * syl
+    assert best_coding(c.index, c.value_lsb, coded=False).unit_bits == SYLLABLE_BITS
 
 
 def test_version_1_blocks_still_read():
@@ -203,7 +214,7 @@ def test_bad_flags_and_cut_escapes_raise():
     h = BlockHeader.unpack(words)
     bad = BlockHeader(id_code=h.id_code, codec=h.codec, value_bits=h.value_bits, t_first_s=h.t_first_s,
                       period_s=h.period_s, n_samples=h.n_samples, n_data_words=h.n_data_words,
-                      reference_lsb=h.reference_lsb, flags=0b001000).pack()
+                      reference_lsb=h.reference_lsb, flags=0b010000).pack()
     with pytest.raises(CompressionError, match="does not define"):
         unpack_block(np.concatenate([bad, words[N_HEADER_WORDS:]]))
     # the last tuple is an escape: its two value syllables cut off (the header says fewer words)
@@ -225,3 +236,44 @@ def test_no_layout_goes_below_the_ideal_tuple_code(codec, x, k, coding):
     c = encode(x, k, codec)
     data_bits = DATA_FIELD_BITS * (count_words(c.index, c.value_lsb, coding) - N_HEADER_WORDS)
     assert ideal_tuple_bits(c.index, c.value_lsb, c.n_samples) <= data_bits + 1e-6
+
+
+@settings(max_examples=100, deadline=None)
+@given(counts=st.lists(st.integers(1, 10**6), min_size=1, max_size=300))
+def test_huffman_lengths_are_optimal_and_complete(counts):
+    # The two-queue merge against the textbook heap construction: same total cost, complete code.
+    import heapq
+
+    from lvdc.compression.layout import _huffman
+
+    c = np.array(counts, dtype=np.int64)
+    lengths = _huffman(c)
+    if c.size == 1:
+        assert lengths.tolist() == [0]
+        return
+    assert np.sum(2.0 ** -lengths) == pytest.approx(1.0, abs=1e-12)
+    heap = list(map(int, counts))
+    heapq.heapify(heap)
+    cost = 0
+    while len(heap) > 1:
+        a, b = heapq.heappop(heap), heapq.heappop(heap)
+        cost += a + b
+        heapq.heappush(heap, a + b)
+    if lengths.max() < 24:  # not flattened
+        assert int((lengths * c).sum()) == cost
+
+
+def test_coded_block_reads_back_and_damage_in_its_table_is_caught():
+    # An angle-like staircase: 520-LSB steps every few ticks; the coded table holds the few pairs.
+    rng = np.random.default_rng(11)
+    x = 520 * np.cumsum(rng.integers(-1, 2, 4000) * (rng.random(4000) < 0.3))
+    c = encode(x, 4, "zop")
+    words = pack_block(c, 0o0104, TupleCoding(CODED, "hold", 2))
+    h, c2, _ = unpack_block(words)
+    assert TupleCoding.from_header(h.value_bits, h.flags) == TupleCoding(CODED, "hold", 2)
+    assert np.array_equal(c2.value_lsb, c.value_lsb) and np.array_equal(c2.index, c.index)
+    assert len(words) < 0.3 * count_words(c.index, c.value_lsb, TupleCoding(SYLLABLE_BITS, "hold", 10))
+    bad = words.copy()
+    bad[N_HEADER_WORDS + 2] ^= 1 << 20  # inside the code table
+    with pytest.raises(CompressionError, match="coded block"):
+        unpack_block(bad)

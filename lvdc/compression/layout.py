@@ -40,7 +40,12 @@ quadratic (the parabola through the last three, float64; encoder and receiver ru
 compiled function on the same integers, ``_kernels.tuple_residuals`` / ``tuple_values``). A
 block of syllables with an odd count ends in one zero syllable, which reads as a time skip with no
 tuple after it. ``flags == 0`` (word units, hold) is exactly the layout of format version 1, so
-older recordings read unchanged. Each word costs 40 bits on the link; ``bits_per_sample`` counts
+older recordings read unchanged.
+
+Flags bit 3 selects the *coded* layout instead of fixed units: the data words are one bit stream
+holding a canonical Huffman table of the block's frequent (gap, residual) pairs and, for the rest,
+an escape codeword followed by two Golomb-Rice codes (stream format above ``_coded_plan``; compiled
+bit I/O in ``_bitcode.py``). It is chosen, like the units, when it gives the fewest words. Each word costs 40 bits on the link; ``bits_per_sample`` counts
 the 26-bit data field, so the bit compression ratio is against one 26-bit raw word per sample.
 """
 
@@ -50,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lvdc.compression import _kernels
+from lvdc.compression import _bitcode, _kernels
 from lvdc.compression.codecs import CODECS, CompressedSeries
 from lvdc.errors import CompressionError
 
@@ -65,6 +70,8 @@ __all__ = [
     "Field",
     "BlockHeader",
     "SYLLABLE_BITS",
+    "CODED",
+    "CODED_MIN_COUNTS",
     "PREDICTORS",
     "TupleCoding",
     "best_coding",
@@ -195,20 +202,30 @@ class BlockHeader:
 #: Bits of a syllable, half an LVDC word (the computer's instructions are 13-bit syllables, and the
 #: AS-206RAM compression utilities cut a value to a 12-13-bit field before merging it).
 SYLLABLE_BITS = 13
+#: ``unit_bits`` of the entropy-coded layout: no fixed unit, one bit stream (``_bitcode.py``).
+CODED = 0
 #: Tuple-value predictors, by their code in bits 1-2 of H1 ``flags`` (see :class:`TupleCoding`).
 PREDICTORS: tuple[str, ...] = ("hold", "linear", "quadratic")
 _FLAG_SYLLABLE = 0b000001
 _FLAG_PREDICTOR_SHIFT = 1
-_FLAG_KNOWN = 0b000111
+_FLAG_CODED = 0b001000
+_FLAG_KNOWN = 0b001111
+#: Table thresholds the encoder tries for the coded layout: a (gap, residual) pair seen at least
+#: this often gets its own Huffman codeword; rarer pairs escape to Rice codes. 0: no table.
+CODED_MIN_COUNTS: tuple[int, ...] = (0, 2, 3, 4, 6, 8, 12, 16, 24, 31)
+_COUNT_BITS = 16  # table size field: at most 65,535 pair codewords
+_NO_ESCAPE = 31  # escape-length field value when the table has no escape symbol
 
 
 @dataclass(frozen=True, slots=True)
 class TupleCoding:
     """How a classic block codes its tuples, declared in H1 (``value_bits`` and ``flags``).
 
-    ``unit_bits`` is 26 (one delta word per tuple) or 13 (a syllable per tuple, two per word, the
-    first in the high half). ``predictor`` says what the receiver predicts each value from (the last
-    tuple, or the line or parabola through the last two or three); the delta field holds the value
+    ``unit_bits`` is 26 (one delta word per tuple), 13 (a syllable per tuple, two per word, the
+    first in the high half) or :data:`CODED` (0: a Huffman table of (gap, residual) pairs and Rice
+    codes for the rest, one bit stream; ``value_bits`` then holds the table threshold, see
+    :data:`CODED_MIN_COUNTS`). ``predictor`` says what the receiver predicts each value from (the
+    last tuple, or the line or parabola through the last two or three); the residual is the value
     minus that prediction. ``flags == 0`` (word units, hold) is the layout of format version 1.
     """
 
@@ -217,25 +234,35 @@ class TupleCoding:
     value_bits: int = 13
 
     def __post_init__(self):
-        if self.unit_bits not in (DATA_FIELD_BITS, SYLLABLE_BITS):
-            raise CompressionError(f"unit_bits must be {DATA_FIELD_BITS} or {SYLLABLE_BITS}, found {self.unit_bits}")
+        if self.unit_bits not in (DATA_FIELD_BITS, SYLLABLE_BITS, CODED):
+            raise CompressionError(
+                f"unit_bits must be {DATA_FIELD_BITS}, {SYLLABLE_BITS} or {CODED} (coded), found {self.unit_bits}"
+            )
         if self.predictor not in PREDICTORS:
             raise CompressionError(f"predictor must be one of {', '.join(PREDICTORS)}, found {self.predictor!r}")
-        if not 1 <= self.value_bits <= self.unit_bits - 1:
+        if self.unit_bits == CODED:
+            if not 0 <= self.value_bits <= 31:
+                raise CompressionError(f"a coded block's table threshold must be 0..31, found {self.value_bits}")
+        elif not 1 <= self.value_bits <= self.unit_bits - 1:
             raise CompressionError(
                 f"value_bits must be in [1, {self.unit_bits - 1}] for {self.unit_bits}-bit units, "
                 f"found {self.value_bits}"
             )
 
     @property
+    def coded(self) -> bool:
+        """True for the entropy-coded bit stream."""
+        return self.unit_bits == CODED
+
+    @property
     def flags(self) -> int:
-        """The H1 ``flags`` field: bit 0 syllable units, bits 1-2 the predictor code."""
-        syl = _FLAG_SYLLABLE if self.unit_bits == SYLLABLE_BITS else 0
-        return syl | (PREDICTORS.index(self.predictor) << _FLAG_PREDICTOR_SHIFT)
+        """The H1 ``flags`` field: bit 0 syllable units, bits 1-2 the predictor, bit 3 coded."""
+        kind = {DATA_FIELD_BITS: 0, SYLLABLE_BITS: _FLAG_SYLLABLE, CODED: _FLAG_CODED}[self.unit_bits]
+        return kind | (PREDICTORS.index(self.predictor) << _FLAG_PREDICTOR_SHIFT)
 
     @property
     def ext_units(self) -> int:
-        """Units after an escape that hold the full signed 26-bit value."""
+        """Units after an escape that hold the full signed 26-bit value (fixed units only)."""
         return DATA_FIELD_BITS // self.unit_bits
 
     @property
@@ -251,7 +278,9 @@ class TupleCoding:
         code = (flags >> _FLAG_PREDICTOR_SHIFT) & 0b11
         if code >= len(PREDICTORS):
             raise CompressionError(f"classic block flags {flags:06b} name no predictor (code {code})")
-        unit = SYLLABLE_BITS if flags & _FLAG_SYLLABLE else DATA_FIELD_BITS
+        if flags & _FLAG_CODED and flags & _FLAG_SYLLABLE:
+            raise CompressionError(f"classic block flags {flags:06b} set both syllable units and coded")
+        unit = CODED if flags & _FLAG_CODED else SYLLABLE_BITS if flags & _FLAG_SYLLABLE else DATA_FIELD_BITS
         return cls(unit_bits=unit, predictor=PREDICTORS[code], value_bits=value_bits)
 
 
@@ -298,12 +327,185 @@ def _words(n_units: int, unit_bits: int) -> int:
     return n_units if unit_bits == DATA_FIELD_BITS else (n_units + 1) // 2
 
 
-def best_coding(index, value) -> TupleCoding:
+# ---- the coded layout (flags bit 3): Huffman table of pairs + Rice escapes, one bit stream ----
+#
+# Stream, MSB first across the data words:  n_tuples:26  kg:5  kr:5  n_table:16  esc_len:5
+#   table   n_table x (gamma(key - previous key)  length:5), keys ascending from -1
+#   tuples  n_tuples x (codeword; for the escape: Rice(gap - 1, kg)  Rice(zigzag(residual), kr))
+# A pair's key is (gap - 1) << 27 | zigzag(residual). Codewords are canonical Huffman, by (length,
+# table order) with the escape last (_bitcode.canonical_order). The last word is zero-padded.
+
+_STREAM_HEADER_BITS = DATA_FIELD_BITS + 5 + 5 + _COUNT_BITS + 5
+
+
+def _zigzag(r: np.ndarray) -> np.ndarray:
+    return np.where(r >= 0, 2 * r, -2 * r - 1)
+
+
+def _unzigzag(z: np.ndarray) -> np.ndarray:
+    return np.where(z & 1, -(z >> 1) - 1, z >> 1)
+
+
+def _bit_length(v: np.ndarray) -> np.ndarray:
+    """Bits of non-negative integers below 2**53 (0 for 0)."""
+    return np.frexp(v.astype(np.float64))[1].astype(np.int64)
+
+
+def _rice_fields(v: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rice code of each value as (prefix value, prefix width, suffix value, suffix width)."""
+    q = v >> k
+    capped = q >= _bitcode.RICE_CAP
+    qc = np.minimum(q, _bitcode.RICE_CAP)
+    pre_w = np.where(capped, _bitcode.RICE_CAP, qc + 1)
+    pre_v = np.where(capped, (1 << _bitcode.RICE_CAP) - 1, ((1 << qc) - 1) << 1)
+    suf_w = np.where(capped, _bitcode.RICE_RAW_BITS, k)
+    suf_v = np.where(capped, v, v & ((1 << k) - 1))
+    return pre_v, pre_w, suf_v, suf_w
+
+
+def _best_rice(v: np.ndarray) -> tuple[int, int]:
+    """The Rice parameter with the fewest bits for these values, and those bits."""
+    if v.size == 0:
+        return 0, 0
+    best = (0, -1)
+    for k in range(0, int(_bit_length(np.array([v.max()]))[0]) + 1):
+        q = v >> k
+        bits = int(np.where(q < _bitcode.RICE_CAP, q + 1 + k, _bitcode.RICE_CAP + _bitcode.RICE_RAW_BITS).sum())
+        if best[1] < 0 or bits < best[1]:
+            best = (k, bits)
+    return best
+
+
+def _huffman(counts: np.ndarray) -> np.ndarray:
+    """Code lengths (<= MAX_CODE_BITS) for symbol counts in table order."""
+    order = np.argsort(counts, kind="stable")
+    c = np.ascontiguousarray(counts[order], dtype=np.int64)
+    lengths = _bitcode.huffman_lengths(c)
+    while lengths.size and lengths.max() > _bitcode.MAX_CODE_BITS:
+        c = (c + 1) // 2  # flatten the tree; order is kept
+        lengths = _bitcode.huffman_lengths(c)
+    out = np.empty_like(lengths)
+    out[order] = lengths
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class _CodedPlan:
+    n_bits: int
+    kg: int
+    kr: int
+    table_keys: np.ndarray  # ascending pair keys with their own codeword
+    lengths: np.ndarray  # codeword length per symbol: the table's, then the escape's (if any)
+    has_escape: bool
+    symbol: np.ndarray  # symbol of each tuple
+    zz: np.ndarray  # zigzag residual of each tuple
+    gaps: np.ndarray
+
+
+def _coded_plan(gaps: np.ndarray, resid: np.ndarray, min_count: int) -> _CodedPlan | None:
+    """The coded stream for these pairs, or None if its table would not fit the size field."""
+    zz = _zigzag(resid)
+    keys = ((gaps - 1) << _bitcode.RICE_RAW_BITS) | zz
+    uniq, inv, cnt = np.unique(keys, return_inverse=True, return_counts=True)
+    in_tab = cnt >= min_count if min_count > 0 else np.zeros(uniq.size, dtype=bool)
+    n_tab = int(in_tab.sum())
+    if n_tab >= 1 << _COUNT_BITS:
+        return None
+    esc = ~in_tab[inv]
+    n_esc = int(esc.sum())
+    counts = cnt[in_tab]
+    if n_esc:
+        counts = np.append(counts, n_esc)
+    symbol = np.where(esc, n_tab, (np.cumsum(in_tab) - 1)[inv])
+    lengths = _huffman(counts)
+    table_keys = uniq[in_tab]
+    gamma_bits = 2 * _bit_length(np.diff(table_keys, prepend=-1)) - 1
+    kg, g_bits = _best_rice(gaps[esc] - 1)
+    kr, r_bits = _best_rice(zz[esc])
+    n_bits = (_STREAM_HEADER_BITS + int(gamma_bits.sum()) + 5 * n_tab + int(lengths[symbol].sum())
+              + g_bits + r_bits)
+    return _CodedPlan(n_bits=n_bits, kg=kg, kr=kr, table_keys=table_keys, lengths=lengths,
+                      has_escape=bool(n_esc), symbol=symbol, zz=zz, gaps=gaps)
+
+
+def _coded_stream(plan: _CodedPlan) -> np.ndarray:
+    """The plan's bit stream as 26-bit words (int64)."""
+    m = plan.symbol.size
+    n_tab = plan.table_keys.size
+    esc_len = int(plan.lengths[n_tab]) if plan.has_escape else _NO_ESCAPE
+    head_v = np.array([m, plan.kg, plan.kr, n_tab, esc_len], dtype=np.int64)
+    head_w = np.array([DATA_FIELD_BITS, 5, 5, _COUNT_BITS, 5], dtype=np.int64)
+    deltas = np.diff(plan.table_keys, prepend=-1)
+    tab_v = np.stack([deltas, plan.lengths[:n_tab]], axis=1).ravel()
+    tab_w = np.stack([2 * _bit_length(deltas) - 1, np.full(n_tab, 5)], axis=1).ravel()
+    lengths = np.ascontiguousarray(plan.lengths, dtype=np.int64)
+    codes = _bitcode.canonical_codes(lengths, _bitcode.canonical_order(lengths))
+    esc = plan.symbol == n_tab
+    gp, gpw, gs, gsw = _rice_fields(plan.gaps - 1, plan.kg)
+    zp, zpw, zs, zsw = _rice_fields(plan.zz, plan.kr)
+    tup_v = np.stack([codes[plan.symbol], gp, gs, zp, zs], axis=1)
+    tup_w = np.stack([lengths[plan.symbol], gpw, gsw, zpw, zsw], axis=1)
+    tup_w[~esc, 1:] = 0
+    values = np.concatenate([head_v, tab_v, tup_v.ravel()]).astype(np.int64)
+    widths = np.concatenate([head_w, tab_w, tup_w.ravel()]).astype(np.int64)
+    n_words = (int(widths.sum()) + DATA_FIELD_BITS - 1) // DATA_FIELD_BITS
+    return _bitcode.write_fields(values, widths, np.zeros(n_words, dtype=np.int64))
+
+
+def _read_coded(data: np.ndarray, h: "BlockHeader") -> tuple[np.ndarray, np.ndarray]:
+    """Tuple ticks and residuals from a coded block's data words; CompressionError on damage."""
+    where = f"coded block of quantity {h.id_code:04o}"
+    words = np.ascontiguousarray(data, dtype=np.int64)
+    pos = 0
+    head = []
+    for width in (DATA_FIELD_BITS, 5, 5, _COUNT_BITS, 5):
+        v, pos = _bitcode.read_bits(words, pos, width)
+        if pos < 0:
+            raise CompressionError(f"{where}: stream header cut off ({words.size} data words)")
+        head.append(int(v))
+    m, kg, kr, n_tab, esc_len = head
+    if m > h.n_samples or kg > DATA_FIELD_BITS or kr > _bitcode.RICE_RAW_BITS:
+        raise CompressionError(
+            f"{where}: stream header says {m} tuples (block of {h.n_samples} samples), Rice "
+            f"parameters {kg} and {kr} (at most {DATA_FIELD_BITS} and {_bitcode.RICE_RAW_BITS})"
+        )
+    keys, lens, pos = _bitcode.read_table(words, pos, n_tab)
+    if pos < 0:
+        raise CompressionError(f"{where}: code table of {n_tab} entries cut off or damaged")
+    if esc_len != _NO_ESCAPE:
+        keys = np.append(keys, -1)
+        lens = np.append(lens, esc_len)
+    if keys.size == 0 and m:
+        raise CompressionError(f"{where}: {m} tuples but no codeword")
+    if keys.size:
+        kraft_ok = lens[0] == 0 if keys.size == 1 else (
+            lens.min() >= 1 and lens.max() <= _bitcode.MAX_CODE_BITS
+            and int(np.sum(1 << (_bitcode.MAX_CODE_BITS - lens))) == 1 << _bitcode.MAX_CODE_BITS
+        )
+        if not kraft_ok:
+            raise CompressionError(f"{where}: code lengths do not form a complete prefix code (damage)")
+    lens = np.ascontiguousarray(lens, dtype=np.int64)
+    gaps, zz, status, pos = _bitcode.decode_tuples(
+        words, pos, m, kg, kr, np.ascontiguousarray(keys, dtype=np.int64), lens, _bitcode.canonical_order(lens)
+    )
+    if status:
+        raise CompressionError(
+            f"{where}: " + ("stream ended before its last tuple" if status == 1 else "a bit pattern that is no codeword")
+        )
+    rest = words.size * DATA_FIELD_BITS - pos
+    if rest >= DATA_FIELD_BITS or (rest and _bitcode.read_bits(words, pos, rest)[0] != 0):
+        raise CompressionError(f"{where}: {rest} bits after the last tuple, expected < 26 zero pad bits")
+    return np.cumsum(gaps) - 1, _unzigzag(zz)
+
+
+def best_coding(index, value, *, coded: bool = True) -> TupleCoding:
     """The coding with the fewest data words for these tuples.
 
-    Every predictor, both units and every value width are counted (vectorized: the escapes of all
-    widths come from one histogram of residual bit lengths). Ties go to the earlier of hold,
-    linear, quadratic; word units before syllables; the narrower value field.
+    Every predictor, both fixed units and every value width are counted (vectorized: the escapes of
+    all widths come from one histogram of residual bit lengths), then the coded stream at every
+    table threshold of :data:`CODED_MIN_COUNTS` (unless ``coded=False``). Ties go to the earlier of
+    hold, linear, quadratic; word units before syllables before the coded stream; the narrower
+    value field.
     """
     idx, val, gaps = _tuples(index, value)
     if idx.size == 0:
@@ -324,6 +526,16 @@ def best_coding(index, value) -> TupleCoding:
                 words = _words(idx.size + skips + ext * int(at_least[w]), unit)
                 if best is None or words < best[0]:
                     best = (words, TupleCoding(unit_bits=unit, predictor=pred, value_bits=w))
+    if coded:
+        for pred in PREDICTORS:
+            r = _residuals(idx, val, pred)
+            for t in CODED_MIN_COUNTS:
+                plan = _coded_plan(gaps, r, t)
+                if plan is None:
+                    continue
+                words = _words(-(-plan.n_bits // DATA_FIELD_BITS), DATA_FIELD_BITS)
+                if words < best[0]:
+                    best = (words, TupleCoding(unit_bits=CODED, predictor=pred, value_bits=t))
     assert best is not None
     return best[1]
 
@@ -333,19 +545,38 @@ def _coding(index, value, coding: TupleCoding | None) -> TupleCoding:
 
 
 def tuple_words(index, value, coding: TupleCoding | None = None) -> np.ndarray:
-    """Data words each tuple occupies (its skip units, delta unit and an escape's extension).
+    """Data words each tuple occupies (float64; syllables and coded bits are fractions of a word).
 
-    Syllables count half a word, so the values are multiples of 1/2 (float64). With
-    ``CompressedSeries.emit_index`` this gives when words enter a buffer; the block's
-    ``N_HEADER_WORDS`` come on top, and a block of an odd number of syllables is padded to a whole
-    word: ``ceil(tuple_words(...).sum()) + N_HEADER_WORDS == count_words(...)``.
+    Fixed units: the tuple's skip units, delta unit and an escape's extension. Coded stream: its
+    codeword and Rice codes. With ``CompressedSeries.emit_index`` this gives when words enter a
+    buffer. The block adds ``N_HEADER_WORDS``, the padding of its last word and, when coded, its
+    stream header and table: ``tuple_words(...).sum() + N_HEADER_WORDS <= count_words(...)``, with
+    equality up to the padding for fixed units.
     """
     idx, val, gaps = _tuples(index, value)
     if idx.size == 0:
         return np.zeros(0, dtype=np.float64)
     c = _coding(idx, val, coding)
-    units = _units_per_tuple(gaps, _residuals(idx, val, c.predictor), c)
+    resid = _residuals(idx, val, c.predictor)
+    if c.coded:
+        plan = _require_plan(gaps, resid, c)
+        n_tab = plan.table_keys.size
+        _, gpw, _, gsw = _rice_fields(plan.gaps - 1, plan.kg)
+        _, zpw, _, zsw = _rice_fields(plan.zz, plan.kr)
+        esc = plan.symbol == n_tab
+        bits = plan.lengths[plan.symbol] + np.where(esc, gpw + gsw + zpw + zsw, 0)
+        return bits / DATA_FIELD_BITS
+    units = _units_per_tuple(gaps, resid, c)
     return units * (c.unit_bits / DATA_FIELD_BITS)
+
+
+def _require_plan(gaps: np.ndarray, resid: np.ndarray, coding: TupleCoding) -> _CodedPlan:
+    plan = _coded_plan(gaps, resid, coding.value_bits)
+    if plan is None:
+        raise CompressionError(
+            f"a coded table at threshold {coding.value_bits} would exceed {(1 << _COUNT_BITS) - 1} entries"
+        )
+    return plan
 
 
 def count_words(index, value, coding: TupleCoding | None = None) -> int:
@@ -362,7 +593,10 @@ def count_words(index, value, coding: TupleCoding | None = None) -> int:
     if idx.size == 0:
         return N_HEADER_WORDS
     c = _coding(idx, val, coding)
-    units = int(_units_per_tuple(gaps, _residuals(idx, val, c.predictor), c).sum())
+    resid = _residuals(idx, val, c.predictor)
+    if c.coded:
+        return N_HEADER_WORDS + -(-_require_plan(gaps, resid, c).n_bits // DATA_FIELD_BITS)
+    units = int(_units_per_tuple(gaps, resid, c).sum())
     return N_HEADER_WORDS + _words(units, c.unit_bits)
 
 
@@ -389,6 +623,26 @@ def pack_block(compressed: CompressedSeries, id_code: int, coding: TupleCoding |
         raise CompressionError(f"tuple values must fit a signed 26-bit word [{_VMIN}, {_VMAX}]")
     cod = _coding(idx, val, coding)
     resid = _residuals(idx, val, cod.predictor) if idx.size else np.zeros(0, np.int64)
+    if cod.coded:
+        data = _coded_stream(_require_plan(gaps, resid, cod)).astype(np.uint32)
+    else:
+        data = _fixed_units(gaps, val, resid, cod)
+    header = BlockHeader(
+        id_code=id_code,
+        codec=c.codec,
+        value_bits=cod.value_bits,
+        t_first_s=c.t_first_s,
+        period_s=c.period_s,
+        n_samples=c.n_samples,
+        n_data_words=int(data.shape[0]),
+        reference_lsb=int(val[0]) if val.size else 0,
+        flags=cod.flags,
+    ).pack()
+    return np.concatenate([header, data])
+
+
+def _fixed_units(gaps: np.ndarray, val: np.ndarray, resid: np.ndarray, cod: TupleCoding) -> np.ndarray:
+    """Data words of the word and syllable layouts."""
     ub, w = cod.unit_bits, cod.value_bits
     tb = ub - w
     half = 1 << (w - 1)
@@ -411,19 +665,7 @@ def pack_block(compressed: CompressedSeries, id_code: int, coding: TupleCoding |
         units[pos[esc] + 2] = ev & ((1 << SYLLABLE_BITS) - 1)
     if ub == SYLLABLE_BITS:
         units = (units[0::2] << SYLLABLE_BITS) | units[1::2]
-    data = units.astype(np.uint32)
-    header = BlockHeader(
-        id_code=id_code,
-        codec=c.codec,
-        value_bits=w,
-        t_first_s=c.t_first_s,
-        period_s=c.period_s,
-        n_samples=c.n_samples,
-        n_data_words=int(data.shape[0]),
-        reference_lsb=int(val[0]) if val.size else 0,
-        flags=cod.flags,
-    ).pack()
-    return np.concatenate([header, data])
+    return units.astype(np.uint32)
 
 
 def _check_ticks(h: BlockHeader, index: np.ndarray) -> None:
@@ -474,6 +716,14 @@ def unpack_block(words) -> tuple[BlockHeader, CompressedSeries, int]:
         raise CompressionError("a dpcm block is unpacked by lvdc.compression.modern.unpack_dpcm")
     cod = TupleCoding.from_header(h.value_bits, h.flags)
     data = w_arr[N_HEADER_WORDS:end] & _MASK26
+    if cod.coded:
+        index, resid = _read_coded(data, h)
+        _check_ticks(h, index)
+        value = _kernels.tuple_values(
+            index, resid, np.zeros(index.size, dtype=np.bool_), np.zeros(index.size, dtype=np.int64),
+            h.reference_lsb, PREDICTORS.index(cod.predictor),
+        )
+        return h, _checked_series(h, index, value), end
     if cod.unit_bits == SYLLABLE_BITS:
         units = np.empty(2 * data.shape[0], dtype=np.int64)
         units[0::2] = data >> SYLLABLE_BITS
@@ -493,9 +743,13 @@ def unpack_block(words) -> tuple[BlockHeader, CompressedSeries, int]:
     value = _kernels.tuple_values(
         index, resid[:m], is_esc[:m], esc_val[:m], h.reference_lsb, PREDICTORS.index(cod.predictor)
     )
-    if m and (value.min() < _VMIN or value.max() > _VMAX):
+    return h, _checked_series(h, index, value), end
+
+
+def _checked_series(h: BlockHeader, index: np.ndarray, value: np.ndarray) -> CompressedSeries:
+    if value.size and (value.min() < _VMIN or value.max() > _VMAX):
         raise CompressionError(f"block of quantity {h.id_code:04o} decodes to a value outside the 26-bit word")
-    comp = CompressedSeries(
+    return CompressedSeries(
         codec=h.codec,
         n_samples=h.n_samples,
         index=index.astype(np.int64),
@@ -503,7 +757,6 @@ def unpack_block(words) -> tuple[BlockHeader, CompressedSeries, int]:
         t_first_s=h.t_first_s,
         period_s=h.period_s,
     )
-    return h, comp, end
 
 
 def unpack_stream(words) -> list[tuple[BlockHeader, CompressedSeries]]:
