@@ -159,6 +159,14 @@ def test_sz3_meets_its_bound_when_installed(report):
     for r in report.results:
         if r.method == "sz3":
             assert r.max_error_lsb <= r.aperture_lsb
+            assert r.max_error_truth_lsb <= r.aperture_lsb + 0.5 + 1e-9
+
+
+def test_every_method_reports_rms_errors_against_words_and_truth(report):
+    for r in report.results:
+        assert 0.0 <= r.rms_error_lsb <= r.max_error_lsb + 1e-12
+        assert 0.0 <= r.rms_error_truth_lsb <= r.max_error_truth_lsb + 1e-12
+        assert r.max_error_truth_lsb <= r.aperture_lsb + 0.5 + 1e-6
 
 
 def test_plots(tmp_path, report):

@@ -187,9 +187,9 @@ class CodecResult:
 
     Bits are per original sample; ``bits_per_sample`` counts 26-bit data fields, ``link_bits_per_sample``
     the 40-bit telemetry words; ``bit_ratio`` is against one 26-bit raw word per sample (the same
-    ratio holds on the link). Errors are in LSB: ``max_error_lsb`` against the quantized words
-    (bound: the aperture), ``max_error_truth_lsb`` against the unquantized truth (bound: aperture +
-    1/2 LSB, DESIGN.md invariant 2).
+    ratio holds on the link). Errors are in LSB: ``max_error_lsb`` and ``rms_error_lsb`` against
+    the quantized words (bound: the aperture), ``max_error_truth_lsb`` and ``rms_error_truth_lsb``
+    against the unquantized truth (bound: aperture + 1/2 LSB, DESIGN.md invariant 2).
     """
 
     quantity: str
@@ -205,6 +205,7 @@ class CodecResult:
     max_error_lsb: float
     rms_error_lsb: float
     max_error_truth_lsb: float
+    rms_error_truth_lsb: float
     max_error_unit: float
     within_bound: bool
     words_per_min: float
@@ -415,11 +416,14 @@ def _series(df, q: CompressibleQuantity) -> tuple[np.ndarray, np.ndarray, np.nda
     return t, x, truth_lsb
 
 
-def _errors(recon: np.ndarray, x: np.ndarray, truth_lsb: np.ndarray) -> tuple[float, float, float]:
+def _errors(recon: np.ndarray, x: np.ndarray, truth_lsb: np.ndarray) -> tuple[float, float, float, float]:
+    """Max and RMS error against the words, then against the unquantized truth (LSB)."""
     if x.size == 0:
-        return 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0
     e = recon - x
-    return float(np.max(np.abs(e))), float(np.sqrt(np.mean(e * e))), float(np.max(np.abs(recon - truth_lsb)))
+    et = recon - truth_lsb
+    return (float(np.max(np.abs(e))), float(np.sqrt(np.mean(e * e))), float(np.max(np.abs(et))),
+            float(np.sqrt(np.mean(et * et))))
 
 
 def analyze_run(
@@ -525,9 +529,10 @@ def analyze_run(
                 if m == "sz3":
                     if not have_sz3:
                         continue
-                    sz = baselines.sz3_bits(x, k)
+                    sz = baselines.sz3_roundtrip(x, k)
                     assert sz is not None
-                    bits, max_err = sz
+                    bits, y = sz
+                    max_err, rms_e, max_t, rms_t = _errors(y.astype(np.float64), x, truth_lsb)
                     # SZ3 is not laid out in LVDC words; its bits are its own stream's.
                     words = math.ceil(bits * n / DATA_FIELD_BITS)
                     results.append(
@@ -536,8 +541,8 @@ def analyze_run(
                             n_words=words, bits_per_sample=bits,
                             link_bits_per_sample=bits * LINK_WORD_BITS / DATA_FIELD_BITS,
                             bit_ratio=DATA_FIELD_BITS / bits if bits > 0 else math.inf,
-                            sample_ratio=1.0, max_error_lsb=max_err, rms_error_lsb=math.nan,
-                            max_error_truth_lsb=math.nan, max_error_unit=max_err * q.lsb,
+                            sample_ratio=1.0, max_error_lsb=max_err, rms_error_lsb=rms_e,
+                            max_error_truth_lsb=max_t, rms_error_truth_lsb=rms_t, max_error_unit=max_err * q.lsb,
                             within_bound=max_err <= k, words_per_min=words / minutes,
                             fits_budget=words <= budget_words,
                         )
@@ -545,7 +550,7 @@ def analyze_run(
                     continue
                 enc = encode_series(t, x, k, m)
                 recon = enc.reconstruct()
-                max_e, rms_e, max_t = _errors(recon, x, truth_lsb)
+                max_e, rms_e, max_t, rms_t = _errors(recon, x, truth_lsb)
                 words = enc.n_words
                 bits = DATA_FIELD_BITS * words / max(n, 1)
                 ideal = (
@@ -562,7 +567,8 @@ def analyze_run(
                         link_bits_per_sample=LINK_WORD_BITS * words / max(n, 1),
                         bit_ratio=DATA_FIELD_BITS / bits if bits > 0 else math.inf,
                         sample_ratio=n / max(enc.n_sent, 1), max_error_lsb=max_e,
-                        rms_error_lsb=rms_e, max_error_truth_lsb=max_t, max_error_unit=max_e * q.lsb,
+                        rms_error_lsb=rms_e, max_error_truth_lsb=max_t, rms_error_truth_lsb=rms_t,
+                        max_error_unit=max_e * q.lsb,
                         within_bound=max_e <= k + 1e-9, words_per_min=words / minutes,
                         fits_budget=words <= budget_words, ideal_bits_per_sample=ideal,
                     )

@@ -56,6 +56,7 @@ __all__ = [
     "parquet_bits",
     "sz3_available",
     "sz3_bits",
+    "sz3_roundtrip",
     "zstd_bits",
 ]
 
@@ -120,6 +121,29 @@ def sz3_available() -> bool:
     return True
 
 
+def sz3_roundtrip(x_lsb, aperture_lsb: int) -> tuple[float, np.ndarray] | None:
+    """SZ3 at absolute error bound K (LSB) on the int32 words: bits per sample and the decoded words.
+
+    ``None`` when pysz is not installed (``pip install lvdc[baselines]``).
+    """
+    try:
+        from pysz import sz, szConfig, szErrorBoundMode
+    except ImportError:
+        return None
+    x = _raw_int32(x_lsb)
+    if int(aperture_lsb) < 0:
+        raise CompressionError(f"aperture must be >= 0 LSB, found {aperture_lsb}")
+    if x.size == 0:
+        return 0.0, np.zeros(0, dtype=np.int64)
+    conf = szConfig()
+    conf.setDims(x.size)
+    conf.errorBoundMode = szErrorBoundMode.ABS
+    conf.absErrorBound = float(aperture_lsb)
+    buf, _ = sz.compress(np.ascontiguousarray(x), conf)
+    y, _ = sz.decompress(buf, np.int32, x.shape)
+    return 8.0 * buf.size / x.size, y.astype(np.int64)
+
+
 def sz3_bits(x_lsb, aperture_lsb: int) -> tuple[float, float] | None:
     """SZ3 at absolute error bound K (LSB) on the int32 words.
 
@@ -128,23 +152,12 @@ def sz3_bits(x_lsb, aperture_lsb: int) -> tuple[float, float] | None:
     (bits_per_sample, max_abs_error_lsb) or None
         ``None`` when pysz is not installed (``pip install lvdc[baselines]``).
     """
-    try:
-        from pysz import sz, szConfig, szErrorBoundMode
-    except ImportError:
+    rt = sz3_roundtrip(x_lsb, aperture_lsb)
+    if rt is None:
         return None
-    x = _raw_int32(x_lsb)
-    if x.size == 0:
-        return (0.0, 0.0)
-    if int(aperture_lsb) < 0:
-        raise CompressionError(f"aperture must be >= 0 LSB, found {aperture_lsb}")
-    conf = szConfig()
-    conf.setDims(x.size)
-    conf.errorBoundMode = szErrorBoundMode.ABS
-    conf.absErrorBound = float(aperture_lsb)
-    buf, _ = sz.compress(np.ascontiguousarray(x), conf)
-    y, _ = sz.decompress(buf, np.int32, x.shape)
-    err = float(np.max(np.abs(y.astype(np.int64) - x.astype(np.int64))))
-    return 8.0 * buf.size / x.size, err
+    bits, y = rt
+    x = _raw_int32(x_lsb).astype(np.int64)
+    return bits, float(np.max(np.abs(y - x))) if x.size else 0.0
 
 
 def entropy_bits(symbols) -> float:
