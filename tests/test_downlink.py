@@ -101,6 +101,10 @@ def test_every_compressed_sample_is_dumped_once_or_lost_with_a_reason(mission_ru
     assert tel["buffer_high_water_words"] <= tel["buffer_words"]
     # the archive reconstructs exactly the dumped samples
     assert manifest["compressed"]["samples"] == tel["compressed_samples_dumped"]
+    # each block says how its tuples were laid out (docs/compression.md section 2); at the downlink's
+    # apertures all three layouts win somewhere (coded on about a quarter of the blocks)
+    kinds = blocks.coding.str.split("/").str[0]
+    assert set(kinds) == {"word", "syllable", "coded"}
 
 
 def test_reconstructions_stay_within_the_aperture_in_force(mission_run):

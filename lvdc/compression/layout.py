@@ -255,6 +255,14 @@ class TupleCoding:
         return self.unit_bits == CODED
 
     @property
+    def label(self) -> str:
+        """Short name, e.g. ``word/hold/13``, ``syllable/linear/9``, ``coded/hold/T2``."""
+        if self.coded:
+            return f"coded/{self.predictor}/T{self.value_bits}"
+        unit = "word" if self.unit_bits == DATA_FIELD_BITS else "syllable"
+        return f"{unit}/{self.predictor}/{self.value_bits}"
+
+    @property
     def flags(self) -> int:
         """The H1 ``flags`` field: bit 0 syllable units, bits 1-2 the predictor, bit 3 coded."""
         kind = {DATA_FIELD_BITS: 0, SYLLABLE_BITS: _FLAG_SYLLABLE, CODED: _FLAG_CODED}[self.unit_bits]

@@ -28,7 +28,7 @@ class DumpResult:
     raw: np.ndarray  # uint32: the reconstruction rounded to the nearest LSB, as a 26-bit word
     station: np.ndarray  # object: the station that received the block's first header word
     block: np.ndarray  # int64 block number in the dump stream
-    blocks: list[dict] = field(default_factory=list)  # per block: quantity, codec, samples, tuples, station
+    blocks: list[dict] = field(default_factory=list)  # per block: quantity, codec, coding (TupleCoding.label), samples, tuples, station
     issues: list[dict] = field(default_factory=list)
 
 
@@ -36,7 +36,7 @@ def reassemble_dumps(t_grr_s: np.ndarray, names: np.ndarray, bits: np.ndarray, s
                      d: Dictionary) -> DumpResult:
     """Blocks from dump words (any order; sorted here by mission time) and their reconstructions."""
     from lvdc.compression.codecs import reconstruct
-    from lvdc.compression.layout import N_HEADER_WORDS, BlockHeader, unpack_block
+    from lvdc.compression.layout import N_HEADER_WORDS, BlockHeader, TupleCoding, unpack_block
 
     order = np.argsort(t_grr_s, kind="stable")
     t, nm, w, st = t_grr_s[order], names[order], bits[order].astype(np.int64), stations[order]
@@ -93,6 +93,7 @@ def reassemble_dumps(t_grr_s: np.ndarray, names: np.ndarray, bits: np.ndarray, s
             continue
         k = len(blocks)
         blocks.append({"block": k, "name": m.name, "id_octal": m.id_octal, "codec": hdr.codec,
+                       "coding": TupleCoding.from_header(hdr.value_bits, hdr.flags).label,
                        "n_samples": series.n_samples, "n_tuples": series.n_sent, "t_first_s": series.t_first_s,
                        "period_s": series.period_s, "station": str(st[i]), "words": int(j - i)})
         rounded = np.rint(lsb_values).astype(np.int64)

@@ -162,7 +162,7 @@ def _compress(per_q, free_words: int, t_ready_s: float):
     (returned as the second value) rather than overwrite what the buffer holds.
     """
     from lvdc.compression.codecs import encode
-    from lvdc.compression.layout import pack_block
+    from lvdc.compression.layout import best_coding, pack_block
 
     factor = 1
     while True:
@@ -170,9 +170,11 @@ def _compress(per_q, free_words: int, t_ready_s: float):
         for name, m, raw, t0, per in per_q:
             k = int(m.aperture_lsb or 0) * factor
             c = encode(raw, k, m.codec, t_first_s=t0, period_s=per)
-            out.append({"t_ready_s": t_ready_s, "name": name, "id_code": m.id_code, "words": pack_block(c, m.id_code),
-                        "n_samples": c.n_samples, "n_sent": c.n_sent, "aperture_lsb": k, "factor": factor,
-                        "t_first_s": t0, "period_s": per, "codec": m.codec})
+            coding = best_coding(c.index, c.value_lsb)
+            out.append({"t_ready_s": t_ready_s, "name": name, "id_code": m.id_code,
+                        "words": pack_block(c, m.id_code, coding), "n_samples": c.n_samples, "n_sent": c.n_sent,
+                        "aperture_lsb": k, "factor": factor, "t_first_s": t0, "period_s": per, "codec": m.codec,
+                        "coding": coding.label})
         total = sum(len(b["words"]) for b in out)
         if total <= free_words:
             return out, []
