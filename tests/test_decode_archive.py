@@ -257,3 +257,24 @@ def test_samples_file_is_sorted_even_when_batches_arrive_out_of_order(tmp_path):
     p = w.close()
     t = pq.read_table(p).column("t_grr_s").to_numpy()
     assert np.all(np.diff(t) >= 0) and t.size == 10
+
+
+def test_events_table_orders_by_time_then_pass_id_text_and_formats_octal_codes():
+    # Ties in time across passes sort by the pass id as text ("pass-10" before "pass-9"), chunks
+    # may hold one value or several per string column, and codes keep nine octal digits.
+    from lvdc.archive.build import _events_table
+
+    chunks = [
+        {"time_ns": np.array([30, 10]), "t_grr_s": np.array([3.0, 1.0]), "t_event_grr_s": np.array([np.nan, 0.5]),
+         "kind": np.full(2, "interrupt"), "name": np.full(2, "INTW"), "code": np.array([0o7, 0o777777777]),
+         "station": np.full(2, "BDA"), "pass_id": np.full(2, "pass-9")},
+        {"time_ns": np.array([10, 20]), "t_grr_s": np.array([1.0, 2.0]), "t_event_grr_s": np.array([1.0, 2.0]),
+         "kind": np.array(["time_base", "switch_selector"]), "name": np.array(["TBN", "SSW"]),
+         "code": np.array([4, 0o1234]), "station": np.array(["CYI", "BDA"]), "pass_id": np.array(["pass-10", "pass-10"])},
+    ]
+    t = _events_table(chunks).to_pydict()
+    assert t["t_grr_s"] == [1.0, 1.0, 2.0, 3.0]
+    assert t["pass_id"] == ["pass-10", "pass-9", "pass-10", "pass-9"]
+    assert t["name"] == ["TBN", "INTW", "SSW", "INTW"] and t["station"] == ["CYI", "BDA", "BDA", "BDA"]
+    assert t["code_octal"] == ["000000004", "777777777", "000001234", "000000007"]
+    assert _events_table([]).num_rows == 0

@@ -33,27 +33,61 @@ __all__ = ["build_archive"]
 _TS = pa.timestamp("ns", tz="UTC")
 
 
+def _string_column(parts: list[np.ndarray]) -> tuple[np.ndarray, list[str]]:
+    """Dictionary-encode string parts: (int32 indices over all parts, dictionary). A part that holds
+    one value throughout (most event chunks: one pass, one kind) is encoded without a sort."""
+    values: dict[str, int] = {}
+    idx = []
+    for a in parts:
+        a = np.asarray(a)
+        if a.size and (a == a[0]).all():
+            idx.append(np.full(a.size, values.setdefault(str(a[0]), len(values)), np.int32))
+        elif a.size:
+            u, inv = np.unique(a.astype(str), return_inverse=True)
+            idx.append(np.array([values.setdefault(str(v), len(values)) for v in u], np.int32)[inv])
+    return (np.concatenate(idx) if idx else np.empty(0, np.int32)), list(values)
+
+
+def _octal9(codes: np.ndarray) -> pa.Array:
+    """Codes as 9-digit octal strings (a 26-bit data field is at most 9 octal digits)."""
+    if codes.size and (codes.min() < 0 or codes.max() >= 8**9):
+        return pa.array(np.char.zfill(np.char.mod("%o", codes), 9), pa.string())
+    digits = ((codes[:, None] >> (3 * np.arange(8, -1, -1))) & 7).astype(np.uint8) + ord("0")
+    return pa.array(np.ascontiguousarray(digits).view("S9").ravel(), pa.binary()).cast(pa.string())
+
+
 def _events_table(chunks: list[dict]) -> pa.Table:
-    """Event rows (chunks of parallel arrays) as a table sorted by mission time."""
-    cols = ("time_ns", "t_grr_s", "t_event_grr_s", "kind", "name", "code", "station", "pass_id")
-    if chunks:
-        data = {c: np.concatenate([np.asarray(ch[c]) for ch in chunks]) for c in cols}
-    else:
-        data = {c: np.empty(0) for c in cols}
-    order = np.lexsort((data["pass_id"].astype(str), data["t_grr_s"])) if data["t_grr_s"].size else np.empty(0, int)
-    d = {c: v[order] for c, v in data.items()}
-    codes = d["code"].astype(np.int64)
+    """Event rows (chunks of parallel arrays) as a table sorted by mission time, then pass id.
+
+    The string columns are built as dictionary indices and decoded by Arrow after the sort: the
+    events of a 50 M-word archive run to millions of rows, and sorting or converting NumPy
+    strings row by row was a tenth of the archive's build time (bench/bench_archive.py).
+    """
+    num = ("time_ns", "t_grr_s", "t_event_grr_s", "code")
+    text = ("kind", "name", "station", "pass_id")
+    data = {c: np.concatenate([np.asarray(ch[c]) for ch in chunks]) if chunks else np.empty(0) for c in num}
+    enc = {c: _string_column([ch[c] for ch in chunks]) for c in text}
+    pid_idx, pid_values = enc["pass_id"]
+    pid_rank = np.argsort(np.argsort(np.array(pid_values, dtype=str), kind="stable")).astype(np.int32)
+    t = data["t_grr_s"]
+    order = np.lexsort((pid_rank[pid_idx] if pid_idx.size else pid_idx, t)) if t.size else np.empty(0, int)
+    codes = data["code"].astype(np.int64)[order]
+
+    def text_col(c: str) -> pa.Array:
+        idx, values = enc[c]
+        return pa.DictionaryArray.from_arrays(pa.array(idx[order], pa.int32()),
+                                              pa.array(values, pa.string())).cast(pa.string())
+
     return pa.table({
-        "time": pa.array(d["time_ns"].astype(np.int64), _TS),
-        "t_grr_s": pa.array(d["t_grr_s"].astype(np.float64)),
-        "t_event_grr_s": pa.array(d["t_event_grr_s"].astype(np.float64)),
-        "kind": pa.array(d["kind"].astype(str), pa.string()),
-        "name": pa.array(d["name"].astype(str), pa.string()),
+        "time": pa.array(data["time_ns"].astype(np.int64)[order], _TS),
+        "t_grr_s": pa.array(t.astype(np.float64)[order]),
+        "t_event_grr_s": pa.array(data["t_event_grr_s"].astype(np.float64)[order]),
+        "kind": text_col("kind"),
+        "name": text_col("name"),
         "code": pa.array(codes),
-        "code_octal": pa.array(np.char.zfill(np.char.mod("%o", codes), 9) if codes.size else np.empty(0, str),
-                               pa.string()),
-        "station": pa.array(d["station"].astype(str), pa.string()),
-        "pass_id": pa.array(d["pass_id"].astype(str), pa.string()),
+        "code_octal": _octal9(codes),
+        "station": text_col("station"),
+        "pass_id": text_col("pass_id"),
     })
 
 
