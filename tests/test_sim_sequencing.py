@@ -313,14 +313,16 @@ def _tv(t, ref, dt):
 
 def test_tv_sequence_three_updates_in_orbit_then_refused():
     # MDD III.I: the TV start sequence can be altered three times from the ground in orbit (a new
-    # time reference and a new time differential between stations), with verification
+    # time reference and a new time differential between stations), with verification. Here the
+    # ground may uplink at any time (no station-visibility check; see the next test for it).
     cmds = [_tv(300.0, 900.0, 50.0),      # before S-IVB cutoff: not in orbit
             _tv(1500.0, 9999.0, 1.0),     # arrives corrupted (faults.corrupted_ground_commands)
             _tv(2000.0, 2100.0, 700.0),   # update 1
             _tv(2200.0, 3200.0, 900.0),   # update 2, while the 2100 s transmission is on
             _tv(3000.0, 3300.0, 100.0),   # update 3
             _tv(3500.0, 100.0, 10.0)]     # a fourth: refused
-    run = _run(orbits=0.7, ground={"commands": cmds}, faults={"corrupted_ground_commands": [1]})
+    run = _run(orbits=0.7, ground={"commands": cmds, "require_station_in_view": False},
+               faults={"corrupted_ground_commands": [1]})
     gc = _ev(run, kind="ground_command")
     assert gc.t_grr_s.tolist() == [c["t_grr_s"] for c in cmds]
     assert gc.status.tolist() == ["refused: not in orbit", "refused: command word failed its check",
@@ -347,6 +349,38 @@ def test_tv_sequence_three_updates_in_orbit_then_refused():
     assert ((req.name == "GCVW") & (req.t_grr_s == 3500.0)).sum() == 1
 
 
+def test_ground_commands_go_up_only_while_a_station_sees_the_vehicle():
+    # Stations of the 0.7-orbit run (the downlink's passes, 5 deg mask): CYI 988-1272 s, TAN
+    # 2232-2381 s, CRO 3151-3307 s, then none before the run ends (~4150 s). A command due out of
+    # view is held by the ground for the next AOS; one with no AOS left is never sent.
+    cmds = [_tv(300.0, 900.0, 50.0),      # boost, MIL in view: refused, not in orbit
+            _tv(1000.0, 9999.0, 1.0),     # CYI: arrives corrupted
+            _tv(1100.0, 1150.0, 700.0),   # CYI: update 1
+            _tv(1200.0, 2000.0, 900.0),   # CYI: update 2, while the 1150 s transmission is on
+            _tv(1500.0, 3300.0, 100.0),   # out of view: held to TAN's AOS, update 3
+            _tv(3200.0, 100.0, 10.0),     # CRO: a fourth, refused
+            _tv(3400.0, 100.0, 10.0)]     # out of view to the end: never sent
+    run = _run(orbits=0.7, ground={"commands": cmds}, faults={"corrupted_ground_commands": [1]})
+    log = run.summary["sequencing"]["ground_commands_held_or_not_sent"]
+    assert [(e["t_grr_s"], e["status"]) for e in log] == [
+        (1500.0, "held for the next AOS"), (3400.0, "not sent: no station in view before the end of the run")]
+    tan_aos = log[0]["sent_t_grr_s"]
+    assert 2225.0 < tan_aos < 2240.0
+    gc = _ev(run, kind="ground_command")
+    assert gc.t_grr_s.tolist() == [300.0, 1000.0, 1100.0, 1200.0, tan_aos, 3200.0]
+    assert gc.status.tolist() == ["refused: not in orbit", "refused: command word failed its check",
+                                  "applied, verified", "applied, verified", "applied, verified",
+                                  "refused: update limit reached"]
+    rcv = _ev(run, kind="interrupt", name="Command Receiver Interrupt A")
+    assert rcv.t_grr_s.tolist() == gc.t_grr_s.tolist()  # the LVDC never saw the unsent one
+    starts = _ev(run, kind="switch_selector", name="TV_START").t_grr_s.tolist()
+    stops = _ev(run, kind="switch_selector", name="TV_STOP").t_grr_s.tolist()
+    # update 1 (1150 s), update 2 (2000 s), update 3 at TAN's AOS: 3300 + 100 k; the transmissions
+    # already on (1150 s through update 2, 2000 s through update 3) run to their stops
+    assert starts == [1150.0, 2000.0, 3300.0, 3400.0, 3500.0, 3600.0]
+    assert stops == [1450.0, 2300.0, 3600.0, 3700.0, 3800.0, 3900.0]
+
+
 @pytest.mark.parametrize("source", ["discrete", "ground"])
 def test_lh2_ullaging_stop_by_discrete_or_ground_command(source):
     run = _run(orbits=0.3, sequence={"lh2_ullage_stop_source": source,
@@ -370,6 +404,11 @@ def test_lh2_ullaging_stop_by_discrete_or_ground_command(source):
 def test_bad_fault_settings_are_scenario_errors(faults):
     with pytest.raises(ScenarioError, match="faults"):
         _run(orbits=0, faults=faults)
+
+
+def test_station_visibility_setting_must_be_a_boolean():
+    with pytest.raises(ScenarioError, match="require_station_in_view"):
+        _run(orbits=0, ground={"require_station_in_view": "yes"})
 
 
 def test_nominal_run_is_not_disturbed_by_the_defaults(nominal):

@@ -373,8 +373,10 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
                    sensed + phase, bias, noise, rng, pulse, phase)
     # the flight program's orbital events (time-base 4 outputs, TV sequence, ground commands, ...)
     t_last = coast["t_ml"][-1] if n_coast > 0 else coast_start_t
-    fl.issue_due(float(t_last))
     table_rows = np.vstack([powered, coast["rows"]]) if n_coast > 0 else powered
+    if sc.ground.require_station_in_view:
+        fl.contact = _station_contact(sc, table_rows)
+    fl.issue_due(float(t_last))
     if progress is not None:
         progress(0.9)
     # derived truth columns
@@ -391,6 +393,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
         np.arcsin(np.clip(np.einsum("ij,ij->i", st, vt) / (rn * vn), -1.0, 1.0)))
     summary = _summary(sc, fp, seq, ins, insertion_state, table_rows, powered, coast, k_north,
                        orbits, seed)
+    summary["sequencing"]["ground_commands_held_or_not_sent"] = fl.ground_log
     table = _to_table(table_rows)
     requests = _telemetry_requests(table_rows, seq, n_powered)
     if progress is not None:
@@ -450,6 +453,9 @@ def _check_faults(sc) -> dict:
             problems.append(f"ground.commands[{i}] must be {{t_grr_s, command = \"tv_update\", "
                             "time_reference_s, station_interval_s > 0}} or {t_grr_s, command = "
                             f"\"lh2_ullage_stop\"}}, found {c!r}")
+    if not isinstance(sc.ground.require_station_in_view, bool):
+        problems.append("ground.require_station_in_view must be true or false, found "
+                        f"{sc.ground.require_station_in_view!r}")
     for i, k in enumerate(f.corrupted_ground_commands):
         if not isinstance(k, int) or not 0 <= k < len(cmds):
             problems.append(f"faults.corrupted_ground_commands[{i}] must index ground.commands "
@@ -475,6 +481,10 @@ class _FlightEvents:
     def __init__(self, sc, seq: Sequencer, veh: Vehicle, fp: FlightProgram, s, faults):
         self.sc, self.seq, self.veh, self.fp, self.s = sc, seq, veh, fp, s
         self.cfg = sc.sequence
+        # (t) -> (station in view or None, next AOS or None); set for the orbit once its
+        # trajectory is known (None: commands are taken at their times)
+        self.contact: Callable[[float], tuple[str | None, float | None]] | None = None
+        self.ground_log: list[dict] = []  # the ground's side: commands held for AOS or never sent
         self.faults = faults
         self.insertion_state = None
         self.level_sensed = False
@@ -637,6 +647,16 @@ class _FlightEvents:
     def _ground_command(self, t: float, cmd: dict, corrupted: bool) -> None:
         seq, fp = self.seq, self.fp
         kind = cmd["command"]
+        if self.contact is not None:
+            station, next_aos = self.contact(t)
+            if station is None:  # no station can uplink: the ground holds the command for the next AOS
+                entry = {"t_grr_s": float(cmd["t_grr_s"]), "command": kind, "held_at_t_grr_s": t}
+                if next_aos is None:
+                    self.ground_log.append(entry | {"status": "not sent: no station in view before the end of the run"})
+                else:
+                    self.ground_log.append(entry | {"status": "held for the next AOS", "sent_t_grr_s": next_aos})
+                    seq.schedule_action(next_aos, "GROUND_COMMAND", cmd, corrupted)
+                return
         seq.discrete_in(t, 2, True, True, "command word in the receiver")
         seq.interrupt(t, 8, True, f"ground command {kind}")
         seq.discrete_in(t, 2, False, True, "command word read")
@@ -849,6 +869,25 @@ def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, 
 # switch-selector functions the simulator executes on the vehicle (summary events keep their times)
 _EXECUTED = {"IECO", "OECO_BACKUP", "ULLAGE_IGNITION", "SEPARATION", "J2_START", "ULLAGE_JETTISON",
              "MR_SHIFT", "SIVB_CUTOFF"}
+
+
+def _station_contact(sc, rows: np.ndarray) -> Callable[[float], tuple[str | None, float | None]]:
+    """Which MSFN station sees the vehicle at a time, and the next AOS: the same stations, pad
+    frame and elevation mask as the downlink (lvdc.telemetry.stations, [downlink] section)."""
+    from lvdc.telemetry.stations import PadFrame, find_passes, load_stations
+
+    mask = float(sc.sections.get("downlink", {}).get("elevation_mask_deg", 5.0))
+    r = rows[:, [_COL["truth_x_eci_m"], _COL["truth_y_eci_m"], _COL["truth_z_eci_m"]]]
+    passes = find_passes(PadFrame(), load_stations(), rows[:, 0], r, mask)
+
+    def contact(t: float) -> tuple[str | None, float | None]:
+        for p in passes:  # sorted by AOS
+            if p.aos_s <= t <= p.los_s:
+                return p.station, None
+        later = [p.aos_s for p in passes if p.aos_s > t]
+        return None, (min(later) if later else None)
+
+    return contact
 
 
 def _cutoff_cause(seq) -> str:
