@@ -410,11 +410,18 @@ class _CodedPlan:
     gaps: np.ndarray
 
 
-def _coded_plan(gaps: np.ndarray, resid: np.ndarray, min_count: int) -> _CodedPlan | None:
-    """The coded stream for these pairs, or None if its table would not fit the size field."""
+def _pair_counts(gaps: np.ndarray, resid: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Zigzag residuals and the distinct pair keys with their inverse and counts."""
     zz = _zigzag(resid)
     keys = ((gaps - 1) << _bitcode.RICE_RAW_BITS) | zz
-    uniq, inv, cnt = np.unique(keys, return_inverse=True, return_counts=True)
+    return (zz, *np.unique(keys, return_inverse=True, return_counts=True))
+
+
+def _coded_plan(gaps: np.ndarray, resid: np.ndarray, min_count: int,
+                pairs: tuple[np.ndarray, ...] | None = None) -> _CodedPlan | None:
+    """The coded stream for these pairs, or None if its table would not fit the size field.
+    ``pairs`` is ``_pair_counts(gaps, resid)`` when the caller has it already."""
+    zz, uniq, inv, cnt = _pair_counts(gaps, resid) if pairs is None else pairs
     in_tab = cnt >= min_count if min_count > 0 else np.zeros(uniq.size, dtype=bool)
     n_tab = int(in_tab.sum())
     if n_tab >= 1 << _COUNT_BITS:
@@ -537,8 +544,9 @@ def best_coding(index, value, *, coded: bool = True) -> TupleCoding:
     if coded:
         for pred in PREDICTORS:
             r = _residuals(idx, val, pred)
+            pairs = _pair_counts(gaps, r)
             for t in CODED_MIN_COUNTS:
-                plan = _coded_plan(gaps, r, t)
+                plan = _coded_plan(gaps, r, t, pairs)
                 if plan is None:
                     continue
                 words = _words(-(-plan.n_bits // DATA_FIELD_BITS), DATA_FIELD_BITS)
