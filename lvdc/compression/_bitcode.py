@@ -41,20 +41,17 @@ def huffman_lengths(counts_sorted):
     i = 0  # next leaf
     j = 0  # next unmerged internal node
     for k in range(n_int):
-        pick = np.empty(2, dtype=np.int64)
         w = 0
-        for s in range(2):
+        for _ in range(2):  # the two lightest of the next leaf and the next internal node
             if i < n and (j >= k or counts_sorted[i] <= weight[j]):
-                pick[s] = i
+                parent[i] = n + k
                 w += counts_sorted[i]
                 i += 1
             else:
-                pick[s] = n + j
+                parent[n + j] = n + k
                 w += weight[j]
                 j += 1
         weight[k] = w
-        parent[pick[0]] = n + k
-        parent[pick[1]] = n + k
     depth = np.zeros(n_int, dtype=np.int64)
     for k in range(n_int - 2, -1, -1):  # the root is the last internal node, depth 0
         depth[k] = depth[parent[n + k] - n] + 1

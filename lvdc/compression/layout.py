@@ -409,6 +409,11 @@ class _CodedPlan:
     zz: np.ndarray  # zigzag residual of each tuple
     gaps: np.ndarray
 
+    @property
+    def n_words(self) -> int:
+        """Data words of the stream (the last one zero-padded)."""
+        return -(-self.n_bits // DATA_FIELD_BITS)
+
 
 def _pair_counts(gaps: np.ndarray, resid: np.ndarray) -> tuple[np.ndarray, ...]:
     """Zigzag residuals and the distinct pair keys with their inverse and counts."""
@@ -463,8 +468,8 @@ def _coded_stream(plan: _CodedPlan) -> np.ndarray:
     tup_w[~esc, 1:] = 0
     values = np.concatenate([head_v, tab_v, tup_v.ravel()]).astype(np.int64)
     widths = np.concatenate([head_w, tab_w, tup_w.ravel()]).astype(np.int64)
-    n_words = (int(widths.sum()) + DATA_FIELD_BITS - 1) // DATA_FIELD_BITS
-    return _bitcode.write_fields(values, widths, np.zeros(n_words, dtype=np.int64))
+    assert int(widths.sum()) == plan.n_bits  # the count and the stream come from the same plan
+    return _bitcode.write_fields(values, widths, np.zeros(plan.n_words, dtype=np.int64))
 
 
 def _read_coded(data: np.ndarray, h: "BlockHeader") -> tuple[np.ndarray, np.ndarray]:
@@ -526,34 +531,27 @@ def best_coding(index, value, *, coded: bool = True) -> TupleCoding:
     if idx.size == 0:
         return TupleCoding()
     long_gaps = gaps[gaps > 1] - 1
-    best: tuple[int, TupleCoding] | None = None
+    # skip units depend on the unit and width only, not on the predictor
+    widths = [(unit, w) for unit in (DATA_FIELD_BITS, SYLLABLE_BITS) for w in range(1, unit)]
+    skips = {uw: int(np.sum(long_gaps // ((1 << (uw[0] - uw[1])) - 1))) if long_gaps.size else 0
+             for uw in widths}
+    resid = {pred: _residuals(idx, val, pred) for pred in PREDICTORS}
+    candidates: list[tuple[int, TupleCoding]] = []  # in tie-break order; min() keeps the first
     for pred in PREDICTORS:
-        r = np.abs(_residuals(idx, val, pred))
         # escape at width w <=> |r| >= 2**(w-1) <=> bit_length(|r|) >= w
-        bl = np.frexp(r.astype(np.float64))[1]
-        hist = np.bincount(bl, minlength=DATA_FIELD_BITS + 2)
+        hist = np.bincount(_bit_length(np.abs(resid[pred])), minlength=DATA_FIELD_BITS + 2)
         at_least = np.cumsum(hist[::-1])[::-1]  # at_least[w] = tuples with bit length >= w
-        for unit in (DATA_FIELD_BITS, SYLLABLE_BITS):
-            ext = DATA_FIELD_BITS // unit
-            for w in range(1, unit):
-                max_dt = (1 << (unit - w)) - 1
-                skips = int(np.sum(long_gaps // max_dt)) if long_gaps.size else 0
-                words = _words(idx.size + skips + ext * int(at_least[w]), unit)
-                if best is None or words < best[0]:
-                    best = (words, TupleCoding(unit_bits=unit, predictor=pred, value_bits=w))
+        for unit, w in widths:
+            n_units = idx.size + skips[(unit, w)] + (DATA_FIELD_BITS // unit) * int(at_least[w])
+            candidates.append((_words(n_units, unit), TupleCoding(unit_bits=unit, predictor=pred, value_bits=w)))
     if coded:
         for pred in PREDICTORS:
-            r = _residuals(idx, val, pred)
-            pairs = _pair_counts(gaps, r)
+            pairs = _pair_counts(gaps, resid[pred])
             for t in CODED_MIN_COUNTS:
-                plan = _coded_plan(gaps, r, t, pairs)
-                if plan is None:
-                    continue
-                words = _words(-(-plan.n_bits // DATA_FIELD_BITS), DATA_FIELD_BITS)
-                if words < best[0]:
-                    best = (words, TupleCoding(unit_bits=CODED, predictor=pred, value_bits=t))
-    assert best is not None
-    return best[1]
+                plan = _coded_plan(gaps, resid[pred], t, pairs)
+                if plan is not None:
+                    candidates.append((plan.n_words, TupleCoding(unit_bits=CODED, predictor=pred, value_bits=t)))
+    return min(candidates, key=lambda c: c[0])[1]
 
 
 def _coding(index, value, coding: TupleCoding | None) -> TupleCoding:
@@ -611,7 +609,7 @@ def count_words(index, value, coding: TupleCoding | None = None) -> int:
     c = _coding(idx, val, coding)
     resid = _residuals(idx, val, c.predictor)
     if c.coded:
-        return N_HEADER_WORDS + -(-_require_plan(gaps, resid, c).n_bits // DATA_FIELD_BITS)
+        return N_HEADER_WORDS + _require_plan(gaps, resid, c).n_words
     units = int(_units_per_tuple(gaps, resid, c).sum())
     return N_HEADER_WORDS + _words(units, c.unit_bits)
 
