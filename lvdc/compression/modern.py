@@ -387,6 +387,35 @@ def _after(rec, i, order, look, pst, q, cs):
 
 
 @njit(cache=True)
+def _coder_switches(coder):
+    """The coder switches of a block's flags: repeat flags on, context mode, adaptation shifts."""
+    return (coder & 1) != 0, (coder >> 1) & 3, _RATES_ARR[(coder >> 3) & 3].copy()
+
+
+@njit(cache=True)
+def _loop_start(rec, n, order):
+    """Predictor state and running sums of the reconstruction, as both ends start (rec[0] set)."""
+    pst = np.array([0, 0, 1, 1, 0], dtype=np.int64)
+    cs = np.empty(max(n, 1), dtype=np.int64)
+    cs[0] = rec[0]
+    if order == 4:
+        pst[1] = rec[0]
+        pst[2] = 0
+    return pst, cs
+
+
+@njit(cache=True)
+def _next_context(q, q1, rep, hist, key, use_rep, cm):
+    """The coder's context after symbol q: (q1, q2, rep, hist, key) for the next symbol."""
+    if q != 0 and use_rep:
+        rep = q
+    hist = _next_hist(hist, q)
+    if cm >= 2:
+        key = _next_key(key, q, cm)
+    return q, q1, rep, hist, key
+
+
+@njit(cache=True)
 def _encode_kernel(x, k, order, look, coder, out):
     """Quantize closed-loop and range-code; returns the number of bytes written into ``out``.
 
@@ -396,20 +425,12 @@ def _encode_kernel(x, k, order, look, coder, out):
     n = x.shape[0]
     if n == 0:
         return 0
-    use_rep = (coder & 1) != 0
-    cm = (coder >> 1) & 3
-    r = _RATES_ARR[(coder >> 3) & 3]
-    sh = r.copy()
+    use_rep, cm, sh = _coder_switches(coder)
     P = _new_model(cm)
     st = np.array([0, _MASK32, 0, 1, 0], dtype=np.int64)
     rec = np.empty(n, dtype=np.int64)
     rec[0] = x[0]
-    pst = np.array([0, 0, 1, 1, 0], dtype=np.int64)
-    cs = np.empty(max(n, 1), dtype=np.int64)
-    cs[0] = rec[0]
-    if order == 4:
-        pst[1] = rec[0]
-        pst[2] = 0
+    pst, cs = _loop_start(rec, n, order)
     q1 = 0
     q2 = 0
     rep = 0
@@ -423,13 +444,7 @@ def _encode_kernel(x, k, order, look, coder, out):
         _enc_symbol(st, out, P, sh, cm, q, q1, q2, rep, hist, key)
         cs[i] = cs[i - 1] + rec[i]
         _after(rec, i, order, look, pst, q, cs)
-        q2 = q1
-        q1 = q
-        if q != 0 and use_rep:
-            rep = q
-        hist = _next_hist(hist, q)
-        if cm >= 2:
-            key = _next_key(key, q, cm)
+        q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
     for _ in range(5):
         _shift_low(st, out)
     return st[4]
@@ -441,10 +456,7 @@ def _decode_kernel(n, x0, k, order, look, coder, buf):
     rec = np.empty(n, dtype=np.int64)
     if n == 0:
         return rec
-    use_rep = (coder & 1) != 0
-    cm = (coder >> 1) & 3
-    r = _RATES_ARR[(coder >> 3) & 3]
-    sh = r.copy()
+    use_rep, cm, sh = _coder_switches(coder)
     rec[0] = x0
     P = _new_model(cm)
     st = np.array([_MASK32, 0, 0], dtype=np.int64)
@@ -452,12 +464,7 @@ def _decode_kernel(n, x0, k, order, look, coder, buf):
         b = buf[st[2]] if st[2] < buf.shape[0] else 0
         st[2] += 1
         st[1] = ((st[1] << 8) | b) & _MASK32
-    pst = np.array([0, 0, 1, 1, 0], dtype=np.int64)
-    cs = np.empty(max(n, 1), dtype=np.int64)
-    cs[0] = rec[0]
-    if order == 4:
-        pst[1] = rec[0]
-        pst[2] = 0
+    pst, cs = _loop_start(rec, n, order)
     q1 = 0
     q2 = 0
     rep = 0
@@ -469,13 +476,7 @@ def _decode_kernel(n, x0, k, order, look, coder, buf):
         rec[i] = p + q * (2 * k[i] + 1)
         cs[i] = cs[i - 1] + rec[i]
         _after(rec, i, order, look, pst, q, cs)
-        q2 = q1
-        q1 = q
-        if q != 0 and use_rep:
-            rep = q
-        hist = _next_hist(hist, q)
-        if cm >= 2:
-            key = _next_key(key, q, cm)
+        q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
     return rec
 
 
