@@ -743,16 +743,23 @@ def _assign_tli(cards: list[_Card], fmt: DeckFormat, issues: _Issues) -> None:
                                f"other cards of data set {group}")
 
 
+def _check_same_id(cards: list[_Card], fmt: DeckFormat, issues: _Issues, part: str, what: str,
+                   digits: int) -> None:
+    """Every card's identification ``part`` must equal the first one given in the deck."""
+    first = None
+    for c in cards:
+        v = c.id_values.get(part)
+        if first is None and isinstance(v, int):
+            first = v
+        elif isinstance(v, int) and v != first:
+            issues.add(c.card, *_id_col(fmt, part), "identification",
+                       f"identification {what} {v:0{digits}d} differs from the deck's {first:0{digits}d}")
+
+
 def _check_tli(cards: list[_Card], fmt: DeckFormat, issues: _Issues) -> None:
-    year = None
+    _check_same_id(cards, fmt, issues, "id_year", "year", 2)
     last_key = None
     for c in cards:
-        y = c.id_values.get("id_year")
-        if year is None and isinstance(y, int):
-            year = y
-        elif isinstance(y, int) and y != year:
-            issues.add(c.card, *_id_col(fmt, "id_year"), "identification",
-                       f"identification year {y:02d} differs from the deck's {year:02d}")
         if not (c.slot and c.slot.card_number == 1):
             continue
         v = c.values
@@ -787,22 +794,9 @@ def _check_tli(cards: list[_Card], fmt: DeckFormat, issues: _Issues) -> None:
 
 def _check_numbered(cards: list[_Card], fmt: DeckFormat, issues: _Issues) -> None:
     placed = [c for c in cards if c.slot is not None]
-    year = day = None
-    for c in placed:
-        y = c.id_values.get("id_year")
-        if year is None and isinstance(y, int):
-            year = y
-        elif isinstance(y, int) and y != year:
-            issues.add(c.card, *_id_col(fmt, "id_year"), "identification",
-                       f"identification year {y:02d} differs from the deck's {year:02d}")
+    _check_same_id(placed, fmt, issues, "id_year", "year", 2)
     if fmt.kind != "pfp":
-        for c in placed:
-            d = c.id_values.get("id_day_of_year")
-            if day is None and isinstance(d, int):
-                day = d
-            elif isinstance(d, int) and d != day:
-                issues.add(c.card, *_id_col(fmt, "id_day_of_year"), "identification",
-                           f"identification day {d:03d} differs from the deck's {day:03d}")
+        _check_same_id(placed, fmt, issues, "id_day_of_year", "day", 3)
         return
     # Table A-II: a block's first card carries its launch day and opportunity; every card of
     # the block repeats them in its identification, and the opportunity matches its position.
