@@ -812,22 +812,13 @@ def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, 
     rows[:, c["CHIX"]] = cmd_out[:, 0] / PI
     rows[:, c["CHIZ"]] = cmd_out[:, 1] / PI
     rows[:, c["CHIY"]] = cmd_out[:, 2] / PI
-    rows[:, c["MLCHIX"]] = outc[:, 0] / PI
-    rows[:, c["MLCHIZ"]] = outc[:, 1] / PI
-    rows[:, c["MLCHIY"]] = outc[:, 2] / PI
-    rows[:, c["DCHIX"]] = outc[:, 3] / PI
-    rows[:, c["DCHIZ"]] = outc[:, 4] / PI
-    rows[:, c["DCHIY"]] = outc[:, 5] / PI
-    rows[:, c["THETY"]] = outc[:, 6] / PI
-    rows[:, c["THETZ"]] = outc[:, 7] / PI
-    rows[:, c["THETX"]] = outc[:, 8] / PI
-    rows[:, c["FINEY"]] = (outc[:, 6] % fine) / PI
-    rows[:, c["FINEZ"]] = (outc[:, 7] % fine) / PI
-    rows[:, c["FINEX"]] = (outc[:, 8] % fine) / PI
-    for nm, j in (("ERRP", 9), ("ERRY", 10), ("ERRR", 11)):
+    # coast minor-loop outputs (pirad), by their column in the kernel's output
+    for nm, j in (("MLCHIX", 0), ("MLCHIZ", 1), ("MLCHIY", 2), ("DCHIX", 3), ("DCHIZ", 4), ("DCHIY", 5),
+                  ("THETY", 6), ("THETZ", 7), ("THETX", 8), ("ERRP", 9), ("ERRY", 10), ("ERRR", 11),
+                  ("APSP", 9), ("APSY", 10), ("APSR", 11)):
         rows[:, c[nm]] = outc[:, j] / PI
-    for nm, j in (("APSP", 9), ("APSY", 10), ("APSR", 11)):
-        rows[:, c[nm]] = outc[:, j] / PI
+    for nm, j in (("FINEY", 6), ("FINEZ", 7), ("FINEX", 8)):
+        rows[:, c[nm]] = (outc[:, j] % fine) / PI
     for nm, j in (("LAD1", 9), ("LAD2", 10), ("LAD3", 11)):
         rows[:, c[nm]] = outc[:, j] / PI
     rows[:, c["LAD4"]] = 0.0
