@@ -1,4 +1,4 @@
-"""Shared fixtures: paths to the repository's samples and the shared reference material."""
+"""Shared fixtures: paths to the repository's samples and the reference data copied into tests/data."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = ROOT / "samples"
-# CI and every developer have the project's shared/ folder beside the checkout (shared/README.md)
-SHARED = ROOT.parent / "shared"
+# reference data the tests check against, copied into the repository so a plain clone is self-contained
+# (tests/data/README.md says where each file came from)
+DATA = ROOT / "tests" / "data"
 
 
 @pytest.fixture
@@ -18,10 +19,8 @@ def samples_dir() -> Path:
 
 
 @pytest.fixture
-def shared_dir() -> Path:
-    if not SHARED.is_dir():
-        pytest.fail(f"the shared reference folder is expected at {SHARED}")
-    return SHARED
+def data_dir() -> Path:
+    return DATA
 
 
 @pytest.fixture(scope="session")

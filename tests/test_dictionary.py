@@ -74,10 +74,11 @@ def test_codes_are_unique_and_avoid_the_fill_code():
     assert all(0 <= c <= 0o7777 for c in codes)
 
 
-def test_as206ram_words_keep_their_code_and_scale(shared_dir):
-    """shared/reference/as206ram-telemetry-ids.csv: code and binary scale reused (issue 2)."""
+def test_as206ram_words_keep_their_code_and_scale(data_dir):
+    """tests/data/as206ram-telemetry-ids.csv (the AS-206RAM flight program's 75 telemetry words):
+    code and binary scale reused (issue 2)."""
     renamed = {"TAU3": "TAU2", "T3I": "T2I"}  # AS-206RAM's phase-3 words are SA-203's phase 2
-    with open(shared_dir / "reference" / "as206ram-telemetry-ids.csv") as f:
+    with open(data_dir / "as206ram-telemetry-ids.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 75
     for r in rows:
