@@ -15,6 +15,7 @@ the builtin a caller would naturally catch, so ``except ValueError`` keeps worki
     ├── ScenarioError (ValueError)           a scenario / preset file is invalid
     ├── CompressionError (ValueError)        bad codec parameters (aperture, scale, lengths)
     ├── SimulationError (RuntimeError)       the simulation cannot proceed (diverged, bad state)
+    ├── UnsafeNameError (ValueError)         a name from input cannot be a path component
     └── ArchiveError (OSError)               an archive cannot be written or read
 
 Problems *inside* data that can otherwise be read (a bad frame, a parity failure, a bad card
@@ -37,6 +38,7 @@ __all__ = [
     "CompressionError",
     "SimulationError",
     "ArchiveError",
+    "UnsafeNameError",
 ]
 
 
@@ -96,6 +98,10 @@ class CompressionError(LvdcError, ValueError):
 
 class SimulationError(LvdcError, RuntimeError):
     """The simulation cannot proceed."""
+
+
+class UnsafeNameError(LvdcError, ValueError):
+    """A name read from input (mission, station, pass id) cannot become a path component."""
 
 
 class ArchiveError(LvdcError, OSError):
