@@ -16,7 +16,6 @@ later), and accounts for every byte: in a frame (good, CRC-failed or truncated) 
 
 from __future__ import annotations
 
-import bisect
 import json
 import os
 import struct
@@ -36,6 +35,7 @@ from lvdc.errors import (
     WordError,
 )
 from lvdc.telemetry._crc import crc32_frames
+from lvdc.telemetry.names import safe_name
 from lvdc.telemetry.words import FILL_WORD
 
 __all__ = [
@@ -99,9 +99,11 @@ class RecordingHeader:
         return self.slots_per_frame * self.word_period_ns
 
     def pack(self) -> bytes:
+        if not isinstance(self.station, str) or not self.station.isascii() or safe_name(self.station) is None \
+                or len(self.station) > 4:
+            raise RecordingError(f"station code must be 1-4 ASCII letters or digits (or '_', '-', '.'), "
+                                 f"found {self.station!r}")
         st = self.station.encode("ascii")
-        if not 1 <= len(st) <= 4 or not self.station.isprintable():
-            raise RecordingError(f"station code must be 1-4 printable ASCII characters, found {self.station!r}")
         if not 1 <= self.slots_per_frame <= MAX_SLOTS:
             raise RecordingError(f"slots_per_frame must be 1..{MAX_SLOTS}, found {self.slots_per_frame}")
         if not 1 <= self.word_period_ns < 2**32:
@@ -126,6 +128,13 @@ class RecordingHeader:
     @classmethod
     def unpack_from(cls, f: BinaryIO) -> "RecordingHeader":
         """Read and check a header from the start of ``f``."""
+        return cls.read_from(f)[0]
+
+    @classmethod
+    def read_from(cls, f: BinaryIO) -> tuple["RecordingHeader", int]:
+        """Read and check a header from the start of ``f``: ``(header, H)``, with H the header's own
+        length field (docs/FORMAT.md section 2), which is where frame 0 starts whatever the spacing
+        of the metadata JSON (``len(header.pack())`` re-serializes it and may differ)."""
         fixed = f.read(_FIXED.size)
         if len(fixed) < len(MAGIC) or fixed[: len(MAGIC)] != MAGIC:
             if len(fixed) < len(MAGIC) and MAGIC.startswith(fixed) and fixed:
@@ -159,16 +168,34 @@ class RecordingHeader:
         meta_raw = rest[37 + nlen : 37 + nlen + mlen]
         if 37 + nlen + mlen + 4 != len(rest):
             raise RecordingError(f"header fields ({37 + nlen + mlen + 4 + _FIXED.size} bytes) disagree with header length {length}")
+        if nlen == 0:
+            raise RecordingError("dictionary name at byte 33 is empty (expected 1-255 bytes of UTF-8)")
+        try:
+            name_s = name.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise RecordingError(f"dictionary name at byte 33 is not UTF-8: {exc}") from None
+        try:
+            station_s = station.decode("ascii").rstrip(" ")
+        except UnicodeDecodeError:
+            station_s = None
+        if station_s is None or safe_name(station_s) is None:
+            # the station code names a folder of the archive (docs/dev/trust.md section 4): refuse
+            # what cannot, rather than carry it on
+            raise RecordingError(f"station code at byte 14 is {station!r}: expected 1-4 ASCII letters or digits "
+                                 "(or '_', '-', '.'), right-padded with spaces")
+        meta_at = _FIXED.size + 37 + nlen
         try:
             meta = json.loads(meta_raw.decode("utf-8")) if mlen else {}
-            name_s = name.decode("utf-8")
-            station_s = station.decode("ascii").rstrip()
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise RecordingError(f"header text fields are not valid UTF-8 / JSON: {exc}") from exc
+            raise RecordingError(f"metadata at byte {meta_at} is not UTF-8 JSON: {exc}") from None
+        except RecursionError:
+            raise RecordingError(f"metadata at byte {meta_at} nests too deeply to read ({mlen} bytes of JSON)") from None
+        if not isinstance(meta, dict):
+            raise RecordingError(f"metadata at byte {meta_at} is a JSON {type(meta).__name__}; expected an object")
         return cls(
             station=station_s, acquisition_ns=acq, dictionary_name=name_s, dictionary_sha256=digest.hex(),
             slots_per_frame=slots, word_period_ns=period, metadata=meta, version=version,
-        )
+        ), length
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,14 +219,23 @@ FRAME_GOOD, FRAME_DUPLICATE, FRAME_CRC_FAILED = 0, 1, 2
 
 # issue kinds, in the order `lvdc info` lists them
 ISSUE_KINDS = ("crc", "sync_lost", "garbage", "truncated", "missing", "duplicate", "out_of_order", "parity")
+# the kinds the reader raises (frame and byte level); word-level trouble is quarantine rows
+READER_ISSUE_KINDS = ISSUE_KINDS[:-1]
 
 
 @dataclass(slots=True)
 class FrameBatch:
-    """Frames read from one buffer of the file (good and CRC-failed alike).
+    """Frames read from one buffer of the file (good and CRC-failed alike), and the issue rows
+    raised while reading them (docs/dev/trust.md section 2).
 
     Arrays have one row per frame; ``words`` is (frames, slots) of 40-bit words in uint64;
     ``status`` is :data:`FRAME_GOOD`, :data:`FRAME_DUPLICATE` or :data:`FRAME_CRC_FAILED`.
+    ``timed`` says the frame is at a known time: its CRC checks, or it failed its CRC but is in
+    step after a good frame (docs/FORMAT.md section 5); ``time_ns`` is then the frame's time (its
+    time tag, or for a timed CRC-failed frame the previous good frame's time tag plus the whole
+    frame periods between them), else the time tag as read, untrusted. ``issues`` are the
+    :class:`Issue` rows raised while reading this batch, in file order. A batch may hold issues
+    and no frames (garbage, a truncated last frame).
     """
 
     offset: np.ndarray
@@ -208,6 +244,8 @@ class FrameBatch:
     crc_ok: np.ndarray
     words: np.ndarray
     status: np.ndarray
+    timed: np.ndarray
+    issues: list = field(default_factory=list)
 
     def __len__(self) -> int:
         return int(self.offset.size)
@@ -233,9 +271,10 @@ class RecordingStats:
     sync_losses: int = 0
     first_counter: int | None = None
     last_counter: int | None = None
+    issues: dict = field(default_factory=lambda: {k: 0 for k in READER_ISSUE_KINDS})  # rows raised, by kind
 
     def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__slots__}
+        return {k: (dict(v) if isinstance(v, dict) else v) for k in self.__slots__ for v in [getattr(self, k)]}
 
 
 def pack_frames(header: RecordingHeader, counter, time_ns, words) -> bytes:
@@ -294,30 +333,57 @@ def frames_for_words(header: RecordingHeader, t_ns, words, *, start_ns: int | No
     return counter, times, grid.reshape(n_frames, header.slots_per_frame)
 
 
+def _merge_intervals(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closed intervals (any order, overlapping or adjacent) merged into sorted disjoint ones."""
+    o = np.argsort(lo, kind="stable")
+    lo, hi = lo[o], hi[o]
+    reach = np.maximum.accumulate(hi)
+    start = np.flatnonzero(np.concatenate(([True], lo[1:] > reach[:-1] + 1)))
+    end = np.concatenate((start[1:] - 1, [lo.size - 1]))
+    return lo[start], reach[end]
+
+
 class _IntervalSet:
-    """Frame counters seen so far, as merged closed intervals: bounded memory for long recordings."""
+    """Frame counters seen so far, as merged closed intervals in two sorted int64 arrays.
+
+    Bounded memory for long recordings, and a whole batch of counters is tested (searchsorted) and
+    added (one sort and merge) at once: frames out of order cost O(n log n) per batch, not the
+    O(n^2) of inserting counters one by one into Python lists.
+    """
 
     __slots__ = ("lo", "hi")
 
     def __init__(self) -> None:
-        self.lo: list[int] = []
-        self.hi: list[int] = []
+        self.lo = np.empty(0, np.int64)
+        self.hi = np.empty(0, np.int64)
+
+    def contains(self, c: np.ndarray) -> np.ndarray:
+        if not self.lo.size:
+            return np.zeros(c.shape, bool)
+        k = np.searchsorted(self.lo, c, "right") - 1
+        return (k >= 0) & (c <= self.hi[np.maximum(k, 0)])
 
     def __contains__(self, c: int) -> bool:
-        k = bisect.bisect_right(self.lo, c) - 1
-        return k >= 0 and c <= self.hi[k]
+        return bool(self.contains(np.array([c], np.int64))[0])
 
     def add_range(self, a: int, b: int) -> None:
-        k = bisect.bisect_right(self.lo, a) - 1
-        if k >= 0 and self.hi[k] >= a - 1:
-            self.hi[k] = max(self.hi[k], b)
+        if self.lo.size and self.lo[-1] <= a <= self.hi[-1] + 1:
+            self.hi[-1] = max(int(self.hi[-1]), b)  # the clean case: counting on from the last interval
+        elif not self.lo.size or a > self.hi[-1] + 1:
+            self.lo = np.append(self.lo, a)
+            self.hi = np.append(self.hi, b)
         else:
-            k += 1
-            self.lo.insert(k, a)
-            self.hi.insert(k, b)
-        while k + 1 < len(self.lo) and self.lo[k + 1] <= self.hi[k] + 1:
-            self.hi[k] = max(self.hi[k], self.hi.pop(k + 1))
-            self.lo.pop(k + 1)
+            self.lo, self.hi = _merge_intervals(np.append(self.lo, a), np.append(self.hi, b))
+
+    def add(self, c: np.ndarray) -> None:
+        """Add counters (any order, repeats allowed)."""
+        if not c.size:
+            return
+        u = np.unique(c)
+        brk = np.flatnonzero(np.diff(u) != 1) + 1
+        lo = u[np.concatenate(([0], brk))]
+        hi = u[np.concatenate((brk - 1, [u.size - 1]))]
+        self.lo, self.hi = _merge_intervals(np.concatenate((self.lo, lo)), np.concatenate((self.hi, hi)))
 
 
 class RecordingWriter:
@@ -372,13 +438,16 @@ def write_recording(path: str | Path, header: RecordingHeader, t_ns, words, **kw
 class RecordingReader:
     """Stream a recording's frames in bounded memory.
 
-    Iterating yields :class:`FrameBatch` objects (at most ``chunk_bytes`` of frames each). While
-    iterating, :attr:`issues` fills with :class:`Issue` rows and :attr:`stats` with the totals;
-    both are final when iteration ends. Raises only for input that cannot be read at all (no
+    Iterating yields :class:`FrameBatch` objects (at most ``chunk_bytes`` of frames each), each with
+    the issue rows raised while reading it. :attr:`stats` holds the running totals (and issue
+    counts by kind), final when iteration ends; :attr:`issues` accumulates every issue row of the
+    file only when ``keep_issues`` is True (the default, for small files and the API; the decoders
+    pass False so that damaged input costs bounded memory, docs/dev/trust.md section 2). The
+    results do not depend on ``chunk_bytes``. Raises only for input that cannot be read at all (no
     magic, unknown version, damaged or truncated header): everything else is an issue row.
     """
 
-    def __init__(self, source: str | Path | BinaryIO, *, chunk_bytes: int = 8 << 20):
+    def __init__(self, source: str | Path | BinaryIO, *, chunk_bytes: int = 8 << 20, keep_issues: bool = True):
         if isinstance(source, (str, Path)):
             self.name = str(source)
             try:
@@ -391,17 +460,23 @@ class RecordingReader:
             self._f = source
             self._own = False
         try:
-            self.header = RecordingHeader.unpack_from(self._f)
+            self.header, header_length = RecordingHeader.read_from(self._f)
         except RecordingError as exc:
             self.close()
             raise type(exc)(f"{self.name}: {exc}") from None
         self.stats = RecordingStats()
-        self.stats.header_bytes = self.stats.bytes_read = len(self.header.pack())
+        # the header's own length field, not len(header.pack()): that re-serializes the metadata
+        # compactly, and a header written with other JSON spacing would shift every byte offset
+        self.stats.header_bytes = self.stats.bytes_read = header_length
+        self.keep_issues = keep_issues
         self.issues: list[Issue] = []
         fb = self.header.frame_bytes
         self._chunk = max(fb * 4, (chunk_bytes // fb) * fb)
         self._seen = _IntervalSet()
-        self._pending_bad: list[int] = []  # offsets of CRC-failed frames since the last good frame
+        self._pending_bad = 0  # bad frames (CRC failed, damaged sync) since the last good frame
+        self._anchor: tuple[int, int] | None = None  # (offset, time tag) of the last good frame, while in step
+        self._batch_issues: list[Issue] = []
+        self._open_garbage: Issue | None = None  # a stretch of garbage that may go on in the next buffer
 
     def close(self) -> None:
         if self._own and not self._f.closed:
@@ -413,71 +488,177 @@ class RecordingReader:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    # -- issue rows ------------------------------------------------------------------------------
+
+    def _issue(self, iss: Issue) -> None:
+        self._flush_garbage()
+        self._emit(iss)
+
+    def _emit(self, iss: Issue) -> None:
+        self.stats.issues[iss.kind] = self.stats.issues.get(iss.kind, 0) + 1
+        self._batch_issues.append(iss)
+        if self.keep_issues:
+            self.issues.append(iss)
+
+    def _flush_garbage(self) -> None:
+        if self._open_garbage is not None:
+            g, self._open_garbage = self._open_garbage, None
+            self._emit(g)
+
+    def _take_issues(self) -> list[Issue]:
+        out, self._batch_issues = self._batch_issues, []
+        return out
+
     # -- frame accounting ------------------------------------------------------------------------
 
     def _account(self, offsets, counters, crc_ok, raw_frames) -> np.ndarray:
         """Classify frames in file order (good, duplicated, bad); infer missing from counter gaps.
 
+        Vectorized over the batch (docs/FORMAT.md section 5, "Counter accounting"); Python runs
+        per frame only to make the issue rows of damaged, duplicated or out-of-order frames.
         Returns the status of each frame.
         """
         st = self.stats
-        status = np.zeros(counters.size, dtype=np.uint8)
+        n = int(counters.size)
+        status = np.zeros(n, dtype=np.uint8)
         last = st.last_counter
         # fast path (the clean case): all frames check and count on from the last one
         if (
             bool(crc_ok.all())
             and (last is None or counters[0] > last)
-            and (counters.size < 2 or bool(np.all(np.diff(counters) == 1)))
+            and (n < 2 or bool(np.all(np.diff(counters) == 1)))
         ):
-            self._good(int(offsets[0]), int(counters[0]))
-            n = int(counters.size)
-            if n > 1:
-                st.frames_good += n - 1
-                self._seen.add_range(int(counters[1]), int(counters[-1]))
-                st.last_counter = int(counters[-1])
+            self._forward_gap(int(offsets[0]), int(counters[0]), -1 if last is None else last, self._pending_bad)
+            if last is None:
+                st.first_counter = int(counters[0])
+            st.frames_good += n
+            self._seen.add_range(int(counters[0]), int(counters[-1]))
+            st.last_counter = int(counters[-1])
+            self._pending_bad = 0
             return status
         fb = self.header.frame_bytes
-        for j, (off, c, ok) in enumerate(zip(offsets.tolist(), counters.tolist(), crc_ok.tolist())):
-            if not ok:
-                status[j] = FRAME_CRC_FAILED
-                st.frames_bad += 1
-                self._pending_bad.append(off)
-                self.issues.append(Issue(off, c, "crc", f"frame CRC-32 mismatch (counter field reads {c}, not trusted)",
-                                         fb, bytes(raw_frames[j][:RAW_KEEP])))
-            elif c in self._seen:
-                status[j] = FRAME_DUPLICATE
-                st.frames_duplicated += 1
-                self.issues.append(Issue(off, c, "duplicate", f"frame {c} received again", fb))
+        bad = ~crc_ok
+        status[bad] = FRAME_CRC_FAILED
+        st.frames_bad += int(bad.sum())
+        g = np.flatnonzero(crc_ok)
+        c = counters[g]
+        dup = self._seen.contains(c)
+        if c.size:
+            _, first = np.unique(c, return_index=True)
+            repeat = np.ones(c.size, bool)
+            repeat[first] = False  # a counter seen earlier in this batch
+            dup |= repeat
+        status[g[dup]] = FRAME_DUPLICATE
+        st.frames_duplicated += int(dup.sum())
+        new = g[~dup]
+        cn = counters[new]
+        start_max = -1 if last is None else last
+        prev_max = np.maximum.accumulate(np.concatenate(([start_max], cn)))[:-1]
+        forward = cn > prev_max
+        cumbad = np.cumsum(bad)
+        pend = np.diff(np.concatenate(([0], cumbad[new]))).astype(np.int64)
+        if pend.size:
+            pend[0] += self._pending_bad
+            self._pending_bad = int(cumbad[-1] - cumbad[new[-1]])
+        else:
+            self._pending_bad += int(bad.sum())
+        gap = np.where(forward, cn - prev_max - 1, 0)
+        missing_new = np.maximum(gap - np.minimum(gap, pend), 0)
+        # an earlier counter arriving late fills a slot counted missing before: the running count
+        # never goes below zero (a walk reflected at 0: final = S_n - min(0, min_k S_k))
+        delta = np.where(forward, missing_new, -1)
+        if delta.size:
+            s_run = st.frames_missing + np.cumsum(delta)
+            st.frames_missing = int(s_run[-1] - min(0, int(s_run.min())))
+            st.last_counter = max(start_max, int(cn.max())) if start_max >= 0 or cn.size else last
+            if last is None:
+                st.first_counter = int(cn[0])
+        st.frames_good += int(new.size)
+        self._seen.add(cn)
+        # issue rows in file order: one per damaged, duplicated, out-of-order or gap-closing frame
+        kind = np.zeros(n, np.int8)
+        kind[bad] = 1
+        kind[g[dup]] = 2
+        kind[new[forward & (gap > 0)]] = 3
+        kind[new[~forward]] = 4
+        row_of = np.full(n, -1, np.int64)
+        row_of[new] = np.arange(new.size)
+        off_l, cnt_l = offsets.tolist(), counters.tolist()
+        for j in np.flatnonzero(kind).tolist():
+            k, off, cj = int(kind[j]), off_l[j], cnt_l[j]
+            if k == 1:
+                self._issue(Issue(off, cj, "crc", f"frame CRC-32 mismatch (counter field reads {cj}, not trusted)",
+                                  fb, bytes(raw_frames[j][:RAW_KEEP])))
+            elif k == 2:
+                self._issue(Issue(off, cj, "duplicate", f"frame {cj} received again", fb))
+            elif k == 3:
+                r = int(row_of[j])
+                first_c, gp, fl = int(prev_max[r]) + 1, int(gap[r]), int(gap[r] - missing_new[r])
+                if missing_new[r]:
+                    self._issue(Issue(off, first_c, "missing", f"frames {first_c}..{cj - 1}: {gp} expected, "
+                                      f"{fl} damaged, {gp - fl} missing"))
             else:
-                self._good(off, c)
+                r = int(row_of[j])
+                self._issue(Issue(off, cj, "out_of_order", f"frame {cj} arrived after frame {int(prev_max[r])}", fb))
         return status
 
-    def _good(self, off: int, c: int) -> None:
-        st = self.stats
-        last = st.last_counter
-        self._seen.add_range(c, c)
-        st.frames_good += 1
-        if last is None or c > last:
-            # counters start at 0 (docs/FORMAT.md section 3), so a late first frame shows a gap too
-            first = 0 if last is None else last + 1
-            if last is None:
-                st.first_counter = c
-            gap = c - first
-            filled = min(gap, len(self._pending_bad))
-            if gap > filled:
-                st.frames_missing += gap - filled
-                self.issues.append(Issue(off, first, "missing",
-                                         f"frames {first}..{c - 1}: {gap} expected, {filled} damaged, {gap - filled} missing"))
-        else:
-            # an earlier counter arriving late fills a slot counted missing before
-            st.frames_missing = max(0, st.frames_missing - 1)
-            self.issues.append(Issue(off, c, "out_of_order", f"frame {c} arrived after frame {last}",
-                                     self.header.frame_bytes))
-        if last is None or c > last:
-            st.last_counter = c
-        self._pending_bad.clear()
+    def _forward_gap(self, off: int, c: int, last: int, pending: int) -> None:
+        """Counters start at 0 (docs/FORMAT.md section 3), so a late first frame shows a gap too."""
+        first = last + 1
+        gap = c - first
+        filled = min(gap, pending)
+        if gap > filled:
+            self.stats.frames_missing += gap - filled
+            self._issue(Issue(off, first, "missing", f"frames {first}..{c - 1}: {gap} expected, {filled} damaged, "
+                                                     f"{gap - filled} missing"))
+
+    def _time_frames(self, offsets, times, status, crc_ok, next_ok) -> tuple[np.ndarray, np.ndarray]:
+        """Which frames of a run are at a known time, and that time (docs/dev/trust.md section 1, rule 4).
+
+        A CRC-failed frame is timed when it is in step (its sync where the previous frame ended,
+        the next frame's sync one frame length later) after a good frame: its time is that frame's
+        time tag plus the whole frame periods between them by byte distance, never its own tag.
+        """
+        timed = crc_ok.copy()
+        if crc_ok.all():
+            good = np.flatnonzero(status == FRAME_GOOD)
+            if good.size:
+                self._anchor = (int(offsets[good[-1]]), int(times[good[-1]]))
+            return timed, times
+        times = times.copy()
+        n = offsets.size
+        idx = np.arange(n)
+        good = status == FRAME_GOOD
+        lg = np.maximum.accumulate(np.where(good, idx, -1))
+        bad = np.flatnonzero(~crc_ok & next_ok)
+        fb, period = self.header.frame_bytes, self.header.frame_period_ns
+        if bad.size:
+            ref = lg[bad]
+            a_off = np.where(ref >= 0, offsets[np.maximum(ref, 0)], -1 if self._anchor is None else self._anchor[0])
+            a_t = np.where(ref >= 0, times[np.maximum(ref, 0)], 0 if self._anchor is None else self._anchor[1])
+            ok = (ref >= 0) | (self._anchor is not None)
+            sel = bad[ok]
+            times[sel] = a_t[ok] + (offsets[sel] - a_off[ok]) // fb * period
+            timed[sel] = True
+        if lg[-1] >= 0:
+            self._anchor = (int(offsets[lg[-1]]), int(times[lg[-1]]))
+        return timed, times
 
     # -- streaming -------------------------------------------------------------------------------
+
+    def _next_sync(self, buf: bytes, at: int, eof: bool) -> bool | None:
+        """Is the next frame's sync at ``at`` (or the file's end)? None if the buffer cannot tell yet."""
+        if len(buf) - at >= 4:
+            return buf[at : at + 4] == SYNC
+        if eof:
+            return SYNC.startswith(buf[at:])  # the end of the file, or a truncated last frame's sync
+        return None
+
+    def _empty(self) -> FrameBatch:
+        slots = self.header.slots_per_frame
+        e = np.empty(0, np.int64)
+        return FrameBatch(e, e.copy(), e.copy(), np.empty(0, bool), np.empty((0, slots), np.uint64),
+                          np.empty(0, np.uint8), np.empty(0, bool), self._take_issues())
 
     def __iter__(self) -> Iterator[FrameBatch]:
         fb = self.header.frame_bytes
@@ -502,21 +683,55 @@ class RecordingReader:
                 sync_ok = (arr[:, :4].view(">u4")[:, 0] == SYNC_U32)
                 k = n if sync_ok.all() else int(np.argmin(sync_ok))
                 if k:
-                    frames = arr[:k]
                     crc_calc = crc32_frames(np.frombuffer(buf, dtype=np.uint8), i, fb, k, 4, fb - 4)
-                    crc_ok = crc_calc == frames[:, fb - 4 :].copy().view(">u4")[:, 0]
-                    offsets = base + i + np.arange(k, dtype=np.int64) * fb
-                    counters = frames[:, 4:8].copy().view(">u4")[:, 0].astype(np.int64)
-                    times = frames[:, 8:16].copy().view(">i8")[:, 0].astype(np.int64)
-                    # each 5-byte slot read as the top of a big-endian 8-byte word (strided view;
-                    # the last slot's 3 extra bytes fall in the CRC, inside the frame)
-                    words = np.ndarray((k, slots), dtype=">u8", buffer=buf, offset=i + 16,
-                                       strides=(fb, 5)).astype(np.uint64) >> np.uint64(24)
-                    status = self._account(offsets, counters, crc_ok, frames)
-                    batches.append((offsets, counters, times, crc_ok, words, status))
-                    self.stats.bytes_in_frames += k * fb
-                    i += k * fb
-                    in_sync = True
+                    crc_ok = crc_calc == arr[:k, fb - 4 :].copy().view(">u4")[:, 0]
+                    last_at = i + (k - 1) * fb
+                    nxt = self._next_sync(buf, i + k * fb, eof) if k == n else False
+                    stop, short_end = False, None
+                    if not crc_ok[-1] and not nxt:
+                        if nxt is None:
+                            stop = True  # cannot tell yet whether the last frame is in step: read on
+                        else:
+                            # the sync is missing after a CRC-failed frame: bytes may have been lost
+                            # inside it, so hunt from just after its own sync, not from a whole frame
+                            # length on (that would swallow the start of the next, intact frame):
+                            # a damaged frame costs that frame only (docs/FORMAT.md section 5)
+                            j = self._find_frame(buf, last_at + 4, eof)
+                            if j is None or (j < last_at + fb and buf[j : j + 4] != SYNC):
+                                stop = True
+                            elif j < last_at + fb:
+                                short_end = j
+                    if stop or short_end is not None:
+                        k -= 1
+                    if k:
+                        frames = arr[:k]
+                        ok = crc_ok[:k]
+                        offsets = base + i + np.arange(k, dtype=np.int64) * fb
+                        counters = frames[:, 4:8].copy().view(">u4")[:, 0].astype(np.int64)
+                        times = frames[:, 8:16].copy().view(">i8")[:, 0].astype(np.int64)
+                        # each 5-byte slot read as the top of a big-endian 8-byte word (strided view;
+                        # the last slot's 3 extra bytes fall in the CRC, inside the frame)
+                        words = np.ndarray((k, slots), dtype=">u8", buffer=buf, offset=i + 16,
+                                           strides=(fb, 5)).astype(np.uint64) >> np.uint64(24)
+                        self._flush_garbage()
+                        status = self._account(offsets, counters, ok, frames)
+                        next_ok = np.ones(k, bool)
+                        if not (stop or short_end is not None):
+                            next_ok[-1] = bool(nxt)
+                        timed, times = self._time_frames(offsets, times, status, ok, next_ok)
+                        batches.append((offsets, counters, times, ok, words, status, timed))
+                        self.stats.bytes_in_frames += k * fb
+                        i += k * fb
+                        in_sync = True
+                    if short_end is not None:
+                        if in_sync:
+                            self.stats.sync_losses += 1
+                            in_sync = False
+                        self._short_frame(buf, base, i, short_end)
+                        i = short_end
+                        continue
+                    if stop:
+                        break
                     continue
                 # expected sync missing at i: hunt for the next frame that checks
                 j = self._find_frame(buf, i + 1, eof)
@@ -527,14 +742,20 @@ class RecordingReader:
                     in_sync = False
                 self._unframed(buf, base, i, j)
                 i = j
+            if eof and len(buf) > i:
+                self._tail(buf[i:], base + i)
+                i = len(buf)
+            if eof:
+                self._flush_garbage()
             if batches:
-                yield FrameBatch(*(np.concatenate(parts) for parts in zip(*batches)))
+                parts = [np.concatenate(p) for p in zip(*batches)]
+                yield FrameBatch(*parts, issues=self._take_issues())
+            elif self._batch_issues:
+                yield self._empty()
             buf = buf[i:]
             base += i
             if eof:
                 break
-        if buf:
-            self._tail(buf, base)
         self.close()
 
     def _frame_checks(self, buf: bytes, j: int) -> bool | None:
@@ -569,6 +790,21 @@ class RecordingReader:
                 return j
             j += 1
 
+    def _short_frame(self, buf: bytes, base: int, i: int, j: int) -> None:
+        """An in-step frame whose CRC failed and whose successor begins early, at ``j`` < ``i`` + F:
+        bytes were lost inside it. Like a truncated frame it is counted bad and its bytes are one
+        issue row (its words, no longer at their slots, are not returned)."""
+        n = j - i
+        fb = self.header.frame_bytes
+        c = int.from_bytes(buf[i + 4 : i + 8], "big")
+        self.stats.bytes_unframed += n
+        self.stats.frames_bad += 1
+        self._pending_bad += 1
+        self._anchor = None
+        self._issue(Issue(base + i, c, "crc", f"frame CRC-32 mismatch and the next frame's sync {n} bytes after "
+                          f"this one's, not {fb}: {fb - n} bytes lost inside the frame (counter field reads {c}, "
+                          "not trusted)", n, bytes(buf[i : i + min(n, RAW_KEEP)])))
+
     def _unframed(self, buf: bytes, base: int, i: int, j: int) -> None:
         """Bytes buf[i:j] belong to no frame that checks: one issue row."""
         if j <= i:
@@ -576,23 +812,27 @@ class RecordingReader:
         n = j - i
         self.stats.bytes_unframed += n
         fb = self.header.frame_bytes
-        prev = self.issues[-1] if self.issues else None
-        if prev is not None and prev.kind == "garbage" and prev.offset + prev.length == base + i:
+        prev = self._open_garbage
+        if prev is not None and prev.offset + prev.length == base + i:
             # one stretch of garbage read across buffers stays one issue row
             total = prev.length + n
             raw = (prev.raw + bytes(buf[i : i + RAW_KEEP]))[:RAW_KEEP]
-            self.issues[-1] = Issue(prev.offset, -1, "garbage",
-                                    f"{total} bytes of unframed data skipped while resynchronising", total, raw)
+            self._open_garbage = Issue(prev.offset, -1, "garbage",
+                                       f"{total} bytes of unframed data skipped while resynchronising", total, raw)
             return
-        kind = "sync_lost" if n == fb else "garbage"
-        detail = (
-            f"{n} bytes without a valid frame sync (one frame's length: a frame with damaged sync)"
-            if n == fb else f"{n} bytes of unframed data skipped while resynchronising"
-        )
+        self._flush_garbage()
+        raw = bytes(buf[i : i + min(n, RAW_KEEP)])
         if n == fb:
+            # one frame's length: a frame with damaged sync, still in step (its time by byte distance)
             self.stats.frames_bad += 1
-            self._pending_bad.append(base + i)
-        self.issues.append(Issue(base + i, -1, kind, detail, n, bytes(buf[i : i + min(n, RAW_KEEP)])))
+            self._pending_bad += 1
+            self._issue(Issue(base + i, -1, "sync_lost",
+                              f"{n} bytes without a valid frame sync (one frame's length: a frame with damaged sync)",
+                              n, raw))
+            return
+        self._anchor = None  # garbage breaks the chain of frame lengths from the last good frame
+        self._open_garbage = Issue(base + i, -1, "garbage", f"{n} bytes of unframed data skipped while resynchronising",
+                                   n, raw)
 
     def _tail(self, tail: bytes, offset: int) -> None:
         """Bytes after the last whole frame: a truncated frame, or garbage."""
@@ -600,10 +840,10 @@ class RecordingReader:
         if tail[:4] == SYNC[: min(4, n)]:
             self.stats.frames_truncated += 1
             self.stats.frames_bad += 1
-            self._pending_bad.append(offset)
+            self._pending_bad += 1
             counter = int.from_bytes(tail[4:8], "big") if n >= 8 else -1
-            self.issues.append(Issue(offset, counter, "truncated",
-                                     f"last frame cut short: {n} of {self.header.frame_bytes} bytes", n, tail[:RAW_KEEP]))
+            self._issue(Issue(offset, counter, "truncated",
+                              f"last frame cut short: {n} of {self.header.frame_bytes} bytes", n, tail[:RAW_KEEP]))
         else:
-            self.issues.append(Issue(offset, -1, "garbage", f"{n} trailing bytes without a frame sync", n, tail[:RAW_KEEP]))
+            self._issue(Issue(offset, -1, "garbage", f"{n} trailing bytes without a frame sync", n, tail[:RAW_KEEP]))
         self.stats.bytes_unframed += n
