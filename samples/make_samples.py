@@ -143,22 +143,24 @@ def main(out_dir: Path = HERE) -> None:
     dam = out_dir / "sa203-bda-damaged.lvdc"
     dam.write_bytes(data)
     good_counters = [c for c in range(n_frames) if c not in what["bad_counters"] + what["dropped"]]
-    rec = par = 0
-    # the bad frames the reader sees whole: frame 5, and the first frame-length of bytes of frame 31
+    # the bad frames the reader sees whole: frame 5, and the first frame-length of bytes of frame 31.
+    # Frame 5 is in step after a good frame (docs/dev/trust.md section 1, rule 4): its words with
+    # odd parity are recovered, the others are parity failures. Frame 31 is not in step (the next
+    # sync is 37 bytes late): its words, misaligned after the insertion, are all quarantined
+    # untimed_frame, neither recovered nor charged as parity failures.
     seen_5 = [r for r in drows if r[4:8] == (5).to_bytes(4, "big")][0]
     seen_31 = [r for r in drows if r[4:8] == (31).to_bytes(4, "big")][0][:fb]
-    for r in (seen_5, seen_31):
-        g, b_ = word_stats_of_frame(r, header.slots_per_frame)
-        rec += g
-        par += b_
+    rec, par = word_stats_of_frame(seen_5, header.slots_per_frame)
+    untimed = sum(word_stats_of_frame(seen_31, header.slots_per_frame))
     desc_d = dict(desc, file=dam.name, bytes=len(data), status="anomalies",
                   note="the clean sample with: frame 5 one bit flipped (CRC + parity), frame 12 dropped, "
                        "frame 20 received twice, 37 zero bytes inserted inside frame 31 (frame bad, "
-                       "37 garbage bytes skipped), the last frame truncated by 50 bytes")
+                       "37 garbage bytes skipped; its words quarantined untimed_frame), the last frame truncated by 50 bytes")
     desc_d.update({
         "frames": {"total": n_frames, "good": n_frames - 4, "bad": 3, "missing": 1, "duplicated": 1, "truncated": 1},
         "words_in_good_frames": int(words_per_frame[good_counters].sum()),
         "words_by_id": by_id_of(good_counters), "recovered_from_bad_frames": rec, "parity_failures": par,
+        "untimed_frame_words": untimed,
         "crc_failures": 2, "sync_losses": 1, "unframed_bytes": 37 + fb - 50,
     })
     (out_dir / "sa203-bda-damaged.json").write_text(json.dumps(desc_d, indent=2) + "\n")

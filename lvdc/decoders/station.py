@@ -1,14 +1,18 @@
 """Station recordings to telemetry words: frames -> words (parity) -> dictionary values.
 
 :func:`iter_words` streams a recording as batches of column arrays (bounded memory);
-:func:`summarize_recording` is what ``lvdc info`` reports. Words from frames whose CRC failed are
-kept when their own parity checks, flagged ``frame_crc_ok = False``: good data next to bad is kept,
-and the caller decides how far to trust it.
+:func:`summarize_recording` is what ``lvdc info`` reports. :func:`classify_words` is the one rule
+of what a sample is (docs/dev/trust.md section 1), used by both ``lvdc info`` and ``lvdc decode``
+so that their counts agree by construction: a non-fill word is a sample, a word of a duplicate
+frame (accounted, not a sample), or quarantined with one reason (``parity``, ``unknown_id``,
+``untimed_frame``). Words from CRC-failed frames in step after a good frame are samples when their
+own parity checks: good data next to bad is kept, flagged ``frame_crc_ok = False``.
 """
 
 from __future__ import annotations
 
 import datetime as dt
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -18,15 +22,85 @@ from lvdc.errors import DictionaryMismatchError
 from lvdc.telemetry.dictionary import Dictionary, default_dictionary
 from lvdc.telemetry.recording import (
     FRAME_CRC_FAILED,
+    FRAME_DUPLICATE,
     FRAME_GOOD,
-    ISSUE_KINDS,
+    READER_ISSUE_KINDS,
     FrameBatch,
-    Issue,
     RecordingReader,
 )
 from lvdc.telemetry.words import FILL_WORD, split_fields
 
-__all__ = ["WordBatch", "iter_words", "summarize_recording", "check_dictionary", "utc_iso"]
+__all__ = [
+    "WORD_SAMPLE",
+    "WORD_PARITY",
+    "WORD_UNKNOWN_ID",
+    "WORD_UNTIMED",
+    "WORD_DUPLICATE_FRAME",
+    "QUARANTINE_REASONS",
+    "Quarantine",
+    "WordBatch",
+    "classify_words",
+    "iter_words",
+    "summarize_recording",
+    "check_dictionary",
+    "utc_iso",
+]
+
+# the class of each non-fill word (docs/dev/trust.md section 1); codes 1..3 index QUARANTINE_REASONS
+WORD_SAMPLE, WORD_PARITY, WORD_UNKNOWN_ID, WORD_UNTIMED, WORD_DUPLICATE_FRAME = 0, 1, 2, 3, 4
+QUARANTINE_REASONS = ("parity", "unknown_id", "untimed_frame")
+_REASONS = np.array(("",) + QUARANTINE_REASONS)
+
+
+def classify_words(status: np.ndarray, timed: np.ndarray, parity_ok: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """The class of each non-fill word (uint8, ``WORD_*``), per word of its frame's status and timing.
+
+    One reason per word, the first that applies: a word of a duplicate frame is accounted as such
+    (an extra copy, not a sample); a word of a frame at no known time is ``untimed_frame`` (its
+    bytes may be misaligned, so its parity or code says nothing: a CRC-failed frame out of step
+    is not charged as parity failures); then ``parity``; then ``unknown_id``. Everything else is a
+    sample.
+    """
+    cls = np.where(known, WORD_SAMPLE, WORD_UNKNOWN_ID).astype(np.uint8)
+    cls[~parity_ok] = WORD_PARITY
+    cls[~timed] = WORD_UNTIMED
+    cls[status == FRAME_DUPLICATE] = WORD_DUPLICATE_FRAME
+    return cls
+
+
+@dataclass(slots=True)
+class Quarantine:
+    """Quarantined words of one batch, columnar (never one Python object per word).
+
+    ``byte_offset`` (int64, of the word's 5 bytes in the file), ``frame`` (int64 frame counter as
+    read), ``slot`` (int16), ``receipt_ns`` (int64 ground time of the slot, ns UTC; -1 where the
+    frame is at no known time), ``word`` (uint64, the 40 bits as received) and ``reason`` (str,
+    one of :data:`QUARANTINE_REASONS`).
+    """
+
+    byte_offset: np.ndarray
+    frame: np.ndarray
+    slot: np.ndarray
+    receipt_ns: np.ndarray
+    word: np.ndarray
+    reason: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.word.size)
+
+    @property
+    def raw(self) -> np.ndarray:
+        """The 5 bytes of each word as received, (n, 5) uint8, most significant first."""
+        return self.word.astype(">u8").view(np.uint8).reshape(-1, 8)[:, 3:]
+
+    def counts(self) -> dict[str, int]:
+        """Rows per reason (every reason listed)."""
+        return {r: int(np.count_nonzero(self.reason == r)) for r in QUARANTINE_REASONS}
+
+    @classmethod
+    def empty(cls) -> "Quarantine":
+        return cls(np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int16), np.empty(0, np.int64),
+                   np.empty(0, np.uint64), np.empty(0, _REASONS.dtype))
 
 
 class WordBatch:
@@ -36,21 +110,49 @@ class WordBatch:
     and ``parity_ok`` (bool) and ``value`` (float64, NaN for unknown codes) are computed when the
     batch is made; the per-word frame columns (``frame``, ``slot``, ``byte_offset``, ``t_ns``,
     ``frame_status``, ``frame_crc_ok``) are derived from :attr:`frames` on first access, so a
-    consumer that does not need them does not pay for them.
+    consumer that does not need them does not pay for them. ``word_class`` (uint8, ``WORD_*``) is
+    :func:`classify_words` of each word; :attr:`quarantine` the quarantined words as columns;
+    :attr:`issues` the reader's issue rows raised while reading this batch.
     """
 
     __slots__ = ("frames", "_index", "_slots", "_period", "word", "id_code", "data_bits", "valid",
-                 "parity_ok", "value", "_cache")
+                 "parity_ok", "value", "word_class", "all_samples", "_cache")
 
     def __init__(self, frames: FrameBatch, index: np.ndarray | None, word, id_code, data_bits, valid,
-                 parity_ok, value, period_ns: int):
+                 parity_ok, value, period_ns: int, word_class: np.ndarray | None = None):
         self.frames = frames
         self._index = index  # flat indices of the kept slots, or None when every slot is kept
         self._slots = frames.words.shape[1]
         self._period = period_ns
         self.word, self.id_code, self.data_bits = word, id_code, data_bits
         self.valid, self.parity_ok, self.value = valid, parity_ok, value
+        self.word_class = np.zeros(word.size, np.uint8) if word_class is None else word_class
+        self.all_samples = not bool(self.word_class.any())
         self._cache: dict = {}
+
+    @property
+    def issues(self) -> list:
+        return self.frames.issues
+
+    @property
+    def sample(self) -> np.ndarray:
+        """True where the word is a sample (docs/dev/trust.md section 1)."""
+        return self.word_class == WORD_SAMPLE
+
+    @property
+    def quarantine(self) -> Quarantine:
+        """The quarantined words of this batch, as columns."""
+        if "q" not in self._cache:
+            c = self.word_class
+            sel = np.flatnonzero((c >= WORD_PARITY) & (c <= WORD_UNTIMED)) if not self.all_samples else None
+            if sel is None or not sel.size:
+                self._cache["q"] = Quarantine.empty()
+            else:
+                reason = c[sel]
+                t = np.where(reason == WORD_UNTIMED, -1, self.t_ns[sel])
+                self._cache["q"] = Quarantine(self.byte_offset[sel], self.frame[sel], self.slot[sel], t,
+                                              self.word[sel], _REASONS[reason])
+        return self._cache["q"]
 
     def __len__(self) -> int:
         return int(self.word.size)
@@ -119,7 +221,11 @@ def check_dictionary(reader: RecordingReader, dictionary: Dictionary | None) -> 
 
 
 def iter_words(reader: RecordingReader, dictionary: Dictionary) -> Iterator[WordBatch]:
-    """Stream the words of a recording; parity failures are appended to ``reader.issues``."""
+    """Stream the non-fill words of a recording, each classified by :func:`classify_words`.
+
+    Per-word trouble is data: quarantined words are columns of each batch (:attr:`WordBatch.quarantine`),
+    never issue rows or exceptions.
+    """
     period = reader.header.word_period_ns
     for fb in reader:
         w = fb.words.reshape(-1)
@@ -127,55 +233,66 @@ def iter_words(reader: RecordingReader, dictionary: Dictionary) -> Iterator[Word
         index = None if keep.all() else np.flatnonzero(keep)
         word = w if index is None else w[index]
         id_code, data_bits, valid, parity_ok = split_fields(word)
-        batch = WordBatch(fb, index, word, id_code, data_bits, valid, parity_ok,
-                          dictionary.decode(id_code, data_bits), period)
-        if not parity_ok.all():
-            bad = np.flatnonzero(~parity_ok)
-            offs, frames, slots = batch.byte_offset[bad], batch.frame[bad], batch.slot[bad]
-            for j, off, fr, sl in zip(bad.tolist(), offs.tolist(), frames.tolist(), slots.tolist()):
-                wj = int(word[j])
-                reader.issues.append(Issue(off, fr, "parity", f"odd-parity check failed in slot {sl} (word {wj:010x})",
-                                           5, wj.to_bytes(5, "big")))
-        yield batch
+        known = dictionary.known(id_code)
+        if parity_ok.all() and known.all() and fb.timed.all() and not (fb.status == FRAME_DUPLICATE).any():
+            cls = None  # the clean case: every word a sample
+        else:
+            row = np.repeat(np.arange(len(fb)), fb.words.shape[1])
+            row = row if index is None else row[index]
+            cls = classify_words(fb.status[row], fb.timed[row], parity_ok, known)
+        yield WordBatch(fb, index, word, id_code, data_bits, valid, parity_ok,
+                        dictionary.decode(id_code, data_bits), period, cls)
+
+
+_EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
 
 
 def utc_iso(t_ns: int | None) -> str | None:
+    """ISO 8601 UTC with nanoseconds; a time outside the calendar ``datetime`` covers (years
+    1..9999) is written as its plain figure, ``"<t_ns> ns"`` (a header may hold any int64 and
+    metadata any integer)."""
     if t_ns is None:
         return None
-    d = dt.datetime.fromtimestamp(t_ns // 1_000_000_000, tz=dt.timezone.utc)
-    return d.strftime("%Y-%m-%dT%H:%M:%S") + f".{t_ns % 1_000_000_000:09d}Z"
+    t_ns = int(t_ns)
+    try:
+        d = _EPOCH + dt.timedelta(seconds=t_ns // 1_000_000_000)
+    except OverflowError:
+        return f"{t_ns} ns"
+    return (f"{d.year:04d}-{d.month:02d}-{d.day:02d}T{d.hour:02d}:{d.minute:02d}:{d.second:02d}"
+            f".{t_ns % 1_000_000_000:09d}Z")
 
 
 def summarize_recording(path: str | Path, dictionary: Dictionary | None = None) -> dict:
     """Everything ``lvdc info`` reports about one recording, as a JSON-ready dict.
 
-    ``status`` is ``"clean"`` when no issue row was raised, else ``"anomalies"``.
+    Words are counted by :func:`classify_words`, the rule ``lvdc decode`` uses; nothing is kept per
+    word or per issue row, so the memory is bounded whatever the damage (docs/dev/trust.md section 2).
+    ``status`` is ``"clean"`` when no issue row was raised and no word quarantined, else ``"anomalies"``.
     Raises :class:`~lvdc.errors.RecordingError` only when the file cannot be read at all.
     """
-    with RecordingReader(path) as reader:
+    with RecordingReader(path, keep_issues=False) as reader:
         d = dictionary or default_dictionary()
         match = d.name == reader.header.dictionary_name and d.sha256 == reader.header.dictionary_sha256
         counts = np.zeros(4096, dtype=np.int64)
         parity_by_id = np.zeros(4096, dtype=np.int64)
-        n_words = n_bad_frame_words = n_recovered = n_parity = n_invalid = n_unknown = 0
+        by_class = np.zeros(WORD_DUPLICATE_FRAME + 1, dtype=np.int64)
+        n_words = n_bad_frame_words = n_recovered = n_invalid = 0
         slots_total = 0
         first_ns = last_ns = None
         prev_time = prev_counter = None
         time_gaps: list[dict] = []
         gap_threshold_ns = int(1.5 * reader.header.frame_period_ns)
         for b in iter_words(reader, d):
-            pass_ok = b.parity_ok
-            good = b.frame_status == FRAME_GOOD
-            bad = b.frame_status == FRAME_CRC_FAILED
-            trusted = good & pass_ok
-            n_words += int(good.sum())
-            n_bad_frame_words += int(bad.sum())
-            n_recovered += int((bad & pass_ok).sum())
-            n_parity += int((~pass_ok & (good | bad)).sum())
-            n_invalid += int((trusted & ~b.valid).sum())
-            n_unknown += int((trusted & ~d.known(b.id_code)).sum())
-            counts += np.bincount(b.id_code[trusted], minlength=4096)
-            parity_by_id += np.bincount(b.id_code[~pass_ok & (good | bad)], minlength=4096)
+            status = b.frame_status
+            sample = b.sample
+            bad = status == FRAME_CRC_FAILED
+            n_words += int(np.count_nonzero(status == FRAME_GOOD))
+            n_bad_frame_words += int(np.count_nonzero(bad))
+            n_recovered += int(np.count_nonzero(bad & sample))
+            n_invalid += int(np.count_nonzero(sample & ~b.valid))
+            by_class += np.bincount(b.word_class, minlength=by_class.size)
+            counts += np.bincount(b.id_code[sample], minlength=4096)
+            parity_by_id += np.bincount(b.id_code[b.word_class == WORD_PARITY], minlength=4096)
             fb = b.frames
             fgood = fb.status == FRAME_GOOD
             slots_total += int(fgood.sum()) * reader.header.slots_per_frame
@@ -197,11 +314,9 @@ def summarize_recording(path: str | Path, dictionary: Dictionary | None = None) 
                 })
             prev_time, prev_counter = int(t[-1]), int(c[-1])
         stats = reader.stats
-        issues = reader.issues
         h = reader.header
-    by_kind = {k: 0 for k in ISSUE_KINDS}
-    for i in issues:
-        by_kind[i.kind] = by_kind.get(i.kind, 0) + 1
+    by_kind = {k: int(stats.issues.get(k, 0)) for k in READER_ISSUE_KINDS}
+    quarantine = {r: int(by_class[k + 1]) for k, r in enumerate(QUARANTINE_REASONS)}
     words_by_id = []
     for code in np.flatnonzero((counts > 0) | (parity_by_id > 0)).tolist():
         m = d.get(code)
@@ -211,6 +326,7 @@ def summarize_recording(path: str | Path, dictionary: Dictionary | None = None) 
         })
     frame_end_ns = None if last_ns is None else last_ns + h.frame_period_ns
     frames_total = stats.frames_good + stats.frames_bad + stats.frames_missing
+    anomalies = any(by_kind.values()) or any(quarantine.values())
     return {
         "file": str(path),
         "format_version": h.version,
@@ -229,13 +345,17 @@ def summarize_recording(path: str | Path, dictionary: Dictionary | None = None) 
                    "last_counter": stats.last_counter},
         "words": {"slots_in_good_frames": slots_total, "in_good_frames": n_words,
                   "in_bad_frames": n_bad_frame_words, "recovered_from_bad_frames": n_recovered,
-                  "parity_failures": n_parity, "invalid_flag": n_invalid, "unknown_id": n_unknown},
+                  "samples": int(by_class[WORD_SAMPLE]), "in_duplicate_frames": int(by_class[WORD_DUPLICATE_FRAME]),
+                  "quarantined": int(sum(quarantine.values())),
+                  "parity_failures": quarantine["parity"], "invalid_flag": n_invalid,
+                  "unknown_id": quarantine["unknown_id"], "untimed_frame": quarantine["untimed_frame"]},
+        "quarantine": quarantine,
         "words_by_id": words_by_id,
-        "crc_failures": by_kind.get("crc", 0),
+        "crc_failures": by_kind["crc"],
         "sync_losses": stats.sync_losses,
         "gaps": time_gaps,
         "issues": by_kind,
         "bytes": {"read": stats.bytes_read, "header": stats.header_bytes, "in_frames": stats.bytes_in_frames,
                   "unframed": stats.bytes_unframed},
-        "status": "clean" if not issues else "anomalies",
+        "status": "anomalies" if anomalies else "clean",
     }
