@@ -152,6 +152,13 @@ def main(out_dir: Path = HERE) -> None:
     seen_31 = [r for r in drows if r[4:8] == (31).to_bytes(4, "big")][0][:fb]
     rec, par = word_stats_of_frame(seen_5, header.slots_per_frame)
     untimed = sum(word_stats_of_frame(seen_31, header.slots_per_frame))
+    # samples by id: the good frames' words and the words recovered from frame 5
+    samples_by_id = by_id_of(good_counters)
+    for k in range(header.slots_per_frame):
+        w = int.from_bytes(seen_5[16 + 5 * k: 21 + 5 * k], "big")
+        if w != FILL_WORD and bin(w).count("1") % 2 == 1:
+            key = f"{w >> 28:04o}"
+            samples_by_id[key] = samples_by_id.get(key, 0) + 1
     desc_d = dict(desc, file=dam.name, bytes=len(data), status="anomalies",
                   note="the clean sample with: frame 5 one bit flipped (CRC + parity), frame 12 dropped, "
                        "frame 20 received twice, 37 zero bytes inserted inside frame 31 (frame bad, "
@@ -159,7 +166,7 @@ def main(out_dir: Path = HERE) -> None:
     desc_d.update({
         "frames": {"total": n_frames, "good": n_frames - 4, "bad": 3, "missing": 1, "duplicated": 1, "truncated": 1},
         "words_in_good_frames": int(words_per_frame[good_counters].sum()),
-        "words_by_id": by_id_of(good_counters), "recovered_from_bad_frames": rec, "parity_failures": par,
+        "words_by_id": samples_by_id, "recovered_from_bad_frames": rec, "parity_failures": par,
         "untimed_frame_words": untimed,
         "crc_failures": 2, "sync_losses": 1, "unframed_bytes": 37 + fb - 50,
     })

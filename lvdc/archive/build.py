@@ -248,13 +248,19 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
             wide = WideWriter(tmp_root, mission, info, d)
             events = _EventPairer(d)
             dump_words = []
+            pass_issues = list(info.issues)  # the pass's own rows, then the reader's, batch by batch
             for batch in emit_pass(info, d, grr_ns, drop, kept, progress=tick):
+                pass_issues.extend(batch.issues)
+                batch = batch.winners()  # losing copies of words another pass received are not samples
+                if not len(batch):
+                    continue
                 writer.write(batch)
                 wide.add(batch)
                 events.add(batch)
                 sel = np.flatnonzero(np.isin(batch.id_code, dump_codes))
                 if sel.size:
                     dump_words.append((batch.t_grr_s[sel], batch.id_code[sel], batch.data_bits[sel], info.station))
+            info.issues = pass_issues
             written = [writer.close()] + wide.close()
             return [str(q.relative_to(tmp_root)) for q in written if q], writer.counts, events, dump_words
 
@@ -412,7 +418,7 @@ def _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, 
     passes = []
     tot = {k: 0 for k in ("bytes_read", "header_bytes", "bytes_in_frames", "bytes_unframed", "frames_good",
                           "frames_bad", "frames_missing", "frames_duplicated", "frames_truncated", "words_read",
-                          "samples", "words_quarantined_parity", "words_dropped_duplicate_received",
+                          "samples", "words_quarantined", "words_quarantined_parity", "words_dropped_duplicate_received",
                           "words_in_duplicate_frames", "words_kept_also_received")}
     for i in infos:
         st = i.stats
@@ -427,14 +433,15 @@ def _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, 
             "frames_good": st["frames_good"], "frames_bad": st["frames_bad"], "frames_missing": st["frames_missing"],
             "frames_duplicated": st["frames_duplicated"], "frames_truncated": st["frames_truncated"],
             "sync_losses": st["sync_losses"],
-            "words_read": i.words_read, "samples": i.words, "words_quarantined_parity": i.parity_quarantined,
+            "words_read": i.words_read, "samples": i.words, "words_quarantined": i.quarantined,
+            "words_quarantined_parity": i.parity_quarantined,
             "words_dropped_duplicate_received": i.duplicates_dropped,
             "words_in_duplicate_frames": i.words_in_duplicate_frames,
             "words_kept_also_received": i.duplicates_kept,
             "issues": len(i.issues),
         }
         row["bytes_reconcile"] = row["header_bytes"] + row["bytes_in_frames"] + row["bytes_unframed"] == row["bytes_read"]
-        row["words_reconcile"] = (row["samples"] + row["words_quarantined_parity"] + row["words_dropped_duplicate_received"]
+        row["words_reconcile"] = (row["samples"] + row["words_quarantined"] + row["words_dropped_duplicate_received"]
                                   + row["words_in_duplicate_frames"]) == row["words_read"]
         for k in tot:
             tot[k] += row[k]

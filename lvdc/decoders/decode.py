@@ -11,12 +11,15 @@ The pipeline, in three streaming passes over the recordings (each in bounded mem
    identification code and data bits and its mission time is within ``match_tolerance_s`` (default
    three word periods, 12.5 ms). The copy that wins is the trusted one (a good frame beats one
    recovered from a CRC-failed frame); between equals, the pass that acquired first. The loser is
-   dropped and counted; the winner carries ``Q_ALSO_RECEIVED``.
-3. **Emit** (:func:`emit_pass`): decode each recording again and hand its samples (winners only) to a sink batch by
-   batch: the archive writer streams them to Parquet.
+   flagged ``duplicate`` and counted; the winner carries ``Q_ALSO_RECEIVED``.
+3. **Emit** (:func:`emit_pass`): decode each recording again and hand its samples to a sink batch by
+   batch (docs/dev/trust.md section 3): every station's received words, the losing copies flagged,
+   with the batch's quarantined words and issue rows: the archive writer streams them to Parquet.
 
-Words whose parity fails are quarantined: they are issue rows with their raw bytes, never samples.
-Words from frames whose CRC failed but whose own parity checks are kept, flagged ``Q_CRC_FRAME``.
+What a sample is is one rule, :func:`lvdc.decoders.station.classify_words` (docs/dev/trust.md
+section 1): words whose parity fails, whose code is unknown, or whose frame is at no known time are
+quarantined (columnar rows with their raw bits), never samples. Words from frames whose CRC failed
+but that are in step after a good frame, and whose own parity checks, are kept, flagged ``Q_CRC_FRAME``.
 """
 
 from __future__ import annotations
@@ -29,12 +32,20 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from lvdc.decoders._match import match_words
-from lvdc.decoders.station import WordBatch, check_dictionary, iter_words
+from lvdc.decoders.station import (
+    QUARANTINE_REASONS,
+    WORD_DUPLICATE_FRAME,
+    WORD_SAMPLE,
+    Quarantine,
+    WordBatch,
+    check_dictionary,
+    iter_words,
+)
 from lvdc.errors import RecordingError
 from lvdc.telemetry.dictionary import Dictionary
+from lvdc.telemetry.names import safe_name
 from lvdc.telemetry.recording import (
     FRAME_CRC_FAILED,
-    FRAME_DUPLICATE,
     FRAME_GOOD,
     Issue,
     RecordingReader,
@@ -58,7 +69,7 @@ __all__ = [
 
 Q_CRC_FRAME = 1  # recovered from a frame whose CRC failed (the word's own parity checks)
 Q_INVALID = 2  # the LVDA's validity bit is clear
-Q_UNKNOWN_ID = 4  # identification code not in the dictionary (value NaN)
+Q_UNKNOWN_ID = 4  # no longer set: a word whose code is not in the dictionary is quarantined (trust.md §1)
 Q_ALSO_RECEIVED = 8  # another station received the same word; this copy was kept
 Q_CLOCK_ASSUMED = 16  # the station sent no time word: its clock offset is assumed zero
 QUALITY_FLAGS = {
@@ -81,7 +92,12 @@ def expand_paths(inputs: Iterable[str | Path]) -> list[Path]:
 
 @dataclass(slots=True)
 class PassInfo:
-    """What the survey learnt about one recording."""
+    """What the survey learnt about one recording, and the counts its emit pass made.
+
+    The word counts reconcile: ``words_read = words + quarantined + duplicates_dropped +
+    words_in_duplicate_frames`` (``words``: samples kept; ``duplicates_dropped``: samples yielded
+    flagged ``duplicate``, the losing copies of words another pass also received).
+    """
 
     path: Path
     index: int
@@ -89,6 +105,7 @@ class PassInfo:
     acquisition_ns: int
     dictionary_match: bool
     metadata: dict
+    pass_id: str = ""  # the recording's own name (docs/dev/trust.md section 3), set by survey
     bytes: int = 0
     first_ns: int | None = None
     last_ns: int | None = None
@@ -97,25 +114,33 @@ class PassInfo:
     clock_offset_ns: int = 0  # station clock minus reference clock
     clock_spread_ns: int = 0  # median absolute deviation of ground time - TASEC
     stats: dict = field(default_factory=dict)
-    issues: list[Issue] = field(default_factory=list)
+    issues: list[Issue] = field(default_factory=list)  # the pass's own rows (naming, metadata); not the reader's
     words: int = 0
-    parity_quarantined: int = 0
+    quarantined: int = 0
+    quarantined_by_reason: dict = field(default_factory=lambda: {r: 0 for r in QUARANTINE_REASONS})
     words_read: int = 0  # non-fill words in frames (good, CRC-failed or duplicated)
     words_in_duplicate_frames: int = 0
     duplicates_dropped: int = 0
     duplicates_kept: int = 0
 
     @property
-    def pass_id(self) -> str:
-        return f"{self.station}-{self.index:02d}"
+    def parity_quarantined(self) -> int:
+        return self.quarantined_by_reason["parity"]
 
 
 @dataclass(slots=True)
 class SampleBatch:
-    """Decoded samples of one word batch of one pass (winners only), as parallel arrays."""
+    """Decoded samples of one word batch of one pass, as parallel arrays (docs/dev/trust.md section 3).
+
+    ``time_ns`` is the sample time (when the LVDC took the value), ``receipt_ns`` the ground
+    receipt time, both corrected to the reference clock; for a real-time word they are equal.
+    ``duplicate`` marks the losing copies of words another pass also received: they belong to the
+    pass's received words only, never to ``samples/`` (:meth:`winners`). ``quarantine`` holds the
+    batch's quarantined words (columns), ``issues`` the reader's issue rows raised while reading it.
+    """
 
     info: PassInfo
-    time_ns: np.ndarray  # int64, ground time corrected to the reference clock, ns UTC
+    time_ns: np.ndarray  # int64, sample time corrected to the reference clock, ns UTC
     t_grr_s: np.ndarray  # float64, mission time from guidance reference release
     id_code: np.ndarray  # uint16
     data_bits: np.ndarray  # uint32 (the raw 26-bit word)
@@ -123,13 +148,35 @@ class SampleBatch:
     quality: np.ndarray  # uint8, Q_* flags
     frame: np.ndarray  # int64 frame counter
     byte_offset: np.ndarray  # int64
+    receipt_ns: np.ndarray | None = None  # int64, ground receipt corrected to the reference clock (default time_ns)
+    duplicate: np.ndarray | None = None  # bool, the losing copy of a word another pass received (default False)
+    quarantine: Quarantine | None = None  # default: none
+    issues: list[Issue] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.receipt_ns is None:
+            self.receipt_ns = self.time_ns
+        if self.duplicate is None:
+            self.duplicate = np.zeros(self.id_code.size, bool)
+        if self.quarantine is None:
+            self.quarantine = Quarantine.empty()
 
     def __len__(self) -> int:
         return int(self.id_code.size)
 
+    def winners(self) -> "SampleBatch":
+        """The rows that are samples of the archive (not flagged ``duplicate``); the same batch if all are."""
+        if not self.duplicate.any():
+            return self
+        k = ~self.duplicate
+        return SampleBatch(info=self.info, time_ns=self.time_ns[k], t_grr_s=self.t_grr_s[k], id_code=self.id_code[k],
+                           data_bits=self.data_bits[k], value=self.value[k], quality=self.quality[k],
+                           frame=self.frame[k], byte_offset=self.byte_offset[k], receipt_ns=self.receipt_ns[k],
+                           duplicate=self.duplicate[k], quarantine=self.quarantine, issues=self.issues)
+
 
 def _open(path: Path, dictionary: Dictionary | None) -> tuple[RecordingReader, Dictionary, bool]:
-    reader = RecordingReader(path)
+    reader = RecordingReader(path, keep_issues=False)
     try:
         d, match = check_dictionary(reader, dictionary)
     except RecordingError:
@@ -192,8 +239,19 @@ def survey(paths: list[Path], dictionary: Dictionary | None, *, progress: Callab
     infos.sort(key=lambda i: (i.acquisition_ns, i.station, str(i.path)))
     for k, info in enumerate(infos):
         info.index = k
+    _name_passes(infos)
     if grr_ns is None:
-        meta = [i.metadata.get("grr_utc_ns") for i in infos if isinstance(i.metadata.get("grr_utc_ns"), int)]
+        meta = []
+        for i in infos:
+            v = i.metadata.get("grr_utc_ns")
+            if v is None:
+                continue
+            if _is_int64(v):
+                meta.append(v)
+            else:
+                shown = repr(v) if len(repr(v)) <= 40 else repr(v)[:37] + "..."
+                i.issues.append(Issue(0, -1, "metadata", f"metadata grr_utc_ns is {shown}: expected an integer "
+                                      "ns UTC within int64; not used"))
         if meta:
             grr_ns = int(meta[0])
         else:
@@ -205,13 +263,44 @@ def survey(paths: list[Path], dictionary: Dictionary | None, *, progress: Callab
     return infos, used, grr_ns
 
 
+def _is_int64(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and -(2**63) <= v < 2**63
+
+
+def _name_passes(infos: list[PassInfo]) -> None:
+    """Each pass's id: its recording's file stem when that is a safe name and unique among the
+    inputs, else ``STATION-NN`` from the acquisition order, with an issue row saying why
+    (docs/dev/trust.md section 3)."""
+    stems: dict[str, int] = {}
+    for i in infos:
+        key = Path(i.path).stem.casefold()  # two stems differing in case collide on some file systems
+        stems[key] = stems.get(key, 0) + 1
+    taken = {Path(i.path).stem.casefold() for i in infos if safe_name(Path(i.path).stem)}
+    for i in infos:
+        stem = Path(i.path).stem
+        if safe_name(stem) and stems[stem.casefold()] == 1:
+            i.pass_id = stem
+            continue
+        pid = base = f"{i.station}-{i.index:02d}"
+        n = 1
+        while pid.casefold() in taken:
+            n += 1
+            pid = f"{base}-{n}"
+        taken.add(pid.casefold())
+        why = ("is not a safe name (1-64 letters, digits, '_', '-' or '.')" if not safe_name(stem)
+               else "is the stem of another input too")
+        shown = repr(stem) if len(repr(stem)) <= 80 else repr(stem)[:77] + "..."
+        i.issues.append(Issue(0, -1, "unsafe_name", f"file stem {shown} {why}: pass id {pid} used instead"))
+        i.pass_id = pid
+
+
 def _window_words(info: PassInfo, d: Dictionary, grr_ns: int, lo_s: float, hi_s: float):
     """(t_grr_s, id, bits, trusted, byte_offset) of a pass's non-quarantined words in a mission-time window."""
     parts = []
     reader, _, _ = _open(info.path, d)
     with reader:
         for b in iter_words(reader, d):
-            keep = b.parity_ok & (b.frame_status != FRAME_DUPLICATE)
+            keep = b.sample
             if not keep.any():
                 continue
             t = (b.t_ns[keep] - info.clock_offset_ns - grr_ns) / 1e9
@@ -277,59 +366,67 @@ def _match(wa, wb, tol, drop_a, drop_b, kept_a, kept_b) -> None:
 
 def emit_pass(info: PassInfo, d: Dictionary, grr_ns: int, drop: dict[int, set[int]], kept: dict[int, set[int]],
               *, progress: Callable[[int], None] | None = None) -> Iterator[SampleBatch]:
-    """Pass 3 for one pass: decode it again and yield its samples (losing duplicate copies removed)."""
+    """Pass 3 for one pass: decode it again and yield its samples batch by batch.
+
+    Every sample of the pass is yielded; the losing copies of words another pass also received
+    are flagged ``duplicate`` (not dropped), so each station's received words stay available.
+    Each batch carries its quarantined words and the reader's issue rows (docs/dev/trust.md
+    section 3); a batch may hold no samples and only those. The pass's counters are reset and
+    counted anew, and ``info.stats`` set when the pass ends.
+    """
     reader, _, _ = _open(info.path, d)
     drop_arr = np.array(sorted(drop[info.index]), np.int64)
     kept_arr = np.array(sorted(kept[info.index]), np.int64)
+    info.words = info.quarantined = info.words_read = info.words_in_duplicate_frames = info.duplicates_dropped = 0
+    info.quarantined_by_reason = {r: 0 for r in QUARANTINE_REASONS}
     with reader:
         for b in iter_words(reader, d):
             if progress:
                 progress(len(b.frames) * reader.header.frame_bytes)
-            yield from _samples_of(info, b, d, grr_ns, drop_arr, kept_arr)
-        info.issues = list(reader.issues)
+            s = _samples_of(info, b, grr_ns, drop_arr, kept_arr)
+            if len(s) or len(s.quarantine) or s.issues:
+                yield s
         info.stats = reader.stats.as_dict()
 
 
-def _samples_of(info: PassInfo, b: WordBatch, d: Dictionary, grr_ns: int, drop: np.ndarray, kept: np.ndarray):
-    if not drop.size and not kept.size and bool(b.parity_ok.all()) and not b.frames.status.any():
-        # the clean case (every frame good, every word's parity good, no overlap): no selection needed
-        n = len(b)
-        info.words_read += n
-        q = np.where(d.known(b.id_code), 0, Q_UNKNOWN_ID).astype(np.uint8)
-        q |= np.where(b.valid, 0, Q_INVALID).astype(np.uint8)
-        if info.station_grr_ns is None:
-            q |= Q_CLOCK_ASSUMED
-        corrected = b.t_ns - info.clock_offset_ns
-        info.words += n
-        yield SampleBatch(info=info, time_ns=corrected, t_grr_s=(corrected - grr_ns) / 1e9, id_code=b.id_code,
-                          data_bits=b.data_bits, value=b.value, quality=q, frame=b.frame, byte_offset=b.byte_offset)
-        return
-    status = b.frame_status
-    dup = status == FRAME_DUPLICATE
-    info.words_in_duplicate_frames += int(dup.sum())
+def _samples_of(info: PassInfo, b: WordBatch, grr_ns: int, drop: np.ndarray, kept: np.ndarray) -> SampleBatch:
     info.words_read += len(b)
-    info.parity_quarantined += int((~b.parity_ok & ~dup).sum())
-    keep = b.parity_ok & ((status == FRAME_GOOD) | (status == FRAME_CRC_FAILED))
-    offsets = b.byte_offset
-    if drop.size:
-        keep &= ~np.isin(offsets, drop)
-    if not keep.any():
-        return
-    idx = np.flatnonzero(keep)
-    q = np.zeros(idx.size, np.uint8)
-    q[status[idx] == FRAME_CRC_FAILED] |= Q_CRC_FRAME
-    q[~b.valid[idx]] |= Q_INVALID
-    q[~d.known(b.id_code[idx])] |= Q_UNKNOWN_ID
-    off = offsets[idx]
+    if b.all_samples:
+        # the clean case (every word of the batch a sample): no selection needed
+        idx = None
+        q = np.where(b.valid, 0, Q_INVALID).astype(np.uint8)
+    else:
+        cls = b.word_class
+        idx = np.flatnonzero(cls == WORD_SAMPLE)
+        info.words_in_duplicate_frames += int(np.count_nonzero(cls == WORD_DUPLICATE_FRAME))
+        for r, n in b.quarantine.counts().items():
+            info.quarantined_by_reason[r] += n
+            info.quarantined += n
+        q = np.zeros(idx.size, np.uint8)
+        q[b.frame_status[idx] == FRAME_CRC_FAILED] |= Q_CRC_FRAME
+        q[~b.valid[idx]] |= Q_INVALID
+
+    def pick(a: np.ndarray) -> np.ndarray:
+        return a if idx is None else a[idx]
+
+    off = pick(b.byte_offset)
+    dup = np.isin(off, drop) if drop.size else np.zeros(off.size, bool)
     if kept.size:
         q[np.isin(off, kept)] |= Q_ALSO_RECEIVED
     if info.station_grr_ns is None:
         q |= Q_CLOCK_ASSUMED
-    st_t = b.t_ns[idx]
-    corrected = st_t - info.clock_offset_ns
-    info.words += int(idx.size)
-    yield SampleBatch(
-        info=info, time_ns=corrected, t_grr_s=(corrected - grr_ns) / 1e9,
-        id_code=b.id_code[idx], data_bits=b.data_bits[idx], value=b.value[idx], quality=q,
-        frame=b.frame[idx], byte_offset=off,
+    corrected = pick(b.t_ns) - info.clock_offset_ns
+    n_dup = int(np.count_nonzero(dup))
+    info.duplicates_dropped += n_dup
+    info.words += off.size - n_dup
+    qa = b.quarantine
+    if len(qa) and info.clock_offset_ns:
+        known = qa.receipt_ns != -1
+        qa = Quarantine(qa.byte_offset, qa.frame, qa.slot, np.where(known, qa.receipt_ns - info.clock_offset_ns, -1),
+                        qa.word, qa.reason)
+    # a real-time word is sent as the LVDC takes it: its sample time is its receipt time (trust.md §3)
+    return SampleBatch(
+        info=info, time_ns=corrected, t_grr_s=(corrected - grr_ns) / 1e9, id_code=pick(b.id_code),
+        data_bits=pick(b.data_bits), value=pick(b.value), quality=q, frame=pick(b.frame), byte_offset=off,
+        receipt_ns=corrected, duplicate=dup, quarantine=qa, issues=b.issues,
     )
