@@ -500,11 +500,6 @@ class RecordingReader:
         if self.keep_issues:
             self.issues.append(iss)
 
-    def _flush_garbage(self) -> None:
-        if self._open_garbage is not None:
-            g, self._open_garbage = self._open_garbage, None
-            self._emit(g)
-
     def _take_issues(self) -> list[Issue]:
         out, self._batch_issues = self._batch_issues, []
         return out
@@ -667,6 +662,7 @@ class RecordingReader:
         base = self.stats.header_bytes  # file offset of buf[0]
         eof = False
         in_sync = True
+        judge = False  # the sync at buf[0] was found by a hunt before the buffer could show its frame checks
         while True:
             if not eof and len(buf) < self._chunk + 2 * fb:
                 data = self._f.read(self._chunk)
@@ -677,7 +673,23 @@ class RecordingReader:
                     eof = True
             i = 0
             batches: list[tuple[np.ndarray, ...]] = []
-            while len(buf) - i >= fb:
+            while len(buf) - i >= fb or (judge and eof and len(buf) > i):
+                if judge:
+                    # judge the hunted sync with the data a larger buffer would have shown, so the
+                    # result does not depend on the buffer size
+                    ok = self._frame_checks(buf, i)
+                    if ok is None and not eof:
+                        break
+                    judge = False
+                    if ok is False:
+                        j, sure = self._find_frame(buf, i + 1, eof)
+                        if j is None:
+                            break
+                        self._unframed(buf, base, i, j)
+                        i, judge = j, not sure
+                        continue
+                    if len(buf) - i < fb:
+                        break
                 n = (len(buf) - i) // fb
                 arr = np.frombuffer(buf, dtype=np.uint8, count=n * fb, offset=i).reshape(n, fb)
                 sync_ok = (arr[:, :4].view(">u4")[:, 0] == SYNC_U32)
@@ -696,8 +708,8 @@ class RecordingReader:
                             # inside it, so hunt from just after its own sync, not from a whole frame
                             # length on (that would swallow the start of the next, intact frame):
                             # a damaged frame costs that frame only (docs/FORMAT.md section 5)
-                            j = self._find_frame(buf, last_at + 4, eof)
-                            if j is None or (j < last_at + fb and buf[j : j + 4] != SYNC):
+                            j, sure = self._find_frame(buf, last_at + 4, eof)
+                            if j is None or (j < last_at + fb and (not sure or buf[j : j + 4] != SYNC)):
                                 stop = True
                             elif j < last_at + fb:
                                 short_end = j
@@ -734,14 +746,14 @@ class RecordingReader:
                         break
                     continue
                 # expected sync missing at i: hunt for the next frame that checks
-                j = self._find_frame(buf, i + 1, eof)
+                j, sure = self._find_frame(buf, i + 1, eof)
                 if j is None:  # need more data (not at EOF): keep from i
                     break
                 if in_sync:
                     self.stats.sync_losses += 1
                     in_sync = False
                 self._unframed(buf, base, i, j)
-                i = j
+                i, judge = j, not sure
             if eof and len(buf) > i:
                 self._tail(buf[i:], base + i)
                 i = len(buf)
@@ -770,24 +782,26 @@ class RecordingReader:
             return buf[j + fb : j + fb + 4] == SYNC  # damaged frame, but the next one is in step
         return None
 
-    def _find_frame(self, buf: bytes, start: int, eof: bool) -> int | None:
-        """Offset (in buf) of the next sync that begins a checking frame; len(buf) if none at EOF."""
+    def _find_frame(self, buf: bytes, start: int, eof: bool) -> tuple[int | None, bool]:
+        """``(j, sure)``: offset (in buf) of the next sync that begins a checking frame (len(buf) if
+        none at EOF; None if more data is needed). ``sure`` is False when the buffer ends before
+        the frame at ``j`` can be judged: bytes before ``j`` are unframed, ``j`` is judged later."""
         j = start
         while True:
             j = buf.find(SYNC, j)
             if j < 0:
                 if eof:
-                    return len(buf)
+                    return len(buf), True
                 # keep enough tail to catch a sync split across reads; the rest is unframed
                 cut = max(start, len(buf) - (self.header.frame_bytes * 2))
-                return cut if cut > start else None
+                return (cut, True) if cut > start else (None, False)
             ok = self._frame_checks(buf, j)
             if ok is None:
                 if eof:
-                    return j  # a sync near the end: let the tail logic judge it
-                return j if j > start else None
+                    return j, True  # a sync near the end: let the tail logic judge it
+                return (j, False) if j > start else (None, False)
             if ok:
-                return j
+                return j, True
             j += 1
 
     def _short_frame(self, buf: bytes, base: int, i: int, j: int) -> None:
@@ -806,33 +820,39 @@ class RecordingReader:
                           "not trusted)", n, bytes(buf[i : i + min(n, RAW_KEEP)])))
 
     def _unframed(self, buf: bytes, base: int, i: int, j: int) -> None:
-        """Bytes buf[i:j] belong to no frame that checks: one issue row."""
+        """Bytes buf[i:j] belong to no frame that checks. A stretch of them stays open (it may go
+        on in the next buffer) and becomes one issue row when it ends (:meth:`_flush_garbage`), so
+        that its row does not depend on where the buffers were cut."""
         if j <= i:
             return
         n = j - i
         self.stats.bytes_unframed += n
-        fb = self.header.frame_bytes
-        prev = self._open_garbage
-        if prev is not None and prev.offset + prev.length == base + i:
-            # one stretch of garbage read across buffers stays one issue row
-            total = prev.length + n
-            raw = (prev.raw + bytes(buf[i : i + RAW_KEEP]))[:RAW_KEEP]
-            self._open_garbage = Issue(prev.offset, -1, "garbage",
-                                       f"{total} bytes of unframed data skipped while resynchronising", total, raw)
+        g = self._open_garbage
+        if g is not None and g.offset + g.length == base + i:
+            room = max(0, min(n, RAW_KEEP - len(g.raw)))
+            self._open_garbage = Issue(g.offset, -1, "garbage", "", g.length + n, g.raw + bytes(buf[i : i + room]))
             return
         self._flush_garbage()
-        raw = bytes(buf[i : i + min(n, RAW_KEEP)])
-        if n == fb:
-            # one frame's length: a frame with damaged sync, still in step (its time by byte distance)
+        self._open_garbage = Issue(base + i, -1, "garbage", "", n, bytes(buf[i : i + min(n, RAW_KEEP)]))
+
+    def _flush_garbage(self) -> None:
+        """Close the open stretch of unframed bytes: one frame's length is a frame with damaged
+        sync, still in step (counted bad; its time by byte distance); any other is garbage, which
+        breaks the chain of frame lengths from the last good frame (docs/FORMAT.md section 5)."""
+        g, self._open_garbage = self._open_garbage, None
+        if g is None:
+            return
+        n = g.length
+        if n == self.header.frame_bytes:
             self.stats.frames_bad += 1
             self._pending_bad += 1
-            self._issue(Issue(base + i, -1, "sync_lost",
-                              f"{n} bytes without a valid frame sync (one frame's length: a frame with damaged sync)",
-                              n, raw))
-            return
-        self._anchor = None  # garbage breaks the chain of frame lengths from the last good frame
-        self._open_garbage = Issue(base + i, -1, "garbage", f"{n} bytes of unframed data skipped while resynchronising",
-                                   n, raw)
+            self._emit(Issue(g.offset, -1, "sync_lost",
+                             f"{n} bytes without a valid frame sync (one frame's length: a frame with damaged sync)",
+                             n, g.raw))
+        else:
+            self._anchor = None
+            self._emit(Issue(g.offset, -1, "garbage", f"{n} bytes of unframed data skipped while resynchronising",
+                             n, g.raw))
 
     def _tail(self, tail: bytes, offset: int) -> None:
         """Bytes after the last whole frame: a truncated frame, or garbage."""
