@@ -49,7 +49,9 @@ __all__ = [
 # the class of each non-fill word (docs/dev/trust.md section 1); codes 1..3 index QUARANTINE_REASONS
 WORD_SAMPLE, WORD_PARITY, WORD_UNKNOWN_ID, WORD_UNTIMED, WORD_DUPLICATE_FRAME = 0, 1, 2, 3, 4
 QUARANTINE_REASONS = ("parity", "unknown_id", "untimed_frame")
-_REASONS = np.array(("",) + QUARANTINE_REASONS)
+# reasons as an object array of the three interned strings: 8 bytes a row, where a NumPy str
+# column would take 52 (a fully damaged batch quarantines every word)
+_REASONS = np.array(("",) + QUARANTINE_REASONS, dtype=object)
 
 
 def classify_words(status: np.ndarray, timed: np.ndarray, parity_ok: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -75,7 +77,7 @@ class Quarantine:
     ``byte_offset`` (int64, of the word's 5 bytes in the file), ``frame`` (int64 frame counter as
     read), ``slot`` (int16), ``receipt_ns`` (int64 ground time of the slot, ns UTC; -1 where the
     frame is at no known time), ``word`` (uint64, the 40 bits as received) and ``reason`` (str,
-    one of :data:`QUARANTINE_REASONS`).
+    one of :data:`QUARANTINE_REASONS`, in an object array).
     """
 
     byte_offset: np.ndarray
@@ -100,7 +102,7 @@ class Quarantine:
     @classmethod
     def empty(cls) -> "Quarantine":
         return cls(np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int16), np.empty(0, np.int64),
-                   np.empty(0, np.uint64), np.empty(0, _REASONS.dtype))
+                   np.empty(0, np.uint64), np.empty(0, object))
 
 
 class WordBatch:
@@ -148,10 +150,17 @@ class WordBatch:
             if sel is None or not sel.size:
                 self._cache["q"] = Quarantine.empty()
             else:
-                reason = c[sel]
-                t = np.where(reason == WORD_UNTIMED, -1, self.t_ns[sel])
-                self._cache["q"] = Quarantine(self.byte_offset[sel], self.frame[sel], self.slot[sel], t,
-                                              self.word[sel], _REASONS[reason])
+                if sel.size == c.size:  # every word quarantined (a fully damaged batch): no copies
+                    def pick(a):
+                        return a
+                else:
+                    def pick(a):
+                        return a[sel]
+                reason = pick(c)
+                untimed = reason == WORD_UNTIMED
+                t = np.full(reason.size, -1, np.int64) if untimed.all() else np.where(untimed, -1, pick(self.t_ns))
+                self._cache["q"] = Quarantine(pick(self.byte_offset), pick(self.frame), pick(self.slot), t,
+                                              pick(self.word), _REASONS[reason])
         return self._cache["q"]
 
     def __len__(self) -> int:
