@@ -292,10 +292,9 @@ def test_info_and_decode_count_the_same_words(samples_dir, tmp_path):
     assert p.words_in_duplicate_frames == info["words"]["in_duplicate_frames"]
     assert p.words_read == p.words + p.quarantined + p.duplicates_dropped + p.words_in_duplicate_frames
     assert info["words"]["unknown_id"] == 0
-    # TASEC is not charged with the misaligned frame's words
-    tasec = next(r for r in info["words_by_id"] if r["name"] == "TASEC")
-    assert tasec["parity_failures"] == sum(r["parity_failures"] for r in info["words_by_id"] if r["name"] == "TASEC")
-    assert sum(r["parity_failures"] for r in info["words_by_id"]) == 1
+    # the one parity failure is frame 5's flipped fill word (code 7777); nothing is charged to TASEC
+    # (or any other code) for the misaligned words of frame 31
+    assert [(r["id_octal"], r["parity_failures"]) for r in info["words_by_id"] if r["parity_failures"]] == [("7777", 1)]
 
 
 def test_unknown_ids_are_quarantined_and_info_counts_them(tmp_path):
