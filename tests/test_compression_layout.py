@@ -17,6 +17,7 @@ from lvdc.compression.layout import (
     DATA_FIELD_BITS,
     CODED,
     CODED_MIN_COUNTS,
+    CHECK_WORDS,
     N_HEADER_WORDS,
     PREDICTORS,
     SYLLABLE_BITS,
@@ -63,7 +64,7 @@ def test_pack_unpack_round_trip(codec, x, k, coding):
     c = encode(x, k, codec, t_first_s=812.5, period_s=0.1)
     words = pack_block(c, 0o0044, coding)
     assert len(words) == count_words(c.index, c.value_lsb, coding)
-    tw = tuple_words(c.index, c.value_lsb, coding).sum() + N_HEADER_WORDS
+    tw = tuple_words(c.index, c.value_lsb, coding).sum() + N_HEADER_WORDS + CHECK_WORDS
     if coding is not None and coding.unit_bits != CODED:
         assert np.ceil(tw) == len(words)
     assert tw <= len(words)
@@ -138,12 +139,12 @@ def test_long_gaps_use_skip_units():
     x[-1] = 5
     c = encode(x, 0, "zop")
     words = pack_block(c, 0o1024, TupleCoding(DATA_FIELD_BITS, "hold", 20))
-    assert len(words) == N_HEADER_WORDS + 1 + (4999 - 1) // 63 + 1
+    assert len(words) == N_HEADER_WORDS + 1 + (4999 - 1) // 63 + 1 + CHECK_WORDS
     _, c2, _ = unpack_block(words)
     assert c2.index.tolist() == [0, 4999]
     # the same in syllables (value_bits 7 -> 6-bit time field): half the words, rounded up
     words = pack_block(c, 0o1024, TupleCoding(SYLLABLE_BITS, "hold", 7))
-    assert len(words) == N_HEADER_WORDS + (1 + (4999 - 1) // 63 + 1 + 1) // 2
+    assert len(words) == N_HEADER_WORDS + (1 + (4999 - 1) // 63 + 1 + 1) // 2 + CHECK_WORDS
     _, c2, _ = unpack_block(words)
     assert c2.index.tolist() == [0, 4999] and c2.value_lsb.tolist() == [0, 5]
 
@@ -210,7 +211,8 @@ def test_damaged_blocks_raise_or_decode_inside_the_block(codec, x, k, coding, da
 
 def test_bad_flags_and_cut_escapes_raise():
     c = encode(np.random.default_rng(3).integers(-(2**24), 2**24, 100), 0, "zop")
-    words = pack_block(c, 0o0044, TupleCoding(SYLLABLE_BITS, "linear", 4))  # every tuple escapes
+    # unchecked (the layout before the check word), so the cut reaches the escape check itself
+    words = pack_block(c, 0o0044, TupleCoding(SYLLABLE_BITS, "linear", 4), checked=False)  # every tuple escapes
     h = BlockHeader.unpack(words)
     bad = BlockHeader(id_code=h.id_code, codec=h.codec, value_bits=h.value_bits, t_first_s=h.t_first_s,
                       period_s=h.period_s, n_samples=h.n_samples, n_data_words=h.n_data_words,
@@ -234,7 +236,7 @@ def test_no_layout_goes_below_the_ideal_tuple_code(codec, x, k, coding):
     from lvdc.compression.baselines import ideal_tuple_bits
 
     c = encode(x, k, codec)
-    data_bits = DATA_FIELD_BITS * (count_words(c.index, c.value_lsb, coding) - N_HEADER_WORDS)
+    data_bits = DATA_FIELD_BITS * (count_words(c.index, c.value_lsb, coding) - N_HEADER_WORDS - CHECK_WORDS)
     assert ideal_tuple_bits(c.index, c.value_lsb, c.n_samples) <= data_bits + 1e-6
 
 
@@ -268,7 +270,7 @@ def test_coded_block_reads_back_and_damage_in_its_table_is_caught():
     rng = np.random.default_rng(11)
     x = 520 * np.cumsum(rng.integers(-1, 2, 4000) * (rng.random(4000) < 0.3))
     c = encode(x, 4, "zop")
-    words = pack_block(c, 0o0104, TupleCoding(CODED, "hold", 2))
+    words = pack_block(c, 0o0104, TupleCoding(CODED, "hold", 2), checked=False)  # the stream's own checks
     h, c2, _ = unpack_block(words)
     assert TupleCoding.from_header(h.value_bits, h.flags) == TupleCoding(CODED, "hold", 2)
     assert np.array_equal(c2.value_lsb, c.value_lsb) and np.array_equal(c2.index, c.index)

@@ -248,3 +248,23 @@ def read_table(words, pos, n_sym):
             return keys, lens, -1
         lens[s] = L
     return keys, lens, pos
+
+
+#: CRC-24 of the block check (RFC 4880 section 6.1, the OpenPGP CRC-24): generator and initial value.
+CRC24_POLY = 0x864CFB
+CRC24_INIT = 0xB704CE
+
+
+@njit(cache=True)
+def crc24_words(words):
+    """CRC-24 of 26-bit words, each fed most significant bit first (bit-serial: a block is at most a
+    few thousand words, and a bit loop needs no table to agree on between packer and reader)."""
+    c = CRC24_INIT
+    for i in range(words.shape[0]):
+        w = words[i]
+        for b in range(WORD_BITS - 1, -1, -1):
+            top = ((c >> 23) ^ (w >> b)) & 1
+            c = (c << 1) & 0xFFFFFF
+            if top:
+                c ^= CRC24_POLY
+    return c

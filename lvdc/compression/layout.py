@@ -42,6 +42,19 @@ block of syllables with an odd count ends in one zero syllable, which reads as a
 tuple after it. ``flags == 0`` (word units, hold) is exactly the layout of format version 1, so
 older recordings read unchanged.
 
+Flags bit 5 (``checked``, set by every block :func:`pack_block` writes) says the block's last data
+word is its **check word**, ``reserved:2 (zero) | crc:24``: the CRC-24 of RFC 4880 (section 6.1)
+over the 26 data bits of every word before it, header included (``_bitcode.crc24_words``). Without
+it a changed data word that still decodes would silently change values. A block without the bit
+(written before the check existed) still reads; a reader reports it *unverified*. ``n_data_words``
+counts the check word, so a reader can still skip any block by H5 alone.
+
+Bounded cost: a block may cover at most :data:`MAX_SAMPLES_PER_WORD` original samples per word it
+occupies (header, data and check). Every reader checks the counts of a header against the words
+present before it allocates anything, so one corrupt header word cannot make a reader's memory
+or time grow beyond a fixed multiple of its input; writers split longer series
+(:data:`MAX_BLOCK_SAMPLES`).
+
 Flags bit 3 selects the *coded* layout instead of fixed units: the data words are one bit stream
 holding a canonical Huffman table of the block's frequent (gap, residual) pairs and, for the rest,
 an escape codeword followed by two Golomb-Rice codes (stream format above ``_coded_plan``; compiled
@@ -64,6 +77,9 @@ __all__ = [
     "LINK_WORD_BITS",
     "HEADER_WORDS",
     "N_HEADER_WORDS",
+    "CHECK_WORDS",
+    "MAX_SAMPLES_PER_WORD",
+    "MAX_BLOCK_SAMPLES",
     "CODEC_CODES",
     "T_FIRST_LSB_S",
     "PERIOD_LSB_S",
@@ -78,6 +94,7 @@ __all__ = [
     "tuple_residuals",
     "count_words",
     "tuple_words",
+    "block_check",
     "pack_block",
     "unpack_block",
     "unpack_stream",
@@ -117,6 +134,18 @@ N_HEADER_WORDS = len(HEADER_WORDS)
 assert all(sum(f.bits for f in w) == DATA_FIELD_BITS for w in HEADER_WORDS)
 
 _MASK26 = (1 << DATA_FIELD_BITS) - 1
+#: Words of the block check that ends a checked block (flags bit 5): ``reserved:2 | crc:24``.
+CHECK_WORDS = 1
+#: Original samples a block may cover per word it occupies (header, data and check words). A
+#: reader refuses a header claiming more, before allocating: the cost of reading a dump is then at
+#: most this multiple of its words, whatever a damaged word says. The default four-orbit run's
+#: sparsest block holds 331 samples per word (2,316 samples of a constant in 7 words), so this
+#: leaves a factor of 3; a writer with longer constant stretches splits them (MAX_BLOCK_SAMPLES).
+MAX_SAMPLES_PER_WORD = 1024
+#: Samples a writer may put in one block whatever its coding: the smallest checked block (header,
+#: one data word, check word) may hold this many, so a series cut into blocks of at most this many
+#: samples always reads back.
+MAX_BLOCK_SAMPLES = MAX_SAMPLES_PER_WORD * (len(HEADER_WORDS) + 1 + CHECK_WORDS)
 _VMIN = -(1 << (DATA_FIELD_BITS - 1))
 _VMAX = (1 << (DATA_FIELD_BITS - 1)) - 1
 
@@ -157,6 +186,11 @@ class BlockHeader:
     n_data_words: int
     reference_lsb: int
     flags: int = 0
+
+    @property
+    def checked(self) -> bool:
+        """True when the block ends in a check word (flags bit 5)."""
+        return bool(self.flags & _FLAG_CHECKED)
 
     def pack(self) -> np.ndarray:
         """The header as ``N_HEADER_WORDS`` uint32 words (26 data bits each)."""
@@ -209,7 +243,9 @@ PREDICTORS: tuple[str, ...] = ("hold", "linear", "quadratic")
 _FLAG_SYLLABLE = 0b000001
 _FLAG_PREDICTOR_SHIFT = 1
 _FLAG_CODED = 0b001000
-_FLAG_KNOWN = 0b001111
+#: The block ends in a check word (module docstring); not part of the tuple coding.
+_FLAG_CHECKED = 0b100000
+_FLAG_KNOWN = 0b101111
 #: Table thresholds the encoder tries for the coded layout: a (gap, residual) pair seen at least
 #: this often gets its own Huffman codeword; rarer pairs escape to Rice codes. 0: no table.
 CODED_MIN_COUNTS: tuple[int, ...] = (0, 2, 3, 4, 6, 8, 12, 16, 24, 31)
@@ -283,6 +319,7 @@ class TupleCoding:
         """The coding an H1 declares; a flag this layout does not define is an error."""
         if flags & ~_FLAG_KNOWN:
             raise CompressionError(f"classic block flags {flags:06b} set bits this layout does not define")
+        flags &= ~_FLAG_CHECKED  # the check word frames the block; the coding is the rest
         code = (flags >> _FLAG_PREDICTOR_SHIFT) & 0b11
         if code >= len(PREDICTORS):
             raise CompressionError(f"classic block flags {flags:06b} name no predictor (code {code})")
@@ -344,6 +381,7 @@ def _words(n_units: int, unit_bits: int) -> int:
 # table order) with the escape last (_bitcode.canonical_order). The last word is zero-padded.
 
 _STREAM_HEADER_BITS = DATA_FIELD_BITS + 5 + 5 + _COUNT_BITS + 5
+_MIN_TABLE_ENTRY_BITS = 1 + 5  # a gamma code of at least one bit, then the 5-bit length
 
 
 def _zigzag(r: np.ndarray) -> np.ndarray:
@@ -489,6 +527,12 @@ def _read_coded(data: np.ndarray, h: "BlockHeader") -> tuple[np.ndarray, np.ndar
             f"{where}: stream header says {m} tuples (block of {h.n_samples} samples), Rice "
             f"parameters {kg} and {kr} (at most {DATA_FIELD_BITS} and {_bitcode.RICE_RAW_BITS})"
         )
+    left = words.size * DATA_FIELD_BITS - pos
+    if n_tab * _MIN_TABLE_ENTRY_BITS > left:  # before the table's arrays are allocated
+        raise CompressionError(
+            f"{where}: stream header says {n_tab} table entries (at least {_MIN_TABLE_ENTRY_BITS} bits "
+            f"each), only {left} bits follow"
+        )
     keys, lens, pos = _bitcode.read_table(words, pos, n_tab)
     if pos < 0:
         raise CompressionError(f"{where}: code table of {n_tab} entries cut off or damaged")
@@ -504,6 +548,9 @@ def _read_coded(data: np.ndarray, h: "BlockHeader") -> tuple[np.ndarray, np.ndar
         )
         if not kraft_ok:
             raise CompressionError(f"{where}: code lengths do not form a complete prefix code (damage)")
+    left = words.size * DATA_FIELD_BITS - pos
+    if keys.size > 1 and m > left:  # every codeword is at least one bit: checked before allocating m tuples
+        raise CompressionError(f"{where}: stream header says {m} tuples, only {left} bits follow")
     lens = np.ascontiguousarray(lens, dtype=np.int64)
     gaps, zz, status, pos = _bitcode.decode_tuples(
         words, pos, m, kg, kr, np.ascontiguousarray(keys, dtype=np.int64), lens, _bitcode.canonical_order(lens)
@@ -563,9 +610,10 @@ def tuple_words(index, value, coding: TupleCoding | None = None) -> np.ndarray:
 
     Fixed units: the tuple's skip units, delta unit and an escape's extension. Coded stream: its
     codeword and Rice codes. With ``CompressedSeries.emit_index`` this gives when words enter a
-    buffer. The block adds ``N_HEADER_WORDS``, the padding of its last word and, when coded, its
-    stream header and table: ``tuple_words(...).sum() + N_HEADER_WORDS <= count_words(...)``, with
-    equality up to the padding for fixed units.
+    buffer. The block adds ``N_HEADER_WORDS``, its check word (``CHECK_WORDS``), the padding of its
+    last word and, when coded, its stream header and table:
+    ``tuple_words(...).sum() + N_HEADER_WORDS + CHECK_WORDS <= count_words(...)``, with equality up
+    to the padding for fixed units.
     """
     idx, val, gaps = _tuples(index, value)
     if idx.size == 0:
@@ -593,8 +641,8 @@ def _require_plan(gaps: np.ndarray, resid: np.ndarray, coding: TupleCoding) -> _
     return plan
 
 
-def count_words(index, value, coding: TupleCoding | None = None) -> int:
-    """Words (header included) that :func:`pack_block` emits for these tuples.
+def count_words(index, value, coding: TupleCoding | None = None, *, checked: bool = True) -> int:
+    """Words (header and check word included) that :func:`pack_block` emits for these tuples.
 
     Parameters
     ----------
@@ -602,20 +650,31 @@ def count_words(index, value, coding: TupleCoding | None = None) -> int:
         Tick index and value (LSB) of each transmitted tuple.
     coding : TupleCoding, optional
         Unit, predictor and value width; the cheapest (:func:`best_coding`) when omitted.
+    checked : bool
+        Count the block's check word (as :func:`pack_block` does by default).
     """
     idx, val, gaps = _tuples(index, value)
+    frame = N_HEADER_WORDS + (CHECK_WORDS if checked else 0)
     if idx.size == 0:
-        return N_HEADER_WORDS
+        return frame
     c = _coding(idx, val, coding)
     resid = _residuals(idx, val, c.predictor)
     if c.coded:
-        return N_HEADER_WORDS + _require_plan(gaps, resid, c).n_words
+        return frame + _require_plan(gaps, resid, c).n_words
     units = int(_units_per_tuple(gaps, resid, c).sum())
-    return N_HEADER_WORDS + _words(units, c.unit_bits)
+    return frame + _words(units, c.unit_bits)
 
 
-def pack_block(compressed: CompressedSeries, id_code: int, coding: TupleCoding | None = None) -> np.ndarray:
-    """Lay out one compressed block as 26-bit data words (uint32 array, header first).
+def block_check(words) -> int:
+    """The check word of a block: CRC-24 (RFC 4880 section 6.1) of the 26 data bits of its header
+    and data words, the check word itself excluded (``words`` is everything before it)."""
+    w = np.ascontiguousarray(np.asarray(words, dtype=np.int64) & _MASK26)
+    return int(_bitcode.crc24_words(w))
+
+
+def pack_block(compressed: CompressedSeries, id_code: int, coding: TupleCoding | None = None, *,
+               checked: bool = True) -> np.ndarray:
+    """Lay out one compressed block as 26-bit data words (uint32 array, header first, check word last).
 
     Parameters
     ----------
@@ -625,6 +684,9 @@ def pack_block(compressed: CompressedSeries, id_code: int, coding: TupleCoding |
         12-bit identification code of the quantity (mode and channel, e.g. ``0o0044`` for XS).
     coding : TupleCoding, optional
         Unit, predictor and value-field width; the cheapest when omitted.
+    checked : bool
+        End the block in its check word (flags bit 5). ``False`` writes the layout before the check,
+        which readers accept as unverified.
 
     Raises
     ------
@@ -648,11 +710,14 @@ def pack_block(compressed: CompressedSeries, id_code: int, coding: TupleCoding |
         t_first_s=c.t_first_s,
         period_s=c.period_s,
         n_samples=c.n_samples,
-        n_data_words=int(data.shape[0]),
+        n_data_words=int(data.shape[0]) + (CHECK_WORDS if checked else 0),
         reference_lsb=int(val[0]) if val.size else 0,
-        flags=cod.flags,
+        flags=cod.flags | (_FLAG_CHECKED if checked else 0),
     ).pack()
-    return np.concatenate([header, data])
+    block = np.concatenate([header, data.astype(np.uint32)])
+    if checked:
+        block = np.append(block, np.uint32(block_check(block)))
+    return block
 
 
 def _fixed_units(gaps: np.ndarray, val: np.ndarray, resid: np.ndarray, cod: TupleCoding) -> np.ndarray:
@@ -716,20 +781,39 @@ def unpack_block(words) -> tuple[BlockHeader, CompressedSeries, int]:
     Raises
     ------
     CompressionError
-        If the block is cut short, a flag or word is malformed, or a tuple falls outside the block.
+        If the block is cut short, claims more samples than its words may hold
+        (:data:`MAX_SAMPLES_PER_WORD`), fails its check word, a flag or word is malformed, or a
+        tuple falls outside the block. Every count is checked before anything is allocated.
+        ``header.checked`` says whether the block was verified by its check word.
     """
     w_arr = np.asarray(words, dtype=np.int64)
     h = BlockHeader.unpack(w_arr)
     end = N_HEADER_WORDS + h.n_data_words
+    where = f"block of quantity {h.id_code:04o}"
     if end > w_arr.shape[0]:
         raise CompressionError(
-            f"block of quantity {h.id_code:04o} declares {h.n_data_words} data words, "
-            f"only {w_arr.shape[0] - N_HEADER_WORDS} follow"
+            f"{where} declares {h.n_data_words} data words, only {w_arr.shape[0] - N_HEADER_WORDS} follow"
+        )
+    if h.n_samples > MAX_SAMPLES_PER_WORD * end:
+        raise CompressionError(
+            f"{where} claims {h.n_samples} samples in {end} words; a block holds at most "
+            f"{MAX_SAMPLES_PER_WORD} samples per word ({MAX_SAMPLES_PER_WORD * end} here)"
         )
     if h.codec == "dpcm":
         raise CompressionError("a dpcm block is unpacked by lvdc.compression.modern.unpack_dpcm")
     cod = TupleCoding.from_header(h.value_bits, h.flags)
-    data = w_arr[N_HEADER_WORDS:end] & _MASK26
+    if h.checked:
+        if h.n_data_words < CHECK_WORDS:
+            raise CompressionError(f"{where} is flagged checked but has no check word (0 data words)")
+        end_data = end - CHECK_WORDS
+        stored, want = int(w_arr[end_data]) & _MASK26, block_check(w_arr[:end_data])
+        if stored != want:
+            raise CompressionError(
+                f"{where}: check word {stored:09o}, the block's words give {want:09o} (a word was changed)"
+            )
+    else:
+        end_data = end
+    data = w_arr[N_HEADER_WORDS:end_data] & _MASK26
     if cod.coded:
         index, resid = _read_coded(data, h)
         _check_ticks(h, index)
