@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from lvdc.compression.layout import MAX_BLOCK_SAMPLES, N_HEADER_WORDS
 from lvdc.errors import ScenarioError
 from lvdc.telemetry.dictionary import Dictionary, default_dictionary
 from lvdc.telemetry.recording import DEFAULT_WORD_PERIOD_NS, RecordingHeader, frames_for_words, pack_frames
@@ -149,8 +150,12 @@ def _source_series(truth: pd.DataFrame, d: Dictionary, lo: float, hi: float):
         period = float(np.median(dt))
         cuts = np.flatnonzero(np.abs(dt - period) > 1e-6 * max(period, 1e-9)) + 1  # uniform blocks only
         for part in np.split(np.arange(sel.size), cuts):
-            if part.size >= 2:
-                per_q.append((name, m, raw[part], float(ts[part[0]]), float(ts[part[1]] - ts[part[0]])))
+            if part.size < 2:
+                continue
+            # readers refuse a block claiming more samples than its words may hold
+            # (layout.MAX_SAMPLES_PER_WORD); blocks of at most MAX_BLOCK_SAMPLES always fit
+            for piece in np.array_split(part, -(-part.size // MAX_BLOCK_SAMPLES)):
+                per_q.append((name, m, raw[piece], float(ts[piece[0]]), float(ts[part[1]] - ts[part[0]])))
     return per_q
 
 
@@ -298,7 +303,7 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
                 bid, wi, nw = dump[0]
                 sent_req.append(blocks[bid]["t_ready_s"])
                 sent_t.append(ts_ns)
-                sent_name.append("CMPH" if wi < 6 else "CMPD")
+                sent_name.append("CMPH" if wi < N_HEADER_WORDS else "CMPD")
                 sent_val.append(float(blocks[bid]["words"][wi]))
                 sent_src.append("compressed")
                 sent_block.append(bid)
