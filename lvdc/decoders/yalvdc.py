@@ -16,6 +16,13 @@ telemetry word; the rest are ordinary I/O (discretes, switch selector, ladders),
 A line that does not parse is an issue row with its line number and byte offset; the lines around
 it are still read.
 
+Bounds (issue 12): every number read is checked before it is used, so no value can make the
+reader (or the archive built from the log, whose recording spans the log's emulated time) allocate
+in proportion to it. A line's cycle count must be at most :data:`MAX_CYCLES` (the emulated
+duration :data:`MAX_EMULATED_S`); a line beyond it is an issue row. A TSV binary scale must be a
+finite integer in -60..60 (the range of our own dictionary) or the sentinel -1000; anything else is
+a DictionaryError naming the line and column.
+
 Scaling: Virtual AGC shows words with a decimal unit and a scale of 0 or -1000 as unscaled
 integers. We keep that for counts, but an angle in pirads at scale 0 is B0 (full scale one pirad),
 as in our own dictionary, so its value is ``raw * 2**-25`` pirad.
@@ -32,9 +39,18 @@ import numpy as np
 from lvdc.errors import DictionaryError, RecordingError
 from lvdc.telemetry.dictionary import Dictionary, Measurement, _digest, _tables
 
-__all__ = ["CYCLE_S", "PROGRAMS", "load_definitions", "PioLog", "read_pio_log"]
+__all__ = ["CYCLE_S", "MAX_EMULATED_S", "MAX_CYCLES", "PROGRAMS", "load_definitions", "PioLog", "read_pio_log"]
 
 CYCLE_S = 168 / 2.048e6  # one computer cycle: 168 clocks at 2.048 MHz = 82.03125 us
+#: Longest emulated run a PIO log may span: twice the SA-203 flight's ~6 h of LVDC operation
+#: (launch to the end of the fourth orbit; the simulator's default run is 21,548 s).
+MAX_EMULATED_S = 12 * 3600.0
+#: Largest cycle count a log line may give (MAX_EMULATED_S in computer cycles).
+MAX_CYCLES = int(MAX_EMULATED_S / CYCLE_S)
+#: Binary scales a definitions TSV may give: our dictionary's range, or the "none" sentinel.
+_SCALE_RANGE = (-60, 60)
+_NO_SCALE = -1000
+_SCALE_COLUMN = 3
 PROGRAMS = ("AS206RAM", "AS512", "AS513")
 MODE_CHANNELS = (0o006, 0o206, 0o406, 0o606)
 _DECIMAL_UNITS = ("RADIAN", "PIRAD", "/", "**", "SECOND", "METER", "KG", "QMS", "RTC", "DECIMAL")
@@ -76,10 +92,16 @@ def load_definitions(path: str | Path, program: str = "AS206RAM") -> Dictionary:
             problems.append((lineno, f"identification code must be 4 octal digits, found {oc!r}"))
             continue
         try:
-            scale = int(float(scale_s))
+            scale_f = float(scale_s)
         except ValueError:
-            problems.append((lineno, f"binary scale must be a number, found {scale_s!r}"))
+            scale_f = float("nan")
+        lo, hi = _SCALE_RANGE
+        if not (np.isfinite(scale_f) and scale_f == int(scale_f)
+                and (lo <= scale_f <= hi or scale_f == _NO_SCALE)):
+            problems.append((lineno, f"column {_SCALE_COLUMN} (binary scale): expected an integer in "
+                                     f"{lo}..{hi} or {_NO_SCALE}, found {scale_s!r}"))
             continue
+        scale = int(scale_f)
         code = int(oc, 8)
         if code in seen:
             problems.append((lineno, f"code {oc} already defined on line {seen[code]}"))
@@ -164,15 +186,19 @@ def read_pio_log(path: str | Path, definitions: Dictionary) -> PioLog:
             continue
         cyc_s, direction, chan_s, _unused, data_s = (x.strip() for x in f)
         try:
+            # digit counts first: Python's int() of a long digit string costs time in its length
+            if len(cyc_s) > len(str(MAX_CYCLES)) or len(chan_s) > 3 or len(data_s) > 9:
+                raise ValueError
             cycles = int(cyc_s)
             chan = int(chan_s, 8)
             data = int(data_s, 8)
-            if not 0 <= chan <= 0o777 or not 0 <= data < 2**26 or cycles < 0:
+            if not 0 <= chan <= 0o777 or not 0 <= data < 2**26 or not 0 <= cycles <= MAX_CYCLES:
                 raise ValueError
         except ValueError:
             issues.append({"line": lineno, "byte_offset": here, "kind": "format",
-                           "detail": "expected decimal cycles, a 3-digit octal channel and 9-digit octal data, "
-                                     f"found {cyc_s!r}, {chan_s!r}, {data_s!r}", "raw": bline})
+                           "detail": f"expected decimal cycles in 0..{MAX_CYCLES} ({MAX_EMULATED_S:.0f} s "
+                                     "emulated), a 3-digit octal channel and 9-digit octal data, "
+                                     f"found {cyc_s[:40]!r}, {chan_s[:40]!r}, {data_s[:40]!r}", "raw": bline})
             continue
         if direction != ">":
             inputs += 1
