@@ -180,8 +180,10 @@ def test_a_lost_or_extra_word_never_breaks_the_next_block():
     r = _run(n2, w2)
     got = _by_block(r)
     assert len(got) == 9 and all(_same(v, clean[k]) for k, v in got.items())
-    kinds = sorted(i["kind"] for i in r.issues)
-    assert kinds == ["dump_damaged", "dump_header"] or "dump_incomplete" in kinds
+    # block 4 short of a word; the stray word and block 6's header read as one header that fails,
+    # then block 6 is read from the next word
+    assert [i["kind"] for i in r.issues] == ["dump_incomplete", "dump_header"]
+    assert "13 of 14 data words" in r.issues[0]["detail"]
 
 
 def test_a_repeated_block_is_kept_once():

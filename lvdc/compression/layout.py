@@ -17,15 +17,16 @@ per block to minimize the words and declared in H1, so slow channels get long ti
 ones wide value fields, and a ramp whose every sample is sent (navigation words at K = 4 LSB)
 fits a syllable per tuple.
 
-Block = 6 header words, then data words::
+Block = 6 header words, then data words (the last of them the check word)::
 
     H1  id_code:12 | codec:3 | value_bits:5 | flags:6     identification code (4 octal digits);
                                                           flags: bit 0 syllable units, bits 1-2
-                                                          predictor (hold, linear, quadratic)
+                                                          predictor (hold, linear, quadratic),
+                                                          bit 3 coded, bit 5 checked
     H2  t_first:26                 mission time of tick 0, B15 seconds (LSB 2**-10 s, like TASEC)
     H3  period:26                  tick period, LSB 2**-20 s (max 64 s)
     H4  n_samples:26               original samples (ticks) covered by the block
-    H5  n_data_words:26            data words that follow (so a reader can skip the block)
+    H5  n_data_words:26            data words that follow, check word included (to skip the block)
     H6  reference:26 (signed)      value the first prediction is made from (the first tuple's value)
 
     D   dv:value_bits (signed) | dt:unit-value_bits   delta unit: tuple at prev+dt, value
@@ -33,6 +34,8 @@ Block = 6 header words, then data words::
         dv = -2**(value_bits-1)    value escape: the next 26 bits (one word, or two syllables,
                                    high first) are the full signed value
         dt = 0                     time skip: advance 2**(unit-value_bits)-1 ticks, no tuple (dv = 0)
+
+    C   reserved:2 (0) | crc:24    check word, the last data word when flags bit 5 is set (below)
 
 Predictions come from the previous tuples, starting from a virtual tuple (-1, reference): hold
 (the last value), linear (the line through the last two, rounded half up in exact integers) or
