@@ -144,30 +144,26 @@ def main(out_dir: Path = HERE) -> None:
     dam.write_bytes(data)
     good_counters = [c for c in range(n_frames) if c not in what["bad_counters"] + what["dropped"]]
     # the bad frames the reader sees whole: frame 5, and the first frame-length of bytes of frame 31.
-    # Frame 5 is in step after a good frame (docs/dev/trust.md section 1, rule 4): its words with
-    # odd parity are recovered, the others are parity failures. Frame 31 is not in step (the next
-    # sync is 37 bytes late): its words, misaligned after the insertion, are all quarantined
-    # untimed_frame, neither recovered nor charged as parity failures.
+    # Neither yields a sample (docs/dev/trust.md section 1, rule 4): frame 5 is in step after a good
+    # frame, so its words are quarantined crc_frame with their receipt times; frame 31 is not in
+    # step (the next sync is 37 bytes late), so its words, misaligned after the insertion, are
+    # quarantined untimed_frame. Neither is charged as parity failures.
     seen_5 = [r for r in drows if r[4:8] == (5).to_bytes(4, "big")][0]
     seen_31 = [r for r in drows if r[4:8] == (31).to_bytes(4, "big")][0][:fb]
-    rec, par = word_stats_of_frame(seen_5, header.slots_per_frame)
+    crc_frame = sum(word_stats_of_frame(seen_5, header.slots_per_frame))
     untimed = sum(word_stats_of_frame(seen_31, header.slots_per_frame))
-    # samples by id: the good frames' words and the words recovered from frame 5
-    samples_by_id = by_id_of(good_counters)
-    for k in range(header.slots_per_frame):
-        w = int.from_bytes(seen_5[16 + 5 * k: 21 + 5 * k], "big")
-        if w != FILL_WORD and bin(w).count("1") % 2 == 1:
-            key = f"{w >> 28:04o}"
-            samples_by_id[key] = samples_by_id.get(key, 0) + 1
+    rec, par = 0, 0
+    samples_by_id = by_id_of(good_counters)  # the good frames' words only
     desc_d = dict(desc, file=dam.name, bytes=len(data), status="anomalies",
                   note="the clean sample with: frame 5 one bit flipped (CRC + parity), frame 12 dropped, "
                        "frame 20 received twice, 37 zero bytes inserted inside frame 31 (frame bad, "
-                       "37 garbage bytes skipped; its words quarantined untimed_frame), the last frame truncated by 50 bytes")
+                       "37 garbage bytes skipped; its words quarantined untimed_frame), the last frame truncated by 50 bytes; "
+                       "frame 5's words are quarantined crc_frame")
     desc_d.update({
         "frames": {"total": n_frames, "good": n_frames - 4, "bad": 3, "missing": 1, "duplicated": 1, "truncated": 1},
         "words_in_good_frames": int(words_per_frame[good_counters].sum()),
         "words_by_id": samples_by_id, "recovered_from_bad_frames": rec, "parity_failures": par,
-        "untimed_frame_words": untimed,
+        "untimed_frame_words": untimed, "crc_frame_words": crc_frame,
         "crc_failures": 2, "sync_losses": 1, "unframed_bytes": 37 + fb - 50,
     })
     (out_dir / "sa203-bda-damaged.json").write_text(json.dumps(desc_d, indent=2) + "\n")

@@ -55,6 +55,7 @@ def _sample_expectations(summary: dict, expected: dict) -> None:
     assert summary["words"]["recovered_from_bad_frames"] == expected["recovered_from_bad_frames"]
     assert summary["words"]["parity_failures"] == expected["parity_failures"]
     assert summary["words"]["untimed_frame"] == expected.get("untimed_frame_words", 0)  # docs/dev/trust.md §1
+    assert summary["words"]["crc_frame"] == expected.get("crc_frame_words", 0)
     assert {r["id_octal"]: r["count"] for r in summary["words_by_id"] if r["count"]} == expected["words_by_id"]
     assert summary["crc_failures"] == expected["crc_failures"]
     assert summary["sync_losses"] == expected["sync_losses"]

@@ -260,11 +260,12 @@ def test_damaged_sample_every_word_is_a_sample_or_a_quarantine_row(samples_dir):
             q_rows += list(zip(q.byte_offset.tolist(), q.frame.tolist(), q.slot.tolist(), q.receipt_ns.tolist(),
                                q.word.tolist(), q.reason.tolist(), map(bytes, q.raw)))
     assert n_words == n_samples + n_dupframe + len(q_rows)
-    assert Counter(row[5] for row in q_rows) == {"parity": 1, "untimed_frame": 48}
-    # frame 5: one bit of byte 40 flipped, in slot 4 (bytes 36..40); it is in step, so timed
-    par = [row for row in q_rows if row[5] == "parity"]
-    assert [(o, f, s) for o, f, s, *_ in par] == [(hb + 5 * fb + 36, 5, 4)]
-    assert par[0][3] != -1 and par[0][6] == par[0][4].to_bytes(5, "big")
+    assert Counter(row[5] for row in q_rows) == {"crc_frame": 2, "untimed_frame": 48}
+    # frame 5: one bit of byte 40 flipped, in slot 4 (bytes 36..40); its CRC fails, so none of its
+    # words is a sample (trust.md section 1, rule 4); it is in step, so its rows are timed
+    crc = [row for row in q_rows if row[5] == "crc_frame"]
+    assert (hb + 5 * fb + 36, 5, 4) in [(o, f, s) for o, f, s, *_ in crc]
+    assert all(f == 5 and t != -1 and raw == w.to_bytes(5, "big") for _, f, _, t, w, _, raw in crc)
     # frame 31 (the 31st frame in the file: 12 dropped, 20 twice) is out of step: 37 bytes inserted
     untimed = [row for row in q_rows if row[5] == "untimed_frame"]
     assert all(hb + 31 * fb <= o < hb + 32 * fb and f == 31 and t == -1 for o, f, _, t, *_ in untimed)
@@ -284,17 +285,17 @@ def test_info_and_decode_count_the_same_words(samples_dir, tmp_path):
         kinds.update(i.kind for i in s.issues)
         q.update(s.quarantine.reason.tolist())
     p = infos[0]
-    assert n == p.words == info["words"]["samples"] == 389
-    assert dict(q) == {k: v for k, v in info["quarantine"].items() if v} == {"parity": 1, "untimed_frame": 48}
+    assert n == p.words == info["words"]["samples"] == 388
+    assert dict(q) == {k: v for k, v in info["quarantine"].items() if v} == {"crc_frame": 2, "untimed_frame": 48}
     assert p.quarantined_by_reason == info["quarantine"]
     assert dict(kinds) == {k: v for k, v in info["issues"].items() if v}
     assert p.stats["sync_losses"] == info["sync_losses"] == 1
     assert p.words_in_duplicate_frames == info["words"]["in_duplicate_frames"]
     assert p.words_read == p.words + p.quarantined + p.duplicates_dropped + p.words_in_duplicate_frames
     assert info["words"]["unknown_id"] == 0
-    # the one parity failure is frame 5's flipped fill word (code 7777); nothing is charged to TASEC
-    # (or any other code) for the misaligned words of frame 31
-    assert [(r["id_octal"], r["parity_failures"]) for r in info["words_by_id"] if r["parity_failures"]] == [("7777", 1)]
+    # no parity failure is charged: frame 5's flipped fill word is crc_frame, and nothing goes to
+    # TASEC (or any other code) for the misaligned words of frame 31
+    assert [(r["id_octal"], r["parity_failures"]) for r in info["words_by_id"] if r["parity_failures"]] == []
 
 
 def test_unknown_ids_are_quarantined_and_info_counts_them(tmp_path):
@@ -454,4 +455,4 @@ def test_emit_pass_flags_losing_copies_and_carries_quarantine_and_issues(tmp_pat
     damaged = next(i for i in infos if i.path == b)
     assert damaged.pass_id == "BDA-b"
     # every copy the later, damaged pass received stays available: its samples are all yielded
-    assert damaged.duplicates_dropped + damaged.words == 389
+    assert damaged.duplicates_dropped + damaged.words == 388

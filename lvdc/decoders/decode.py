@@ -18,8 +18,8 @@ The pipeline, in three streaming passes over the recordings (each in bounded mem
 
 What a sample is is one rule, :func:`lvdc.decoders.station.classify_words` (docs/dev/trust.md
 section 1): words whose parity fails, whose code is unknown, or whose frame is at no known time are
-quarantined (columnar rows with their raw bits), never samples. Words from frames whose CRC failed
-but that are in step after a good frame, and whose own parity checks, are kept, flagged ``Q_CRC_FRAME``.
+quarantined (columnar rows with their raw bits), never samples; so are the words of every frame whose
+CRC failed (reason ``crc_frame``, with their receipt time where the frame is in step after a good one).
 """
 
 from __future__ import annotations
@@ -45,7 +45,6 @@ from lvdc.errors import RecordingError
 from lvdc.telemetry.dictionary import Dictionary
 from lvdc.telemetry.names import safe_name
 from lvdc.telemetry.recording import (
-    FRAME_CRC_FAILED,
     FRAME_GOOD,
     Issue,
     RecordingReader,
@@ -65,9 +64,11 @@ __all__ = [
     "find_duplicates",
     "emit_pass",
     "expand_paths",
+    "Decoded",
+    "decode_recordings",
 ]
 
-Q_CRC_FRAME = 1  # recovered from a frame whose CRC failed (the word's own parity checks)
+Q_CRC_FRAME = 1  # no longer set: words of a CRC-failed frame are quarantined (crc_frame, trust.md §1)
 Q_INVALID = 2  # the LVDA's validity bit is clear
 Q_UNKNOWN_ID = 4  # no longer set: a word whose code is not in the dictionary is quarantined (trust.md §1)
 Q_ALSO_RECEIVED = 8  # another station received the same word; this copy was kept
@@ -403,7 +404,6 @@ def _samples_of(info: PassInfo, b: WordBatch, grr_ns: int, drop: np.ndarray, kep
             info.quarantined_by_reason[r] += n
             info.quarantined += n
         q = np.zeros(idx.size, np.uint8)
-        q[b.frame_status[idx] == FRAME_CRC_FAILED] |= Q_CRC_FRAME
         q[~b.valid[idx]] |= Q_INVALID
 
     def pick(a: np.ndarray) -> np.ndarray:
@@ -430,3 +430,84 @@ def _samples_of(info: PassInfo, b: WordBatch, grr_ns: int, drop: np.ndarray, kep
         data_bits=pick(b.data_bits), value=pick(b.value), quality=q, frame=pick(b.frame), byte_offset=off,
         receipt_ns=corrected, duplicate=dup, quarantine=qa, issues=b.issues,
     )
+
+
+# the columns of Decoded.samples, in order (one element per sample)
+SAMPLE_COLUMNS = ("time_ns", "receipt_ns", "t_grr_s", "id_code", "data_bits", "value", "quality", "frame",
+                  "byte_offset", "duplicate", "pass_id")
+QUARANTINE_COLUMNS = ("byte_offset", "frame", "slot", "receipt_ns", "word", "reason", "pass_id")
+
+
+@dataclass(slots=True)
+class Decoded:
+    """Recordings decoded in memory (:func:`decode_recordings`): what the archive would hold, as arrays.
+
+    ``samples`` maps each of :data:`SAMPLE_COLUMNS` to one array over every received sample of
+    every pass (``duplicate`` marks the losing copies the archive keeps in ``received/`` only);
+    ``quarantine`` maps :data:`QUARANTINE_COLUMNS` to the quarantined words; ``issues`` holds every
+    issue row (the reader's and the passes' own) as ``(pass_id, Issue)``; ``dumps`` is the
+    reassembled compression dump of the winning CMPH/CMPD words.
+    """
+
+    passes: list[PassInfo]
+    dictionary: Dictionary
+    grr_ns: int
+    samples: dict[str, np.ndarray]
+    quarantine: dict[str, np.ndarray]
+    issues: list[tuple[str, Issue]]
+    dumps: object
+
+
+def decode_recordings(inputs: Iterable[str | Path], dictionary: Dictionary | None = None, *,
+                      match_tolerance_s: float | None = None, workers: int = 1) -> Decoded:
+    """Decode station recordings (files or folders of ``*.lvdc``) in memory: survey, overlaps, emit.
+
+    The same three passes as the archive (``lvdc decode``), without writing anything; meant for
+    small inputs, tests and notebooks (memory grows with the samples). Raises
+    :class:`RecordingError` for a recording that cannot be read at all.
+
+    >>> from lvdc.decoders.decode import decode_recordings
+    >>> r = decode_recordings(["samples/sa203-bda-clean.lvdc"])  # doctest: +SKIP
+    >>> r.passes[0].pass_id, r.samples["value"].size  # doctest: +SKIP
+    ('sa203-bda-clean', 389)
+    """
+    from lvdc.decoders.dumps import reassemble_dumps
+
+    paths = expand_paths(inputs)
+    if not paths:
+        raise RecordingError("no recordings given (expected .lvdc files or folders holding them)")
+    infos, d, grr_ns = survey(paths, dictionary, workers=workers)
+    drop, kept = find_duplicates(infos, d, grr_ns, match_tolerance_s=match_tolerance_s)
+    cols: dict[str, list] = {c: [] for c in SAMPLE_COLUMNS}
+    qcols: dict[str, list] = {c: [] for c in QUARANTINE_COLUMNS}
+    issues: list[tuple[str, Issue]] = []
+    for info in infos:
+        issues += [(info.pass_id, i) for i in info.issues]
+        for b in emit_pass(info, d, grr_ns, drop, kept):
+            for c in SAMPLE_COLUMNS[:-1]:
+                cols[c].append(getattr(b, c))
+            cols["pass_id"].append(np.full(len(b), info.pass_id, dtype=object))
+            q = b.quarantine
+            for c in QUARANTINE_COLUMNS[:-1]:
+                qcols[c].append(getattr(q, c))
+            qcols["pass_id"].append(np.full(len(q), info.pass_id, dtype=object))
+            issues += [(info.pass_id, i) for i in b.issues]
+
+    def cat(parts: list, dtype) -> np.ndarray:
+        return np.concatenate(parts) if parts else np.empty(0, dtype)
+
+    dtypes = {"time_ns": np.int64, "receipt_ns": np.int64, "t_grr_s": np.float64, "id_code": np.uint16,
+              "data_bits": np.uint32, "value": np.float64, "quality": np.uint8, "frame": np.int64,
+              "byte_offset": np.int64, "duplicate": bool, "pass_id": object, "slot": np.int16,
+              "word": np.uint64, "reason": object}
+    samples = {c: cat(v, dtypes[c]) for c, v in cols.items()}
+    quarantine = {c: cat(v, dtypes[c]) for c, v in qcols.items()}
+    codes = {d[n].id_code: n for n in ("CMPH", "CMPD") if n in d}
+    sel = np.flatnonzero(np.isin(samples["id_code"], list(codes)) & ~samples["duplicate"])
+    station_of = {i.pass_id: i.station for i in infos}
+    dumps = reassemble_dumps(samples["t_grr_s"][sel], np.array([codes[c] for c in samples["id_code"][sel].tolist()],
+                                                               dtype=object),
+                             samples["data_bits"][sel],
+                             np.array([station_of[p] for p in samples["pass_id"][sel].tolist()], dtype=object), d)
+    return Decoded(passes=infos, dictionary=d, grr_ns=grr_ns, samples=samples, quarantine=quarantine,
+                   issues=issues, dumps=dumps)

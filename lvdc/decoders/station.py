@@ -5,8 +5,10 @@
 of what a sample is (docs/dev/trust.md section 1), used by both ``lvdc info`` and ``lvdc decode``
 so that their counts agree by construction: a non-fill word is a sample, a word of a duplicate
 frame (accounted, not a sample), or quarantined with one reason (``parity``, ``unknown_id``,
-``untimed_frame``). Words from CRC-failed frames in step after a good frame are samples when their
-own parity checks: good data next to bad is kept, flagged ``frame_crc_ok = False``.
+``untimed_frame``, ``crc_frame``). Words of a frame whose CRC failed are never samples: one odd
+parity bit per word cannot tell a good word from a burst of errors (a run of zeroed bytes keeps the
+parity of a fill word and reads as TASEC), so they are quarantined with their raw bits and, for a
+frame in step after a good frame, their receipt time: kept, never trusted.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ __all__ = [
     "WORD_PARITY",
     "WORD_UNKNOWN_ID",
     "WORD_UNTIMED",
+    "WORD_CRC_FRAME",
     "WORD_DUPLICATE_FRAME",
     "QUARANTINE_REASONS",
     "Quarantine",
@@ -46,9 +49,9 @@ __all__ = [
     "utc_iso",
 ]
 
-# the class of each non-fill word (docs/dev/trust.md section 1); codes 1..3 index QUARANTINE_REASONS
-WORD_SAMPLE, WORD_PARITY, WORD_UNKNOWN_ID, WORD_UNTIMED, WORD_DUPLICATE_FRAME = 0, 1, 2, 3, 4
-QUARANTINE_REASONS = ("parity", "unknown_id", "untimed_frame")
+# the class of each non-fill word (docs/dev/trust.md section 1); codes 1..4 index QUARANTINE_REASONS
+WORD_SAMPLE, WORD_PARITY, WORD_UNKNOWN_ID, WORD_UNTIMED, WORD_CRC_FRAME, WORD_DUPLICATE_FRAME = 0, 1, 2, 3, 4, 5
+QUARANTINE_REASONS = ("parity", "unknown_id", "untimed_frame", "crc_frame")
 # reasons as an object array of the three interned strings: 8 bytes a row, where a NumPy str
 # column would take 52 (a fully damaged batch quarantines every word)
 _REASONS = np.array(("",) + QUARANTINE_REASONS, dtype=object)
@@ -60,11 +63,13 @@ def classify_words(status: np.ndarray, timed: np.ndarray, parity_ok: np.ndarray,
     One reason per word, the first that applies: a word of a duplicate frame is accounted as such
     (an extra copy, not a sample); a word of a frame at no known time is ``untimed_frame`` (its
     bytes may be misaligned, so its parity or code says nothing: a CRC-failed frame out of step
-    is not charged as parity failures); then ``parity``; then ``unknown_id``. Everything else is a
-    sample.
+    is not charged as parity failures); a word of a timed frame whose CRC failed is ``crc_frame``
+    (parity cannot vouch for it: see the module docstring); then ``parity``; then ``unknown_id``.
+    Everything else is a sample.
     """
     cls = np.where(known, WORD_SAMPLE, WORD_UNKNOWN_ID).astype(np.uint8)
     cls[~parity_ok] = WORD_PARITY
+    cls[status == FRAME_CRC_FAILED] = WORD_CRC_FRAME
     cls[~timed] = WORD_UNTIMED
     cls[status == FRAME_DUPLICATE] = WORD_DUPLICATE_FRAME
     return cls
@@ -146,7 +151,7 @@ class WordBatch:
         """The quarantined words of this batch, as columns."""
         if "q" not in self._cache:
             c = self.word_class
-            sel = np.flatnonzero((c >= WORD_PARITY) & (c <= WORD_UNTIMED)) if not self.all_samples else None
+            sel = np.flatnonzero((c >= WORD_PARITY) & (c <= WORD_CRC_FRAME)) if not self.all_samples else None
             if sel is None or not sel.size:
                 self._cache["q"] = Quarantine.empty()
             else:
@@ -243,7 +248,7 @@ def iter_words(reader: RecordingReader, dictionary: Dictionary) -> Iterator[Word
         word = w if index is None else w[index]
         id_code, data_bits, valid, parity_ok = split_fields(word)
         known = dictionary.known(id_code)
-        if parity_ok.all() and known.all() and fb.timed.all() and not (fb.status == FRAME_DUPLICATE).any():
+        if parity_ok.all() and known.all() and not fb.status.any():  # status 0 is FRAME_GOOD
             cls = None  # the clean case: every word a sample
         else:
             row = np.repeat(np.arange(len(fb)), fb.words.shape[1])
@@ -357,7 +362,8 @@ def summarize_recording(path: str | Path, dictionary: Dictionary | None = None) 
                   "samples": int(by_class[WORD_SAMPLE]), "in_duplicate_frames": int(by_class[WORD_DUPLICATE_FRAME]),
                   "quarantined": int(sum(quarantine.values())),
                   "parity_failures": quarantine["parity"], "invalid_flag": n_invalid,
-                  "unknown_id": quarantine["unknown_id"], "untimed_frame": quarantine["untimed_frame"]},
+                  "unknown_id": quarantine["unknown_id"], "untimed_frame": quarantine["untimed_frame"],
+                  "crc_frame": quarantine["crc_frame"]},
         "quarantine": quarantine,
         "words_by_id": words_by_id,
         "crc_failures": by_kind["crc"],
