@@ -59,7 +59,8 @@ def _archive(root: Path, passes, grr_ns=GRR_NS, mission="SA-203") -> Path:
             cols["receipt_time"] = pa.array(np.asarray(p["receipt_ns"], np.int64)[order], pa.timestamp("ns", tz="UTC"))
             fields.append(pa.field("receipt_time", pa.timestamp("ns", tz="UTC")))
         stem = "compressed" if p["source"] == "compressed" else f"pass-{k:02d}"
-        pq.write_table(pa.Table.from_arrays(list(cols.values()), schema=pa.schema(fields)), d / f"{stem}.parquet")
+        pq.write_table(pa.Table.from_arrays(list(cols.values()), schema=pa.schema(fields)), d / f"{stem}.parquet",
+                       sorting_columns=[pq.SortingColumn(0)])  # declared sorted, as SamplesWriter does
     manifest = {"mission": mission, "dictionary": {"name": D.name, "sha256": D.sha256}, "grr_utc_ns": grr_ns,
                 "grr_utc": str(np.datetime64(grr_ns, "ns")) + "Z",
                 "passes": [{"file": f"/rec/{p['pass_id']}.lvdc", "pass_id": p["pass_id"], "station": p["station"]}
@@ -232,6 +233,7 @@ def test_field_names_are_message_path_identifiers_with_the_mnemonic_kept(tmp_pat
             assert units[field] == D[mnemonic].unit
     nav = next(ch for ch in s.channels.values() if ch.topic == "/lvdc/navigation")
     assert json.loads(nav.metadata["mnemonics"])["R_INV"] == "1/R"
+    assert json.loads(nav.metadata["id_octal"])["R_INV"] == D["1/R"].id_octal
     for ch, _, p in msgs:
         assert all(IDENT.match(k) for k in p)
 
@@ -266,6 +268,15 @@ def test_reads_back_message_for_message_in_time_order_across_overlapping_passes(
     assert summary["samples_unknown_name"] == unknown
     log_times = [m.log_time for _, m, _ in msgs]
     assert log_times == sorted(log_times)
+    # a linear read checks every record and CRC, and sees the same messages as the indexed read
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    with open(tmp_path / "o.mcap", "rb") as f:
+        linear = [r for r in StreamReader(f, validate_crcs=True).records if isinstance(r, Message)]
+    assert [(r.channel_id, r.sequence, r.log_time, r.data) for r in linear] == [
+        (m.channel_id, m.sequence, m.log_time, m.data) for _, m, _ in msgs]
+    assert len(s.chunk_indexes) > 1
     # every sample once, its value exact (NaN as null), in its group's channel with a running sequence
     truth = sorted((int(t), p["station"], nm, v) for p in passes for t, nm, v in zip(p["t_ns"], p["names"], p["values"])
                    if nm in D)

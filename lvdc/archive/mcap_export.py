@@ -1,111 +1,703 @@
 """MCAP export of an archive's samples, plottable in Foxglove.
 
 One channel per measurement group (``/lvdc/<group>``), JSON messages with a JSON schema, one
-message per sample carrying the quantity's value under its mnemonic, plus ``timestamp``,
-``t_grr_s``, ``station`` and ``quality``. Messages are written in global ``log_time`` order, zstd
-chunks, with units and the dictionary's identity in channel metadata and a file Metadata record.
+message per sample of a known quantity, in global ``log_time`` order, zstd chunks with message
+indexes, units and mnemonics in channel metadata and a file Metadata record ``lvdc``.
+
+A message (the channel's schema lists every field)::
+
+    {"timestamp": {"sec": 120, "nsec": 250000000},   # on the log_time epoch (below), Foxglove time
+     "time_unix_ns": -110192691750000000,             # the true sample time, ns since 1970 UTC
+     "receipt_unix_ns": ...,                          # ground receipt time, if the archive has it
+     "t_grr_s": 120.25, "station": "BDA",
+     "source": "realtime",                            # or "compressed": reconstructed from a dump
+     "quality": 9, "quality_flags": ["crc_frame", "also_received"],
+     "XS": 6373000.5}                                  # the value, under the quantity's field name
 
 Time: ``log_time`` is the sample's time in ns since the Unix epoch. MCAP timestamps are unsigned,
-so they cannot hold dates before 1970 (AS-203 flew in 1966): for such a mission ``log_time`` is
-instead ns since guidance reference release, and the Metadata record ``lvdc`` says so
-(``log_time_epoch = "grr"``, with ``grr_utc``); every message still carries the true UTC. Words the
-clock correction places less than a second before GRR (estimation noise) are held at 0.
+and Foxglove's seconds are uint32, so neither can hold dates before 1970 (AS-203 flew in 1966):
+for a mission whose GRR is before 1970 ``log_time`` is instead ns since guidance reference
+release, and the Metadata record says so (``log_time_epoch = "grr"``, with ``grr_utc``).
+``timestamp`` is on the same epoch as ``log_time``; ``publish_time`` is the receipt time on that
+epoch when the archive has ``receipt_time``, else ``log_time``. Words the clock correction places
+less than a second before GRR (estimation noise) are held at 0. A sample more than 1 s before GRR,
+without a time, or past the end of Foxglove's time (2**32 s after the epoch) is left out of the
+MCAP, counted (``samples_bad_time``) and returned as an issue row (kind ``mcap_time``), never the
+whole file lost.
+
+Field names are Foxglove message-path identifiers (:func:`field_names`): ``1/R`` is ``R_INV``,
+``F/M`` is ``F_OVER_M``, ``T(I)`` is ``T_I``; the mnemonic and unit stay in the schema property's
+``title``/``description`` and in the channel metadata (``mnemonics``, ``units``).
+
+Streaming (issue 17): every samples file is sorted by time, so the files are merged k ways in
+batches (memory flat in the input size); each batch's messages and their MCAP records are built in
+one compiled pass over plain arrays, and chunks are compressed and written on a second thread.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
+import re
+import struct
+import zlib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.dataset as ds
-from mcap.writer import CompressionType, Writer
+import pyarrow.parquet as pq
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
+                          Statistics, SummaryOffset)
+from mcap.writer import MCAP0_MAGIC
+from numba import njit
 
 from lvdc import __version__
+from lvdc.decoders.decode import QUALITY_FLAGS
 from lvdc.errors import ArchiveError
 
-__all__ = ["write_mcap"]
+__all__ = ["write_mcap", "field_names"]
+
+S_NS = 1_000_000_000
+# samples up to this long before GRR are clock-estimate noise (held at log_time 0); earlier ones are bad
+EARLY_TOLERANCE_NS = S_NS
+# Foxglove's Time is {sec: uint32, nsec < 1e9}: the last log_time its timestamp can hold
+MAX_LOG_NS = (2**32 - 1) * S_NS + S_NS - 1
+SOURCES = ("realtime", "compressed")
+CHUNK_BYTES = 1 << 20  # mcap's default chunk size
+ZSTD_LEVEL = 1  # 3.4x faster than level 3 on these messages, 12 % larger (bench/bench_mcap.py)
+_BATCH_ROWS = 1 << 17
+_FIXED = ("timestamp", "time_unix_ns", "receipt_unix_ns", "t_grr_s", "station", "source", "quality",
+          "quality_flags")
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 
-def _finite(v: float):
-    return v if math.isfinite(v) else None
+def field_names(mnemonics) -> dict[str, str]:
+    """Message field name of each mnemonic: an identifier of Foxglove's message-path syntax.
+
+    An identifier mnemonic keeps its name. Otherwise: a leading ``1/`` becomes a ``_INV`` suffix,
+    ``/`` becomes ``_OVER_``, every run of other characters one ``_`` (``(M/F)I`` is
+    ``M_OVER_F_I``), a leading digit gets a ``Q_`` prefix. A name that would collide with another
+    mnemonic's, or with a fixed field (``timestamp``, ``quality``, ...), gets ``_2``, ``_3``, ...
+    in sorted mnemonic order, so the same dictionary always gives the same names.
+    """
+    names = list(dict.fromkeys(mnemonics))
+    out = {m: m for m in names if _IDENT.match(m) and m not in _FIXED}
+    taken = set(out.values()) | set(_FIXED)
+    for m in sorted(n for n in names if n not in out):
+        s = m[2:] + "_INV" if m.startswith("1/") else m
+        s = re.sub(r"[^A-Za-z0-9_]+", "_", s.replace("/", "_OVER_"))
+        s = re.sub(r"_+", "_", s).strip("_") or "Q"
+        if s[0].isdigit():
+            s = "Q_" + s
+        base, k = s, 1
+        while s in taken:
+            k += 1
+            s = f"{base}_{k}"
+        out[m] = s
+        taken.add(s)
+    return {m: out[m] for m in names}
 
 
-def write_mcap(archive_dir: str | Path, path: str | Path) -> dict:
-    """Write ``path`` from ``archive_dir``'s samples; returns a summary for the manifest."""
+# --- the compiled message builder -------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def _put(out, p, frag, foff, k):
+    a, b = foff[k], foff[k + 1]
+    out[p:p + b - a] = frag[a:b]
+    return p + b - a
+
+
+@njit(cache=True, nogil=True)
+def _put_uint(out, p, v):
+    if v == 0:
+        out[p] = 48
+        return p + 1
+    n = 0
+    w = v
+    while w > 0:
+        n += 1
+        w //= 10
+    for i in range(n - 1, -1, -1):
+        out[p + i] = 48 + v % 10
+        v //= 10
+    return p + n
+
+
+@njit(cache=True, nogil=True)
+def _put_int(out, p, v):
+    if v < 0:
+        out[p] = 45
+        return _put_uint(out, p + 1, -v)
+    return _put_uint(out, p, v)
+
+
+@njit(cache=True, nogil=True)
+def _put_le(out, p, v, nbytes):
+    for i in range(nbytes):
+        out[p + i] = (v >> (8 * i)) & 0xFF
+
+
+@njit(cache=True, nogil=True)
+def _build(t, grr_ns, log, pub, recv, recv_null, has_recv, chan, field, ctx, qual, val, vstr, voff,
+           frag, foff, k_field, k_ctx, k_qual, counters, out, rec_off):
+    """MCAP Message records (opcode, length, channel, sequence, log/publish time, JSON) into ``out``.
+
+    Static fragments 0-5 of ``frag`` are the fixed JSON between the numbers; ``k_field + field``,
+    ``k_ctx + ctx`` and ``k_qual + quality`` index the per-row ones. Returns the bytes written;
+    ``rec_off[i]`` is where record i starts.
+    """
+    p = 0
+    n = t.size
+    for i in range(n):
+        rec_off[i] = p
+        c = chan[i]
+        out[p] = 0x05
+        _put_le(out, p + 9, c, 2)
+        _put_le(out, p + 11, counters[c], 4)  # sequence: per channel, u32 as MCAP has it
+        counters[c] += 1
+        _put_le(out, p + 15, log[i], 8)
+        _put_le(out, p + 23, pub[i], 8)
+        q = p + 31
+        q = _put(out, q, frag, foff, 0)  # {"timestamp":{"sec":
+        q = _put_uint(out, q, log[i] // 1_000_000_000)
+        q = _put(out, q, frag, foff, 1)  # ,"nsec":
+        q = _put_uint(out, q, log[i] % 1_000_000_000)
+        q = _put(out, q, frag, foff, 2)  # },"time_unix_ns":
+        q = _put_int(out, q, t[i])
+        if has_recv:
+            q = _put(out, q, frag, foff, 3)  # ,"receipt_unix_ns":
+            if recv_null[i]:
+                out[q:q + 4] = frag[foff[5]:foff[5] + 4]
+                q += 4
+            else:
+                q = _put_int(out, q, recv[i])
+        q = _put(out, q, frag, foff, 4)  # ,"t_grr_s":
+        # (time - GRR) in ns as an exact decimal: it parses to the same double as (t - grr) / 1e9
+        d = t[i] - grr_ns
+        if d < 0:
+            out[q] = 45
+            q += 1
+            d = -d
+        q = _put_uint(out, q, d // 1_000_000_000)
+        out[q] = 46
+        q += 1
+        f = d % 1_000_000_000
+        nd = 9
+        while nd > 1 and f % 10 == 0:
+            f //= 10
+            nd -= 1
+        for j in range(nd - 1, -1, -1):
+            out[q + j] = 48 + f % 10
+            f //= 10
+        q += nd
+        q = _put(out, q, frag, foff, k_ctx + ctx[i])  # ,"station":"..","source":"..","quality":
+        q = _put(out, q, frag, foff, k_qual + qual[i])  # 9,"quality_flags":[..]
+        q = _put(out, q, frag, foff, k_field + field[i])  # ,"XS":
+        v = val[i]
+        if np.isfinite(v):
+            a, b = voff[i], voff[i + 1]
+            out[q:q + b - a] = vstr[a:b]
+            q += b - a
+        else:  # JSON has no NaN or Infinity
+            out[q:q + 4] = frag[foff[5]:foff[5] + 4]
+            q += 4
+        out[q] = 125  # }
+        q += 1
+        _put_le(out, p + 1, q - p - 9, 8)  # record length: everything after opcode and length
+        p = q
+    rec_off[n] = p
+    return p
+
+
+# --- reading the samples in time order --------------------------------------------------------------
+
+class _Stream:
+    """One samples file as a stream of prepared batches (good rows only), in time order."""
+
+    def __init__(self, path: Path, station: str, ex: "_Export", batch_rows: int):
+        self.path, self.station, self.ex = path, station, ex
+        pf = pq.ParquetFile(path)
+        names = pf.schema_arrow.names
+        self.has_receipt = "receipt_time" in names
+        cols = [c for c in ("time", "name", "value", "quality", "source", "pass_id", "frame", "byte_offset",
+                            "receipt_time", "station") if c in names]
+        missing = {"time", "name", "value"} - set(cols)
+        if missing:
+            raise ArchiveError(f"{path}: samples file has no column {', '.join(sorted(missing))} "
+                               f"(expected the archive's samples schema: time, name, value, ...)")
+        md = pf.metadata
+        declared = md.num_row_groups > 0 and all(
+            (sc := md.row_group(i).sorting_columns) and sc[0].column_index == names.index("time")
+            and not sc[0].descending for i in range(md.num_row_groups))
+        if declared or self._sorted(pf, batch_rows):
+            self._it = pf.iter_batches(batch_size=batch_rows, columns=cols)
+        else:  # not sorted by time (not one the archive writes): a pass fits in memory, sort it
+            table = pf.read(columns=cols).sort_by("time")
+            self._it = iter(table.to_batches(max_chunksize=batch_rows))
+        self._last_t = None
+        self.exhausted = False
+
+    @staticmethod
+    def _sorted(pf, batch_rows) -> bool:
+        last = None
+        for b in pf.iter_batches(batch_size=batch_rows, columns=["time"]):
+            t = b.column(0).cast(pa.int64()).to_numpy(zero_copy_only=False)
+            if t.size and ((last is not None and t[0] < last) or np.any(t[1:] < t[:-1])):
+                return False
+            last = t[-1] if t.size else last
+        return True
+
+    def next(self):
+        """The next non-empty prepared batch, or None at the end."""
+        for b in self._it:
+            r = self.ex.prepare(b, self)
+            if r is not None:
+                return r
+        self.exhausted = True
+        return None
+
+
+def _codes(col, lut_of: dict) -> np.ndarray:
+    """int codes of a (dictionary) string column through ``lut_of`` (value -> code, -1 unknown)."""
+    if not pa.types.is_dictionary(col.type):
+        col = pc.dictionary_encode(col)
+    lut = np.array([lut_of.get(v, -1) for v in col.dictionary.to_pylist()] + [-1], np.int64)
+    idx = col.indices.fill_null(len(col.dictionary)).to_numpy(zero_copy_only=False)
+    return lut[idx]
+
+
+class _Export:
+    def __init__(self, manifest: dict, dict_rows: list[dict], batch_rows: int):
+        self.grr_ns = int(manifest["grr_utc_ns"])
+        self.epoch = "grr" if self.grr_ns < 0 else "unix"
+        self.base_ns = self.grr_ns if self.epoch == "grr" else 0
+        self.batch_rows = batch_rows
+        self.file_of = {p["pass_id"]: p["file"] for p in manifest.get("passes", []) if "pass_id" in p}
+        rows = list(dict_rows)
+        self.groups = sorted({r["group"] for r in rows})
+        gi = {g: k for k, g in enumerate(self.groups)}
+        self.fields = field_names([r["name"] for r in rows])
+        self.name_code = {r["name"]: k for k, r in enumerate(rows)}
+        self.chan_of_name = np.array([gi[r["group"]] + 1 for r in rows], np.int64)  # channel ids from 1
+        self.rows = rows
+        self.ctx_of: dict[tuple, int] = {}
+        self.ctx_frags: list[bytes] = []
+        self.bad = 0
+        self.unknown = 0
+        self.issues: list[dict] = []
+        self._pool = None
+
+    # fragments: 0-5 static, then fields, then contexts (station, source), then the 256 quality values
+    def pool(self):
+        if self._pool is None:
+            static = [b'{"timestamp":{"sec":', b',"nsec":', b'},"time_unix_ns":', b',"receipt_unix_ns":',
+                      b',"t_grr_s":', b"null"]
+            fields = [(",%s:" % json.dumps(self.fields[r["name"]])).encode() for r in self.rows]
+            qual = []
+            for q in range(256):
+                names = [k for k, bit in QUALITY_FLAGS.items() if q & bit]
+                qual.append(f'{q},"quality_flags":{json.dumps(names, separators=(",", ":"))}'.encode())
+            frags = static + fields + self.ctx_frags + qual
+            lens = np.array([len(f) for f in frags], np.int64)
+            foff = np.zeros(lens.size + 1, np.int64)
+            np.cumsum(lens, out=foff[1:])
+            self.k_field = len(static)
+            self.k_ctx = self.k_field + len(fields)
+            self.k_qual = self.k_ctx + len(self.ctx_frags)
+            self.max_frag = int(lens[self.k_field:self.k_ctx].max(initial=0) + lens[self.k_ctx:self.k_qual].max(initial=0)
+                                + lens[self.k_qual:].max() + lens[:5].sum())
+            self._pool = (np.frombuffer(b"".join(frags), np.uint8), foff)
+        return self._pool
+
+    def ctx(self, station: str, source: str) -> int:
+        key = (station, source)
+        if key not in self.ctx_of:
+            self.ctx_of[key] = len(self.ctx_frags)
+            self.ctx_frags.append(f',"station":{json.dumps(station)},"source":{json.dumps(source)},"quality":'.encode())
+            self._pool = None
+        return self.ctx_of[key]
+
+    def prepare(self, b: pa.RecordBatch, st: _Stream):
+        n = b.num_rows
+        if not n:
+            return None
+        tcol = b.column("time").cast(pa.int64())
+        t = tcol.fill_null(np.iinfo(np.int64).min).to_numpy(zero_copy_only=False)
+        code = _codes(b.column("name"), self.name_code)
+        known = code >= 0
+        # bad times: none, more than 1 s before GRR, or past the last Foxglove timestamp
+        lo, hi = self.grr_ns - EARLY_TOLERANCE_NS, self.base_ns + MAX_LOG_NS
+        good_t = (t >= lo) & (t <= hi)
+        self.unknown += int(n - known.sum())
+        bad = known & ~good_t
+        if bad.any():
+            self._issues(b, st, t, bad, lo)
+        keep = known & good_t
+        if not keep.any():
+            return None
+        sel = None if keep.all() else np.flatnonzero(keep)
+
+        def k(a):
+            return a if sel is None else a[sel]
+
+        if "source" in b.schema.names:
+            src = b.column("source")
+            if not pa.types.is_dictionary(src.type):
+                src = pc.dictionary_encode(src)
+            sdict = [s if s is not None else "realtime" for s in src.dictionary.to_pylist()]
+        else:
+            src, sdict = None, ["realtime"]
+        station = self.station_of(b, st)
+        lut = np.array([self.ctx(station, s) for s in sdict] + [self.ctx(station, "realtime")], np.int64)
+        ctx = (lut[src.indices.fill_null(len(sdict)).to_numpy(zero_copy_only=False)] if src is not None
+               else np.full(n, lut[0]))
+        q = (b.column("quality").cast(pa.uint8()).fill_null(0).to_numpy(zero_copy_only=False)
+             if "quality" in b.schema.names else np.zeros(n, np.uint8))
+        out = {"t": k(t), "code": k(code), "ctx": k(ctx), "q": k(q),
+               "v": k(b.column("value").cast(pa.float64()).fill_null(np.nan).to_numpy(zero_copy_only=False))}
+        if st.has_receipt:
+            r = b.column("receipt_time").cast(pa.int64())
+            out["r_null"] = k(r.is_null().to_numpy(zero_copy_only=False))
+            out["r"] = k(r.fill_null(0).to_numpy(zero_copy_only=False))
+        return out
+
+    def station_of(self, b, st) -> str:
+        if st.station or "station" not in b.schema.names:
+            return st.station
+        return str(b.column("station")[0])
+
+    def _issues(self, b, st, t, bad, lo):
+        """Issue rows for the bad-time samples of a batch: one per frame (run of equal frames)."""
+        n = b.num_rows
+        idx = np.flatnonzero(bad)
+        self.bad += idx.size
+
+        def col(name, fill):
+            if name not in b.schema.names:
+                return np.full(n, fill, np.int64)
+            return b.column(name).cast(pa.int64()).fill_null(fill).to_numpy(zero_copy_only=False)
+
+        frame, off = col("frame", -1)[idx], col("byte_offset", -1)[idx]
+        ts = t[idx]
+        pass_ids = (b.column("pass_id").take(pa.array(idx)).cast(pa.string()).to_pylist()
+                    if "pass_id" in b.schema.names else [""] * idx.size)
+        reason = np.where(ts == np.iinfo(np.int64).min, 0, np.where(ts < lo, 1, 2))
+        start = np.ones(idx.size, bool)
+        start[1:] = (frame[1:] != frame[:-1]) | (reason[1:] != reason[:-1]) | (np.diff(idx) != 1)
+        bounds = np.append(np.flatnonzero(start), idx.size)
+        station = self.station_of(b, st)
+        for a, e in zip(bounds[:-1], bounds[1:]):
+            pid = pass_ids[a] or ""
+            r = int(reason[a])
+            if r == 0:
+                why = "has no time"
+            elif r == 1:
+                why = (f"is {(self.grr_ns - int(ts[a])) / 1e9:.3f} s before guidance reference release "
+                       f"(more than the {EARLY_TOLERANCE_NS / 1e9:g} s clock noise the MCAP holds at GRR)")
+            else:
+                why = (f"is {(int(ts[a]) - self.base_ns) / 1e9 / 86400 / 365.25:.0f} years after the log_time "
+                       "epoch, past the last time a Foxglove timestamp (uint32 seconds) can hold")
+            cnt = int(e - a)
+            last = self.issues[-1] if self.issues else None
+            if (last is not None and last["_key"] == (str(st.path), pid, int(frame[a]), r)):
+                last["_n"] += cnt  # the same frame continued from the previous batch
+                last["detail"] = last["_detail"].format(n=last["_n"])
+                continue
+            when = "" if r == 0 else f" (time {np.datetime64(int(ts[a]), 'ns')}Z)"
+            detail = f"{{n}} sample(s) of frame {int(frame[a])}: time{when} {why}; left out of the MCAP"
+            self.issues.append({"file": self.file_of.get(pid, str(st.path)), "station": station, "pass_id": pid,
+                                "offset": int(off[a]), "frame": int(frame[a]), "kind": "mcap_time",
+                                "detail": detail.format(n=cnt), "length": 0, "raw": b"",
+                                "_key": (str(st.path), pid, int(frame[a]), r), "_n": cnt, "_detail": detail})
+
+    def merged(self, streams: list[_Stream]):
+        """Batches of good rows from all streams in global time order (k-way merge by batches)."""
+        buf = [s.next() for s in streams]
+        pend, pend_n = [], 0
+        while True:
+            live = [i for i, x in enumerate(buf) if x is not None]
+            if not live:
+                break
+            # rows up to the earliest buffered tail of a stream that has more to come are final
+            tails = [buf[i]["t"][-1] for i in live if not streams[i].exhausted]
+            horizon = min(tails) if tails else None
+            parts = []
+            for i in live:
+                x = buf[i]
+                m = x["t"].size if horizon is None else int(np.searchsorted(x["t"], horizon, side="right"))
+                if m == 0:
+                    continue
+                parts.append({k: v[:m] for k, v in x.items()})
+                if m == x["t"].size:
+                    buf[i] = streams[i].next()
+                else:
+                    buf[i] = {k: v[m:] for k, v in x.items()}
+            pend.append(parts)
+            pend_n += sum(p["t"].size for p in parts)
+            if pend_n >= self.batch_rows:
+                yield self._concat(pend)
+                pend, pend_n = [], 0
+        if pend_n:
+            yield self._concat(pend)
+
+    def _concat(self, pend):
+        out = []
+        for parts in pend:  # each round's parts interleave in time; rounds follow each other
+            if len(parts) == 1:
+                out.append(parts[0])
+                continue
+            cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if all(k in p for p in parts)}
+            if any("r" in p for p in parts) and "r" not in cat:
+                cat["r"] = np.concatenate([p.get("r", np.zeros(p["t"].size, np.int64)) for p in parts])
+                cat["r_null"] = np.concatenate([p.get("r_null", np.ones(p["t"].size, bool)) for p in parts])
+            order = np.argsort(cat["t"], kind="stable")  # ties: file order
+            out.append({k: v[order] for k, v in cat.items()})
+        if len(out) == 1:
+            return out[0]
+        keys = set().union(*out)
+        res = {}
+        for k in keys:
+            if k in ("r", "r_null"):
+                res[k] = np.concatenate([p.get(k, np.zeros(p["t"].size, np.int64) if k == "r"
+                                               else np.ones(p["t"].size, bool)) for p in out])
+            else:
+                res[k] = np.concatenate([p[k] for p in out])
+        return res
+
+    def records(self, x, counters, has_recv: bool):
+        """(record bytes, record offsets, log times, channels) of a merged batch."""
+        frag, foff = self.pool()
+        t = x["t"]
+        n = t.size
+        log = np.maximum(t - self.base_ns, 0)
+        if has_recv and "r" in x:
+            r, rnull = x["r"], x["r_null"]
+            ok = ~rnull & (r >= self.base_ns) & (r <= self.base_ns + MAX_LOG_NS)
+            pub = np.where(ok, r - self.base_ns, log)
+        else:
+            r, rnull = np.zeros(n, np.int64), np.ones(n, bool)
+            pub = log
+        vs = pc.cast(pa.array(x["v"]), pa.string())  # shortest round-trip text, as repr gives
+        vbuf = vs.buffers()
+        voff = np.frombuffer(vbuf[1], np.int32, count=n + 1, offset=vs.offset * 4)
+        vstr = np.frombuffer(vbuf[2], np.uint8) if vbuf[2] is not None else np.zeros(0, np.uint8)
+        chan = self.chan_of_name[x["code"]]
+        out = np.empty(n * (31 + self.max_frag + 4 * 21 + 26), np.uint8)
+        rec_off = np.empty(n + 1, np.int64)
+        used = _build(t, self.grr_ns, log, pub, r, rnull, has_recv, chan, x["code"], x["ctx"], x["q"].astype(np.int64),
+                      x["v"], vstr, voff.astype(np.int64), frag, foff, self.k_field, self.k_ctx, self.k_qual,
+                      counters, out, rec_off)
+        return out[:used], rec_off, log, chan
+
+
+# --- the file ---------------------------------------------------------------------------------------
+
+class _File:
+    """The MCAP records around the message chunks (mcap's own record classes), with its indexes."""
+
+    def __init__(self, f):
+        self.f = f
+        self.rb = RecordBuilder()
+        self.chunk_indexes: list[ChunkIndex] = []
+        self.metadata_indexes: list[MetadataIndex] = []
+        self.cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        self.start_ns = None
+        self.end_ns = 0
+
+    def flush(self):
+        self.f.write(self.rb.end())
+
+    def write_chunks(self, buf, rec_off, log, chan):
+        n = log.size
+        if not n:
+            return
+        if self.start_ns is None:
+            self.start_ns = int(log[0])
+        self.end_ns = int(log[-1])
+        a = 0
+        mv = memoryview(buf)
+        while a < n:
+            e = int(np.searchsorted(rec_off, rec_off[a] + CHUNK_BYTES, side="left"))
+            e = min(max(e, a + 1), n)
+            lo, hi = int(rec_off[a]), int(rec_off[e])
+            data = mv[lo:hi]
+            chunk = Chunk(compression="zstd", data=self.cctx.compress(data), message_start_time=int(log[a]),
+                          message_end_time=int(log[e - 1]), uncompressed_crc=zlib.crc32(data),
+                          uncompressed_size=hi - lo)
+            self.flush()
+            chunk_start = self.f.tell()
+            chunk.write(self.rb)
+            chunk_len = self.rb.count
+            self.flush()
+            idx_start = self.f.tell()
+            offsets = {}
+            ch, lt, ro = chan[a:e], log[a:e], rec_off[a:e] - lo
+            order = np.argsort(ch, kind="stable")  # per channel, keeping time order
+            chs = ch[order]
+            cuts = np.flatnonzero(np.diff(chs)) + 1
+            parts = []
+            pos = idx_start
+            for s, t_ in zip(np.r_[0, cuts], np.r_[cuts, chs.size]):
+                sel = order[s:t_]
+                entries = np.empty((sel.size, 2), "<u8")
+                entries[:, 0] = lt[sel]
+                entries[:, 1] = ro[sel]
+                rec = struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + 16 * sel.size, int(chs[s]), 16 * sel.size)
+                offsets[int(chs[s])] = pos
+                parts += [rec, entries.tobytes()]
+                pos += len(rec) + 16 * sel.size
+            self.f.write(b"".join(parts))
+            self.chunk_indexes.append(ChunkIndex(
+                message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
+                chunk_start_offset=chunk_start, chunk_length=chunk_len, message_index_offsets=offsets,
+                message_index_length=pos - idx_start, compression="zstd", compressed_size=len(chunk.data),
+                uncompressed_size=chunk.uncompressed_size))
+            a = e
+
+    def finish(self, schemas, channels, counts: dict[int, int], metadata_count: int):
+        DataEnd(0).write(self.rb)
+        self.flush()
+        summary_start = self.f.tell()
+        sb = RecordBuilder()
+        offsets = []
+
+        def group(op, records):
+            start = sb.count
+            for rec in records:
+                rec.write(sb)
+            offsets.append(SummaryOffset(group_opcode=op, group_start=summary_start + start,
+                                         group_length=sb.count - start))
+
+        n = sum(counts.values())
+        group(Opcode.SCHEMA, schemas)
+        group(Opcode.CHANNEL, channels)
+        group(Opcode.STATISTICS, [Statistics(
+            attachment_count=0, channel_count=len(channels), channel_message_counts={c: k for c, k in counts.items() if k},
+            chunk_count=len(self.chunk_indexes), message_count=n, metadata_count=metadata_count,
+            message_start_time=self.start_ns or 0, message_end_time=self.end_ns, schema_count=len(schemas))])
+        group(Opcode.CHUNK_INDEX, self.chunk_indexes)
+        group(Opcode.METADATA_INDEX, self.metadata_indexes)
+        summary_offset_start = summary_start + sb.count
+        for o in offsets:
+            o.write(sb)
+        data = sb.end()
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start),
+                         zlib.crc32(data))
+        self.f.write(data)
+        Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc).write(self.rb)
+        self.flush()
+        self.f.write(MCAP0_MAGIC)
+
+
+def _schema(g: str, rows: list[dict], fields: dict, has_recv: bool) -> dict:
+    qual = ", ".join(f"{v}={k}" for k, v in QUALITY_FLAGS.items())
+    props = {
+        "timestamp": {"type": "object", "title": "time",
+                      "description": "sample time on the log_time epoch (the lvdc metadata record's "
+                                     "log_time_epoch: unix, or grr for a mission before 1970)",
+                      "properties": {"sec": {"type": "integer", "minimum": 0, "maximum": 2**32 - 1},
+                                     "nsec": {"type": "integer", "minimum": 0, "maximum": S_NS - 1}}},
+        "time_unix_ns": {"type": "integer", "description": "sample time, ns since 1970-01-01 UTC (negative before)"},
+    }
+    if has_recv:
+        props["receipt_unix_ns"] = {"type": ["integer", "null"],
+                                    "description": "ground receipt time, ns since 1970-01-01 UTC"}
+    props.update({
+        "t_grr_s": {"type": "number", "description": "mission time from guidance reference release [s]"},
+        "station": {"type": "string", "description": "ground station that received the word"},
+        "source": {"type": "string", "enum": list(SOURCES),
+                   "description": "realtime: telemetered as taken; compressed: reconstructed (lossy) from a "
+                                  "compression dump"},
+        "quality": {"type": "integer", "minimum": 0, "maximum": 255, "description": f"bit flags: {qual}"},
+        "quality_flags": {"type": "array", "items": {"type": "string", "enum": list(QUALITY_FLAGS)},
+                          "description": "names of the quality bits set"},
+    })
+    for r in rows:
+        desc = f"{r['name']} [{r['unit']}]" + (f": {r['description']}" if r.get("description") else "")
+        props[fields[r["name"]]] = {"type": ["number", "null"], "title": r["name"], "description": desc}
+    return {"type": "object", "title": f"lvdc.{g}", "properties": props}
+
+
+def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = _BATCH_ROWS) -> dict:
+    """Write ``path`` from ``archive_dir``'s samples; returns a summary for the manifest.
+
+    The summary: ``file``, ``messages``, ``channels``, ``messages_per_channel`` (topic -> count),
+    ``log_time_epoch``, ``samples_bad_time`` and ``samples_unknown_name`` (left out), and
+    ``issues``, the rows (keys of the archive's issues table) saying which samples were left out.
+    """
     root = Path(archive_dir)
-    manifest = json.loads((root / "manifest.json").read_text())
-    dict_rows = json.loads((root / "_dictionary.json").read_text())
-    group_of = {r["name"]: r["group"] for r in dict_rows}
-    unit_of = {r["name"]: r["unit"] for r in dict_rows}
+    try:
+        manifest = json.loads((root / "manifest.json").read_text())
+        dict_rows = json.loads((root / "_dictionary.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise ArchiveError(f"{root}: not a readable archive (manifest.json, _dictionary.json): {exc}") from exc
+    ex = _Export(manifest, dict_rows, _batch_rows)
+    files = []
     samples_dir = root / "samples"
-    if samples_dir.exists():
-        table = ds.dataset(samples_dir, format="parquet", partitioning="hive").to_table(
-            columns=["time", "t_grr_s", "name", "value", "quality", "station"])
-        table = table.sort_by([("time", "ascending")])
-    else:
-        table = None
-    grr_ns = int(manifest["grr_utc_ns"])
+    if samples_dir.is_dir():
+        dset = ds.dataset(samples_dir, format="parquet", partitioning="hive")
+        for frag in sorted(dset.get_fragments(), key=lambda fr: fr.path):
+            keys = ds.get_partition_keys(frag.partition_expression)
+            files.append((Path(frag.path), str(keys.get("station", ""))))
+    streams = [_Stream(p, st, ex, _batch_rows) for p, st in files]
+    has_recv = any(s.has_receipt for s in streams)
+
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
-    n = 0 if table is None else table.num_rows
-    t_ns = np.empty(0, np.int64) if table is None else table.column("time").cast("int64").to_numpy()
-    epoch = "unix" if (t_ns.size == 0 or t_ns.min() >= 0) else "grr"
-    log_times = t_ns if epoch == "unix" else t_ns - grr_ns
-    if log_times.size and log_times.min() < -1_000_000_000:
-        raise ArchiveError(f"a sample precedes guidance reference release by {-log_times.min() / 1e9:.3f} s: "
-                           "no MCAP timestamp of this archive can hold it")
-    # the clock-offset estimate can put the first words a few microseconds before GRR: hold them at 0
-    log_times = np.maximum(log_times, 0)
-    groups = sorted({g for g in group_of.values()})
+    sha = manifest["dictionary"]["sha256"]
+    counters = np.zeros(len(ex.groups) + 1, np.int64)
     try:
-        with open(tmp, "wb") as f:
-            w = Writer(f, compression=CompressionType.ZSTD, chunk_size=1 << 20)
-            w.start(profile="", library=f"lvdc/{__version__}")
-            w.add_metadata("lvdc", {"mission": str(manifest["mission"]), "dictionary": manifest["dictionary"]["name"],
-                                    "dictionary_sha256": manifest["dictionary"]["sha256"],
-                                    "log_time_epoch": epoch, "grr_utc": str(manifest["grr_utc"])})
-            channel = {}
-            for g in groups:
-                names = [r["name"] for r in dict_rows if r["group"] == g]
-                props = {"timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
-                                                                        "nsec": {"type": "integer"}}},
-                         "t_grr_s": {"type": "number"}, "station": {"type": "string"},
-                         "quality": {"type": "integer"}}
-                props.update({nm: {"type": ["number", "null"], "description": unit_of[nm]} for nm in names})
-                schema = {"type": "object", "title": f"lvdc.{g}", "properties": props}
-                sid = w.register_schema(name=f"lvdc.{g}", encoding="jsonschema", data=json.dumps(schema).encode())
-                channel[g] = w.register_channel(
-                    topic=f"/lvdc/{g}", message_encoding="json", schema_id=sid,
-                    metadata={"units": json.dumps({nm: unit_of[nm] for nm in names}),
-                              "dictionary_sha256": manifest["dictionary"]["sha256"], "log_time_epoch": epoch})
-            seq = {g: 0 for g in groups}
-            if n:
-                names = table.column("name").to_pylist()
-                values = table.column("value").to_numpy()
-                tg = table.column("t_grr_s").to_numpy()
-                qual = table.column("quality").to_numpy()
-                stations = table.column("station").to_pylist()
-                for k in range(n):
-                    nm = names[k]
-                    g = group_of.get(nm)
-                    if g is None:
-                        continue
-                    t = int(t_ns[k])
-                    msg = {"timestamp": {"sec": t // 1_000_000_000, "nsec": t % 1_000_000_000},
-                           "t_grr_s": float(tg[k]), "station": str(stations[k]), "quality": int(qual[k]),
-                           nm: _finite(float(values[k]))}
-                    lt = int(log_times[k])
-                    w.add_message(channel[g], log_time=lt, publish_time=lt, sequence=seq[g],
-                                  data=json.dumps(msg, allow_nan=False, separators=(",", ":")).encode())
-                    seq[g] += 1
-            w.finish()
+        with open(tmp, "wb") as f, ThreadPoolExecutor(max_workers=1) as pool:
+            mf = _File(f)
+            f.write(MCAP0_MAGIC)
+            Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
+            schemas, channels = [], []
+            for k, g in enumerate(ex.groups):
+                rows = [r for r in dict_rows if r["group"] == g]
+                sch = Schema(id=k + 1, name=f"lvdc.{g}", encoding="jsonschema",
+                             data=json.dumps(_schema(g, rows, ex.fields, has_recv)).encode())
+                meta = {"units": json.dumps({ex.fields[r["name"]]: r["unit"] for r in rows}),
+                        "mnemonics": json.dumps({ex.fields[r["name"]]: r["name"] for r in rows}),
+                        "id_octal": json.dumps({ex.fields[r["name"]]: r.get("id_octal", "") for r in rows}),
+                        "dictionary_sha256": sha, "log_time_epoch": ex.epoch}
+                ch = Channel(id=k + 1, topic=f"/lvdc/{g}", message_encoding="json", schema_id=k + 1, metadata=meta)
+                sch.write(mf.rb)
+                ch.write(mf.rb)
+                schemas.append(sch)
+                channels.append(ch)
+            mf.flush()
+            md_start = f.tell()
+            Metadata(name="lvdc", metadata={
+                "mission": str(manifest["mission"]), "dictionary": manifest["dictionary"]["name"],
+                "dictionary_sha256": sha, "log_time_epoch": ex.epoch, "grr_utc": str(manifest.get("grr_utc", "")),
+                "grr_utc_ns": str(ex.grr_ns)}).write(mf.rb)
+            mf.metadata_indexes.append(MetadataIndex(offset=md_start, length=mf.rb.count, name="lvdc"))
+            mf.flush()
+            # build batch k+1 while the second thread compresses and writes batch k
+            pending = None
+            for x in ex.merged(streams):
+                rec = ex.records(x, counters, has_recv)
+                if pending is not None:
+                    pending.result()
+                pending = pool.submit(mf.write_chunks, *rec)
+            if pending is not None:
+                pending.result()
+            counts = {k + 1: int(counters[k + 1]) for k in range(len(ex.groups))}
+            mf.finish(schemas, channels, counts, metadata_count=1)
         os.replace(tmp, out)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return {"file": str(out), "messages": int(sum(seq.values())), "channels": len(groups),
-            "messages_per_channel": {f"/lvdc/{g}": c for g, c in seq.items() if c}, "log_time_epoch": epoch}
+    issues = [{k: v for k, v in i.items() if not k.startswith("_")} for i in ex.issues]
+    return {"file": str(out), "messages": int(counters.sum()), "channels": len(ex.groups),
+            "messages_per_channel": {f"/lvdc/{g}": int(counters[k + 1]) for k, g in enumerate(ex.groups)
+                                     if counters[k + 1]},
+            "log_time_epoch": ex.epoch, "samples_bad_time": ex.bad, "samples_unknown_name": ex.unknown,
+            "issues": issues}
