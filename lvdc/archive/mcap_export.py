@@ -106,30 +106,43 @@ def field_names(mnemonics) -> dict[str, str]:
 
 # --- the compiled message builder -------------------------------------------------------------------
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _put(out, p, frag, foff, k):
+    # a byte loop: slice assignment makes array views, several times slower at these lengths
     a, b = foff[k], foff[k + 1]
-    out[p:p + b - a] = frag[a:b]
+    for j in range(b - a):
+        out[p + j] = frag[a + j]
     return p + b - a
 
 
-@njit(cache=True, nogil=True)
+_P10 = np.array([10**k for k in range(19)], np.uint64)
+_D2 = np.frombuffer("".join(f"{k:02d}" for k in range(100)).encode(), np.uint8).copy()
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _put_uint(out, p, v):
-    if v == 0:
-        out[p] = 48
-        return p + 1
-    n = 0
-    w = v
-    while w > 0:
+    # digits counted by comparison and written two at a time from a table: 64-bit division is the
+    # cost of this kernel
+    u = np.uint64(v)
+    n = 1
+    while n < 19 and u >= _P10[n]:
         n += 1
-        w //= 10
-    for i in range(n - 1, -1, -1):
-        out[p + i] = 48 + v % 10
-        v //= 10
+    e = p + n
+    while u >= 100:
+        r = u % np.uint64(100)
+        u //= np.uint64(100)
+        out[e - 1] = _D2[2 * r + 1]
+        out[e - 2] = _D2[2 * r]
+        e -= 2
+    if u >= 10:
+        out[e - 1] = _D2[2 * u + 1]
+        out[e - 2] = _D2[2 * u]
+    else:
+        out[e - 1] = 48 + u
     return p + n
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _put_int(out, p, v):
     if v < 0:
         out[p] = 45
@@ -137,13 +150,13 @@ def _put_int(out, p, v):
     return _put_uint(out, p, v)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _put_le(out, p, v, nbytes):
     for i in range(nbytes):
         out[p + i] = (v >> (8 * i)) & 0xFF
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _build(t, grr_ns, log, pub, recv, recv_null, has_recv, chan, field, ctx, qual, val, vstr, voff,
            frag, foff, k_field, k_ctx, k_qual, counters, out, rec_off):
     """MCAP Message records (opcode, length, channel, sequence, log/publish time, JSON) into ``out``.
@@ -173,8 +186,7 @@ def _build(t, grr_ns, log, pub, recv, recv_null, has_recv, chan, field, ctx, qua
         if has_recv:
             q = _put(out, q, frag, foff, 3)  # ,"receipt_unix_ns":
             if recv_null[i]:
-                out[q:q + 4] = frag[foff[5]:foff[5] + 4]
-                q += 4
+                q = _put(out, q, frag, foff, 5)  # null
             else:
                 q = _put_int(out, q, recv[i])
         q = _put(out, q, frag, foff, 4)  # ,"t_grr_s":
@@ -201,12 +213,9 @@ def _build(t, grr_ns, log, pub, recv, recv_null, has_recv, chan, field, ctx, qua
         q = _put(out, q, frag, foff, k_field + field[i])  # ,"XS":
         v = val[i]
         if np.isfinite(v):
-            a, b = voff[i], voff[i + 1]
-            out[q:q + b - a] = vstr[a:b]
-            q += b - a
+            q = _put(out, q, vstr, voff, i)
         else:  # JSON has no NaN or Infinity
-            out[q:q + 4] = frag[foff[5]:foff[5] + 4]
-            q += 4
+            q = _put(out, q, frag, foff, 5)  # null
         out[q] = 125  # }
         q += 1
         _put_le(out, p + 1, q - p - 9, 8)  # record length: everything after opcode and length
@@ -292,6 +301,8 @@ class _Export:
         self.unknown = 0
         self.issues: list[dict] = []
         self._pool = None
+        self._bufs = [np.empty(0, np.uint8), np.empty(0, np.uint8)]
+        self._turn = 0
 
     # fragments: 0-5 static, then fields, then contexts (station, source), then the 256 quality values
     def pool(self):
@@ -488,7 +499,13 @@ class _Export:
         voff = np.frombuffer(vbuf[1], np.int32, count=n + 1, offset=vs.offset * 4)
         vstr = np.frombuffer(vbuf[2], np.uint8) if vbuf[2] is not None else np.zeros(0, np.uint8)
         chan = self.chan_of_name[x["code"]]
-        out = np.empty(n * (31 + self.max_frag + 4 * 21 + 26), np.uint8)
+        # two output buffers, used in turn (the writer thread holds the other): fresh pages cost
+        # a page fault each, about a third of the building time
+        need = n * (31 + self.max_frag + 4 * 21 + 26)
+        self._turn ^= 1
+        if self._bufs[self._turn].size < need:
+            self._bufs[self._turn] = np.empty(need, np.uint8)
+        out = self._bufs[self._turn]
         rec_off = np.empty(n + 1, np.int64)
         used = _build(t, self.grr_ns, log, pub, r, rnull, has_recv, chan, x["code"], x["ctx"], x["q"].astype(np.int64),
                       x["v"], vstr, voff.astype(np.int64), frag, foff, self.k_field, self.k_ctx, self.k_qual,

@@ -1,0 +1,83 @@
+"""Benchmark: MCAP export against the Parquet archive of the same input (issue 17).
+
+    python bench/bench_mcap.py [--words 10000000] [--passes 10]
+
+Writes the synthetic recordings of bench/bench_archive.py, builds the archive (decode + Parquet)
+in one child process, then writes the MCAP from that archive in another, and prints both times,
+the ratio MCAP / archive (target <= 1.0 on 10 M words) and the MCAP child's peak resident memory
+(target < 1.5 GB on 50 M words).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from bench_archive import make  # noqa: E402
+
+ARCHIVE = r"""
+import json, resource, sys, time
+sys.path.insert(0, sys.argv[3])
+from lvdc.archive.build import build_archive
+t0 = time.perf_counter()
+m = build_archive([sys.argv[1]], sys.argv[2])
+print(json.dumps({"seconds": time.perf_counter() - t0, "words": m["totals"]["words_read"],
+                  "samples": m["totals"]["samples"],
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+MCAP = r"""
+import json, resource, sys, time
+sys.path.insert(0, sys.argv[3])
+from lvdc.archive.mcap_export import write_mcap
+write_mcap(sys.argv[1], sys.argv[2] + ".warm", _batch_rows=1024)  # compiled kernels cached, not timed
+import os; os.unlink(sys.argv[2] + ".warm")
+t0 = time.perf_counter()
+s = write_mcap(sys.argv[1], sys.argv[2])
+print(json.dumps({"seconds": time.perf_counter() - t0, "messages": s["messages"],
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def _child(code: str, *args: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", code, *args, str(ROOT)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--words", type=int, default=10_000_000)
+    ap.add_argument("--passes", type=int, default=10)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = Path(tmp) / "rec"
+        rec.mkdir()
+        t0 = time.perf_counter()
+        make(rec, args.words, args.passes)
+        print(f"made {args.passes} recordings of {args.words:,} words in {time.perf_counter() - t0:.1f} s")
+        arch = Path(tmp) / "archive"
+        a = _child(ARCHIVE, str(rec), str(arch))
+        for p in rec.iterdir():  # disk: the recordings are no longer needed
+            p.unlink()
+        m = _child(MCAP, str(arch), str(Path(tmp) / "out.mcap"))
+        size = os.path.getsize(Path(tmp) / "out.mcap")
+    print(f"archive (decode + Parquet): {a['words']:,} words, {a['samples']:,} samples in {a['seconds']:.2f} s, "
+          f"peak {a['peak_mb']:.0f} MB")
+    print(f"MCAP: {m['messages']:,} messages in {m['seconds']:.2f} s = {m['messages'] / m['seconds'] / 1e6:.2f} M/s, "
+          f"{size / 1e6:.0f} MB ({size / max(m['messages'], 1):.1f} B/message), peak {m['peak_mb']:.0f} MB "
+          "(target < 1500 on 50 M words)")
+    print(f"ratio MCAP / archive: {m['seconds'] / a['seconds']:.2f} (target <= 1.0)")
+
+
+if __name__ == "__main__":
+    main()
