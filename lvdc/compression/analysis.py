@@ -361,18 +361,52 @@ def _ratio(a: float, b: float) -> float:
     return a / b if b > 0 else math.inf
 
 
-def run_coverage(run_dir: str | Path) -> float:
-    """Fraction of the run with a station in view, from the passes ``lvdc simulate`` recorded (0 if none)."""
+def run_coverage(run_dir: str | Path, duration_s: float | None = None) -> float:
+    """Fraction of the run with a station in view, from the passes ``lvdc simulate`` recorded.
+
+    0 when the run has no ``summary.json``, or one without a ``telemetry`` section (a run from
+    ``simulate()`` alone planned no downlink). A ``summary.json`` that is there but damaged is an
+    error, never a silent 0: the budget depends on it.
+
+    Raises
+    ------
+    CompressionError
+        Naming the file and the field when ``summary.json`` cannot be read or its passes are not
+        ``{"aos_t_grr_s": s, "los_t_grr_s": s}`` with ``aos <= los``.
+    """
     path = Path(run_dir) / "summary.json"
     if not path.exists():
         return 0.0
     try:
-        passes = sorted((float(p["aos_t_grr_s"]), float(p["los_t_grr_s"]))
-                        for p in json.loads(path.read_text())["telemetry"]["passes"])
-    except (KeyError, TypeError, ValueError):
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CompressionError(f"{path}: cannot read summary.json ({getattr(exc, 'strerror', None) or exc})") from None
+    except ValueError as exc:
+        raise CompressionError(f"{path}: summary.json is not valid JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise CompressionError(f"{path}: summary.json holds a {type(doc).__name__}, expected an object")
+    if "telemetry" not in doc:
         return 0.0
-    t = load_truth(run_dir)["t_grr_s"].to_numpy()
-    duration = float(t[-1] - t[0]) if t.size > 1 else 0.0
+    passes_doc = doc["telemetry"].get("passes") if isinstance(doc["telemetry"], dict) else None
+    if not isinstance(passes_doc, list):
+        raise CompressionError(f"{path}: telemetry.passes is {passes_doc!r}, expected a list of station passes")
+    passes = []
+    for i, p in enumerate(passes_doc):
+        span = []
+        for key in ("aos_t_grr_s", "los_t_grr_s"):
+            v = p.get(key) if isinstance(p, dict) else None
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise CompressionError(f"{path}: telemetry.passes[{i}].{key} is {v!r}, expected seconds from GRR")
+            span.append(float(v))
+        if span[1] < span[0]:
+            raise CompressionError(f"{path}: telemetry.passes[{i}].los_t_grr_s {span[1]} s is before its "
+                                   f"aos_t_grr_s {span[0]} s")
+        passes.append(tuple(span))
+    passes.sort()
+    if duration_s is None:
+        t = load_truth(run_dir)["t_grr_s"].to_numpy()
+        duration_s = float(t[-1] - t[0]) if t.size > 1 else 0.0
+    duration = duration_s
     if not passes or duration <= 0:
         return 0.0
     covered, lo0, hi0 = 0.0, passes[0][0], passes[0][1]
@@ -392,16 +426,37 @@ def load_truth(run_dir: str | Path):
     Raises
     ------
     CompressionError
-        If the file is missing or has no ``t_grr_s`` column.
+        If the run folder or the file is missing or cannot be read as Parquet, or ``t_grr_s`` is
+        missing, not numeric, or not strictly increasing, or the table has no rows.
     """
     import pandas as pd
+    import pyarrow as pa
 
-    path = Path(run_dir) / "truth.parquet"
-    if not path.is_file():
+    run = Path(run_dir)
+    if not run.exists():
+        raise CompressionError(f"run folder {run_dir} does not exist")
+    if not run.is_dir():
+        raise CompressionError(f"{run_dir} is not a folder (expected a simulator run folder holding truth.parquet)")
+    path = run / "truth.parquet"
+    if not path.exists():
         raise CompressionError(f"no truth.parquet in run directory {run_dir}")
-    df = pd.read_parquet(path)
+    try:
+        df = pd.read_parquet(path)
+    except (OSError, ValueError, pa.ArrowException) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc).splitlines()[0]
+        raise CompressionError(f"{path}: cannot read truth.parquet as Parquet ({reason})") from None
     if "t_grr_s" not in df.columns:
         raise CompressionError(f"{path} has no t_grr_s column; found {list(df.columns)[:5]}...")
+    if not pd.api.types.is_numeric_dtype(df["t_grr_s"]) or pd.api.types.is_bool_dtype(df["t_grr_s"]):
+        raise CompressionError(f"{path}: column t_grr_s holds {df['t_grr_s'].dtype}, expected seconds from GRR")
+    if len(df) == 0:
+        raise CompressionError(f"{path} has no rows")
+    t = df["t_grr_s"].to_numpy(dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(t[1:]) | ~(np.diff(t) > 0)) if t.size > 1 else np.flatnonzero(~np.isfinite(t))
+    if bad.size or not np.isfinite(t[0]):
+        row = int(bad[0]) + 1 if bad.size else 0
+        raise CompressionError(f"{path}: column t_grr_s must be finite and strictly increasing; row {row} holds "
+                               f"{t[row]} s after {t[row - 1] if row else float('nan')} s")
     return df
 
 
@@ -452,7 +507,8 @@ def analyze_run(
     methods : sequence of str
         Subset of :data:`METHODS`.
     progress : callable, optional
-        Called as ``progress(done, total, label)`` after each quantity (the CLI draws a bar).
+        Called as ``progress(0, 0, "reading RUN/truth.parquet")`` first, then as
+        ``progress(done, total, "MNEMONIC K=k")`` after each (quantity, aperture) (the CLI draws a bar).
 
     Returns
     -------
@@ -461,41 +517,54 @@ def analyze_run(
     Raises
     ------
     CompressionError
-        On an unknown quantity or method, a bad aperture or coverage, or an unreadable run.
+        On an unknown quantity or method, a quantity asked for by name that the run does not hold,
+        a bad aperture or coverage, or a damaged run (``truth.parquet`` or ``summary.json``, named
+        with the field at fault).
     """
     aps = tuple(int(a) for a in apertures_lsb)
     if not aps or min(aps) < 0:
         raise CompressionError(f"apertures must be non-negative integers, found {aps}")
-    if coverage is None:
-        coverage = run_coverage(run_dir)
-    if not 0.0 <= coverage <= 1.0:
+    if coverage is not None and not 0.0 <= coverage <= 1.0:
         raise CompressionError(f"coverage is a fraction of time in view, 0..1; found {coverage}")
     bad = [m for m in methods if m not in METHODS]
     if bad:
         raise CompressionError(f"unknown method(s) {bad}; expected some of {', '.join(METHODS)}")
-    df = load_truth(run_dir)
-    t_all = df["t_grr_s"].to_numpy(dtype=np.float64)
-    duration_s = float(t_all[-1] - t_all[0]) if t_all.size > 1 else 0.0
-    budget_words = BUDGET_WORDS_PER_MIN / 60.0 * duration_s * (1.0 - coverage)
-    minutes = max(duration_s / 60.0, 1e-12)
-    if quantities is None:
-        wanted = [q.mnemonic for q in COMPRESSIBLE]
-    else:
+    if quantities is not None:
         unknown = [m for m in quantities if m not in BY_MNEMONIC]
         if unknown:
             raise CompressionError(
                 f"not a section III.M compressible quantity: {unknown}; "
                 f"expected some of {', '.join(BY_MNEMONIC)}"
             )
-        wanted = list(quantities)
+    if progress is not None:
+        progress(0, 0, f"reading {Path(run_dir) / 'truth.parquet'}")
+    df = load_truth(run_dir)
+    t_all = df["t_grr_s"].to_numpy(dtype=np.float64)
+    duration_s = float(t_all[-1] - t_all[0]) if t_all.size > 1 else 0.0
+    if coverage is None:
+        coverage = run_coverage(run_dir, duration_s)
+    budget_words = BUDGET_WORDS_PER_MIN / 60.0 * duration_s * (1.0 - coverage)
+    minutes = max(duration_s / 60.0, 1e-12)
+    wanted = [q.mnemonic for q in COMPRESSIBLE] if quantities is None else list(quantities)
     present = [m for m in wanted if m in df.columns and df[m].notna().any()]
     missing = tuple(m for m in wanted if m not in present)
+    if quantities is not None and missing:  # asked for by name: an error, not a silent omission
+        raise CompressionError(f"{Path(run_dir) / 'truth.parquet'} holds no {', '.join(missing)} "
+                               "(no such column, or every row NaN)")
+    import pandas as pd
+
+    for name in present:
+        if not pd.api.types.is_numeric_dtype(df[name]) or pd.api.types.is_bool_dtype(df[name]):
+            raise CompressionError(f"{Path(run_dir) / 'truth.parquet'}: column {name} holds {df[name].dtype}, "
+                                   f"expected {BY_MNEMONIC[name].unit}")
     have_sz3 = baselines.sz3_available()
 
     results: list[CodecResult] = []
     floors: list[FloorResult] = []
     lossless: list[QuantityBaselines] = []
-    for qi, name in enumerate(present):
+    steps_total = len(present) * len(aps)
+    step = 0
+    for name in present:
         q = BY_MNEMONIC[name]
         t, x, truth_lsb = _series(df, q)
         n = int(x.size)
@@ -519,6 +588,7 @@ def analyze_run(
         )
         for k in aps:
             fl = baselines.floor_bits(x, k)
+            step += 1
             floors.append(
                 FloorResult(
                     quantity=name, aperture_lsb=k, floor_bits=fl.floor, floor_d1_bits=fl.floor_d1,
@@ -573,8 +643,8 @@ def analyze_run(
                         fits_budget=words <= budget_words, ideal_bits_per_sample=ideal,
                     )
                 )
-        if progress is not None:
-            progress(qi + 1, len(present), name)
+            if progress is not None:
+                progress(step, steps_total, f"{name} K={k}")
 
     totals = []
     for m in methods:
@@ -706,7 +776,13 @@ def plot_report(report: Report, out_dir: str | Path, *, aperture_lsb: int = 4, w
     if fill_path.exists():  # written by the downlink (lvdc simulate): the compression buffer over the orbits
         import pandas as pd
 
-        fill = pd.read_parquet(fill_path)
+        import pyarrow as pa
+
+        try:
+            fill = pd.read_parquet(fill_path, columns=["t_grr_s", "words"])
+        except (OSError, ValueError, pa.ArrowException) as exc:
+            reason = getattr(exc, "strerror", None) or str(exc).splitlines()[0]
+            raise CompressionError(f"{fill_path}: cannot read buffer_fill.parquet (t_grr_s, words): {reason}") from None
         fig, ax = plt.subplots(figsize=(10, 3))
         ax.step(fill["t_grr_s"] / 60.0, fill["words"], where="post")
         ax.set_xlabel("mission time from GRR (min)")

@@ -199,7 +199,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
             user = tomllib.load(fh)
     except OSError as exc:
         raise ScenarioError(f"{source}: cannot read scenario file ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:  # TOML is UTF-8; binary data is not TOML
         raise ScenarioError(f"{source}: not valid TOML ({exc})") from None
     problems: list[str] = []
     merged = _merge(_default_raw(), user, source, problems)
