@@ -72,27 +72,47 @@ def _write_json(path: Path, obj) -> None:
     os.replace(tmp, path)
 
 
+#: The steps of :func:`run_mission`, as its ``progress`` names them, with the fraction each ends at.
+MISSION_STEPS = (("simulating", 0.8), ("planning the downlink", 0.9), ("writing recordings", 0.95),
+                 ("writing downlink tables", 1.0))
+
+
 def run_mission(out_dir: str | Path, *, scenario=None, orbits: float = 4, seed: int = 0,
-                progress: Callable[[float], None] | None = None) -> dict:
-    """Simulate, then downlink: writes the run files, ``recordings/`` and the telemetry figures."""
+                progress: Callable[[float, str], None] | None = None) -> dict:
+    """Simulate, then downlink: writes the run files, ``recordings/`` and the telemetry figures.
+
+    ``progress(fraction, step)`` is called with the fraction of the whole job done (0..1) and the
+    step running (:data:`MISSION_STEPS`); the fraction is measured while simulating and stands
+    still within the other steps, which are not measurable.
+    """
     from lvdc.simulator.run import simulate, write_run
     from lvdc.simulator.scenario import load_scenario
     from lvdc.telemetry.downlink import plan_downlink, write_recordings
 
     sc = scenario or load_scenario(None)
     out = Path(out_dir)
-    result = simulate(sc, orbits=orbits, seed=seed, progress=(lambda f: progress(0.8 * f)) if progress else None)
+    def step(name: str, f: float | None = None) -> None:
+        if progress:
+            start = dict(MISSION_STEPS)
+            before = [end for n, end in MISSION_STEPS if end < start[name]]
+            lo = max(before) if before else 0.0
+            progress(lo if f is None else lo + (start[name] - lo) * f, name)
+
+    result = simulate(sc, orbits=orbits, seed=seed, progress=(lambda f: step("simulating", f)) if progress else None)
     write_run(result, out)
+    step("planning the downlink")
     cfg = downlink_config(sc, seed)
     truth = result.table.select(["t_grr_s", "truth_x_eci_m", "truth_y_eci_m", "truth_z_eci_m"]
                                 + [c for c in result.table.column_names if not c.startswith("truth_")
                                    and c != "t_grr_s"]).to_pandas()
     dl = plan_downlink(result.telemetry_requests.to_pandas(), truth, config=cfg)
+    step("writing recordings")
     rec_dir = out / "recordings"
     if rec_dir.exists():
         for p in rec_dir.glob("*.lvdc"):
             p.unlink()
     paths = write_recordings(dl, rec_dir)
+    step("writing downlink tables")
     for name, df in (("downlink_sent", dl.sent), ("downlink_not_sent", dl.not_sent),
                      ("compression_blocks", dl.compression), ("buffer_fill", dl.buffer_fill)):
         tmp = out / f".{name}.parquet.tmp"
@@ -107,22 +127,40 @@ def run_mission(out_dir: str | Path, *, scenario=None, orbits: float = 4, seed: 
     }
     _write_json(out / "summary.json", summary)
     if progress:
-        progress(1.0)
+        progress(1.0, "writing downlink tables")
     return summary
 
 
 def run_demo(out_dir: str | Path, *, orbits: float = 4, seed: int = 0,
              progress: Callable[[str, float], None] | None = None) -> dict:
-    """simulate -> record -> decode -> archive, on the defaults; returns what a newcomer should see."""
+    """simulate -> record -> decode -> archive, on the defaults; returns what a newcomer should see.
+
+    ``progress(step, fraction)`` names the step running (those of :func:`run_mission`, then
+    ``"decoding: STEP"`` with the decoder's own steps) and the fraction of the whole demo done, 0..1;
+    the mission is the first 0.6 of it, the decode the rest.
+    """
     from lvdc.archive.build import build_archive
 
     out = Path(out_dir)
     run = out / "run"
-    summary = run_mission(run, orbits=orbits, seed=seed,
-                          progress=(lambda f: progress("simulating and recording", f)) if progress else None)
+
+    def mission_step(f: float, step: str) -> None:
+        progress(step, 0.6 * f)
+
+    high = [0.6]
+
+    def decode_step(done: int, total: int, step: str = "decoding") -> None:
+        # build_archive calls progress(done, total) today and progress(done, total, step) with the
+        # agreed interface; a total of 0 is a step it cannot measure. The bar never runs backwards.
+        if total > 0:
+            high[0] = max(high[0], 0.6 + 0.4 * min(done / total, 1.0))
+        progress(step if step.startswith("decoding") else f"decoding: {step}", high[0] if total > 0 else None)
+
+    summary = run_mission(run, orbits=orbits, seed=seed, progress=mission_step if progress else None)
     manifest = build_archive([run / "recordings"], out / "archive", mcap_path=out / "sa203.mcap",
-                             mission="SA-203",
-                             progress=(lambda d, t: progress("decoding", d / max(t, 1))) if progress else None)
+                             mission="SA-203", progress=decode_step if progress else None)
+    if progress:
+        progress("done", 1.0)
     ins = summary["insertion"]
     tel = summary["telemetry"]
     return {
