@@ -1,10 +1,17 @@
 """The ``lvdc`` command line: click + rich, thin (parse -> one library call -> render).
 
-Exit status: 0 clean, 3 decoded with anomalies, 1 unreadable input / LvdcError, 2 usage.
+Exit status, the same for every command (``lvdc --help`` and README.md show this table):
+0 clean, 3 decoded with anomalies, 1 unreadable input or any other lvdc error, 2 usage.
+
+Everything read from input (file names, messages, descriptions) is printed verbatim: as
+``rich.text.Text``, never as markup. Identifiers are never cut: a table that does not fit the
+terminal, and any table when stdout is not a terminal, is printed as plain padded text that the
+reader's terminal wraps.
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 from pathlib import Path
 
@@ -12,17 +19,51 @@ import click
 from rich import box
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from lvdc import __version__
-from lvdc.errors import LvdcError
+from lvdc.errors import DictionaryError, LvdcError
 
 EXIT_OK = 0
 EXIT_ERROR = 1
 EXIT_USAGE = 2
 EXIT_ANOMALIES = 3
 
+EXIT_STATUS_HELP = """\b
+Exit status (every command):
+  0  clean
+  3  decoded with anomalies (issue rows in the output)
+  1  unreadable input (a missing, empty or damaged file, a folder with no
+     recordings, a group or quantity the input does not hold) or any other
+     lvdc error, shown as one red line on stderr
+  2  usage: unknown command or option, a value not among the choices an
+     option lists, a number out of range (click's message on stderr)
+"""
+
 console = Console(emoji=False, highlight=False)
 err_console = Console(stderr=True, emoji=False, highlight=False)
+
+
+def _error_text(exc: BaseException | str) -> Text:
+    """One line: ``error: MESSAGE``, the message verbatim; a list of problems joined by "; "."""
+    if isinstance(exc, DictionaryError):
+        where = [f"{exc.source}{f':{line}' if line else ''}: {msg}" for line, msg in exc.problems]
+        message = (f"dictionary {where[0]}" if len(where) == 1 else
+                   f"{len(where)} problems in dictionary {exc.source}: " + "; ".join(where))
+    else:
+        first, *rest = str(exc).splitlines() or [""]
+        message = first + (" " if first.endswith(":") else "; " if rest else "") + "; ".join(ln.strip() for ln in rest)
+    return Text.assemble(("error:", "red"), " ", message)
+
+
+def _print_error(exc: BaseException | str) -> None:
+    err_console.print(_error_text(exc), soft_wrap=True)
+
+
+def _fail(ctx: click.Context, message: str) -> None:
+    """An input the command cannot use (exit 1), said as an LvdcError would be."""
+    _print_error(message)
+    ctx.exit(EXIT_ERROR)
 
 
 class LvdcGroup(click.Group):
@@ -35,14 +76,150 @@ class LvdcGroup(click.Group):
         try:
             return super().invoke(ctx)
         except LvdcError as exc:
-            err_console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+            _print_error(exc)
             ctx.exit(EXIT_ERROR)
 
 
-@click.group(cls=LvdcGroup)
+@click.group(cls=LvdcGroup, help="lvdc: Saturn IB LVDC (SA-203) telemetry simulator, decoder and archive.\n\n"
+             + EXIT_STATUS_HELP)
 @click.version_option(__version__, prog_name="lvdc")
 def cli() -> None:
-    """lvdc: Saturn IB LVDC (SA-203) telemetry simulator, decoder and archive."""
+    pass
+
+
+# ---- rendering: verbatim text, whole identifiers --------------------------------------------
+
+
+def _say(*parts, c: Console | None = None) -> None:
+    """A line of prose; ``parts`` are strings (verbatim) or ``(text, style)`` pairs.
+
+    On a terminal rich wraps it at word boundaries; piped, it is one line the reader wraps.
+    """
+    c = c or console
+    c.print(Text.assemble(*parts), soft_wrap=not c.is_terminal)
+
+
+def _cell(v) -> Text:
+    return v if isinstance(v, Text) else Text("" if v is None else str(v))
+
+
+def _table(title: str, columns: list[tuple[str, str, bool]], rows: list[list], *, caption: str | None = None,
+           c: Console | None = None) -> None:
+    """A table whose identifiers are never cut.
+
+    ``columns`` are ``(name, justify, prose)``; only prose columns (descriptions, messages) may
+    wrap. On a terminal: a rich table when the identifier columns fit beside 20 columns of prose;
+    else each row's identifiers on one padded line with its prose indented below; else each row as
+    ``column: value`` pairs packed into lines, a pair never split. When stdout is not a terminal:
+    plain padded text, one line per row, that the reader wraps.
+    """
+    c = c or console
+    cells = [[_cell(v) for v in row] for row in rows]
+    widths = [max([len(name)] + [r[i].cell_len for r in cells]) for i, (name, _, _) in enumerate(columns)]
+    ids = [i for i, (_, _, prose) in enumerate(columns) if not prose]
+    prose_cols = [i for i in range(len(columns)) if i not in ids]
+
+    def padded(row: list[Text], which: list[int]) -> Text:
+        line = Text()
+        for n, i in enumerate(which):
+            last = n == len(which) - 1
+            pad = Text(" " * (widths[i] - row[i].cell_len)) if not last or columns[i][1] == "right" else Text()
+            line.append_text(pad + row[i] if columns[i][1] == "right" else row[i] + pad)
+            if not last:
+                line.append("  ")
+        return line
+
+    head = [Text(name) for name, _, _ in columns]
+    if not c.is_terminal:
+        c.print(Text(title, style="bold"), soft_wrap=True)
+        for row in [head] + cells:
+            c.print(padded(row, list(range(len(columns)))), soft_wrap=True)
+        if caption:
+            c.print(Text(caption), soft_wrap=True)
+        return
+    id_width = sum(widths[i] for i in ids) + 2 * (len(ids) - 1)
+    if id_width + sum(min(widths[i], 20) + 2 for i in prose_cols) <= c.width:
+        t = Table(title=Text(title), caption=Text(caption) if caption else None, box=box.SIMPLE_HEAD,
+                  show_edge=False, pad_edge=False, padding=(0, 1), collapse_padding=True)
+        for (name, justify, prose), w in zip(columns, widths):
+            if prose:
+                t.add_column(name, justify=justify, overflow="fold", min_width=min(w, 20))
+            else:
+                t.add_column(name, justify=justify, no_wrap=True, min_width=w)
+        for r in cells:
+            t.add_row(*r)
+        c.print(t)
+        return
+    c.print(Text(title, style="bold"))
+    if id_width <= c.width:
+        c.print(padded(head, ids), style="bold")
+        for row in cells:
+            c.print(padded(row, ids))
+            for i in prose_cols:
+                c.print(Text("    ") + row[i])
+    else:
+        for row in cells:
+            lines, line = [], Text()
+            for i in ids:
+                pair = Text(f"{columns[i][0]}: ") + row[i]
+                if line.cell_len and line.cell_len + 2 + pair.cell_len > c.width:
+                    lines.append(line)
+                    line = Text("    ")
+                line.append_text((Text("  ") if line.plain.strip() else Text()) + pair)
+            lines.append(line)
+            for line in lines:
+                c.print(line, no_wrap=True, overflow="ignore", crop=False)
+            for i in prose_cols:
+                c.print(Text("    ") + row[i])
+    if caption:
+        c.print(Text(caption))
+
+
+def _fields(rows: list[tuple[str, object]], c: Console | None = None) -> None:
+    """Label / value lines (values verbatim, never cut)."""
+    c = c or console
+    width = max(len(k) for k, _ in rows)
+    if c.is_terminal:
+        head = Table.grid(padding=(0, 2))
+        head.add_column(style="bold", no_wrap=True, min_width=width)
+        head.add_column(overflow="fold")
+        for k, v in rows:
+            head.add_row(Text(k), _cell(v))
+        c.print(head)
+        return
+    for k, v in rows:
+        c.print(Text(k.ljust(width) + "  ", style="bold") + _cell(v), soft_wrap=True)
+
+
+def _progress(disable: bool):
+    """A progress bar on stderr: spinner, the step running (verbatim), bar, percentage, elapsed time."""
+    from rich.progress import BarColumn, Progress, SpinnerColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn
+
+    return Progress(SpinnerColumn(), TextColumn("{task.description}", markup=False), BarColumn(),
+                    TaskProgressColumn(), TimeElapsedColumn(), console=err_console, transient=True,
+                    disable=disable)
+
+
+class _StepProgress:
+    """``progress(done, total, step="decoding")`` for build_archive: the bar shows the step running.
+
+    Accepts today's ``progress(done, total)`` and the agreed ``progress(done, total, step)``; a
+    total of 0 is a step that cannot be measured (the bar pulses). When the decode is complete
+    and the library still works (writing the archive and MCAP), the bar says so instead of
+    sitting at 100 %.
+    """
+
+    def __init__(self, bar, task, *, writing: str = "writing the archive"):
+        self.bar, self.task, self.writing = bar, task, writing
+
+    def __call__(self, done: int, total: int, step: str = "decoding") -> None:
+        if total and total > 0:
+            if step == "decoding" and done >= total:
+                self.bar.update(self.task, description=self.writing, completed=done, total=None)
+            else:
+                self.bar.update(self.task, description=step, completed=done, total=total)
+        else:
+            self.bar.update(self.task, description=step, total=None)
 
 
 # ---- telemetry core commands (dictionary, info) --------------------------------------------
@@ -53,116 +230,162 @@ def _print_json(obj) -> None:
 
 
 @cli.command("dictionary")
-@click.option("--file", "path", type=click.Path(exists=True, dir_okay=False), default=None,
+@click.option("--file", "path", type=click.Path(), default=None,
               help="A dictionary CSV to load instead of the packaged SA-203 one.")
-@click.option("--group", default=None, help="Only entries of this measurement group.")
+@click.option("--group", default=None, help="Only entries of this measurement group (exit 1 naming the "
+              "dictionary's groups if it has none such).")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON for scripts.")
 @click.pass_context
 def dictionary_cmd(ctx: click.Context, path: str | None, group: str | None, as_json: bool) -> None:
-    """List the telemetry dictionary (codes, scales, units, rates, compression)."""
+    """List the telemetry dictionary (codes, scales, units, rates, compression).
+
+    Example:
+
+    \b
+      $ lvdc dictionary --group gimbal
+    """
     from lvdc.telemetry.dictionary import load_dictionary
 
     d = load_dictionary(path)
-    rows = [r for r in d.to_rows() if group is None or r["group"] == group]
+    all_rows = d.to_rows()
+    groups = sorted({r["group"] for r in all_rows})
+    if group is not None and group not in groups:
+        _fail(ctx, f"dictionary {d.name} has no group {group!r}; its groups: {', '.join(groups)}")
+    rows = [r for r in all_rows if group is None or r["group"] == group]
     if as_json:
         _print_json({"name": d.name, "sha256": d.sha256, "source": d.source, "entries": rows})
         ctx.exit(EXIT_OK)
-    table = Table(title=f"dictionary {d.name} ({len(rows)} of {len(d)} entries)  sha256 {d.sha256[:16]}…",
-                  box=box.SIMPLE_HEAD, pad_edge=False)
-    for col in ("id", "name", "unit", "scale", "group", "Hz", "codec"):
-        table.add_column(col, no_wrap=True)
-    table.add_column("description", overflow="fold", ratio=1, min_width=20)
+    table_rows = []
     for r in rows:
         scale = f"B{r['binary_scale']}" if r["encoding"] == "scaled" else r["encoding"]
         codec = f"{r['codec']}/{r['aperture_lsb']}" if r["codec"] else ""
-        table.add_row(r["id_octal"], r["name"], r["unit"], scale, r["group"], f"{r['rate_hz']:g}", codec,
-                      r["description"].capitalize())
-    console.print(table)
+        table_rows.append([r["id_octal"], r["name"], r["unit"], scale, r["group"], f"{r['rate_hz']:g}", codec,
+                           r["description"]])
+    cols = [(c, "right" if c == "Hz" else "left", False) for c in ("id", "name", "unit", "scale", "group", "Hz",
+                                                                   "codec")]
+    _table(f"dictionary {d.name} ({len(rows)} of {len(d)} entries), sha256 {d.sha256}",
+           cols + [("description", "left", True)], table_rows)
     ctx.exit(EXIT_OK)
 
 
 def _render_info(s: dict) -> None:
     fr, w = s["frames"], s["words"]
-    dmatch = "[green]matches[/green]" if s["dictionary"]["match"] else "[red]differs from the one used to decode[/red]"
-    head = Table.grid(padding=(0, 2))
-    head.add_column(style="bold")
-    head.add_column()
-    head.add_row("file", s["file"])
-    head.add_row("station", s["station"])
-    head.add_row("acquired", s["acquisition_utc"] or "")
-    head.add_row("time span", f"{s['time_span']['first_utc']} → {s['time_span']['end_utc']}"
-                 f" ({s['time_span']['duration_s'] or 0:.1f} s)")
-    head.add_row("dictionary", f"{s['dictionary']['name']} {s['dictionary']['sha256'][:16]}… {dmatch}")
-    head.add_row("frames", f"{fr['total']} = {fr['good']} good + {fr['bad']} bad + {fr['missing']} missing"
-                 f"  (+{fr['duplicated']} duplicated, {fr['truncated']} truncated)")
-    head.add_row("words", f"{w['in_good_frames']} in good frames, {w['recovered_from_bad_frames']} recovered "
-                 f"from bad frames, {w['parity_failures']} parity failures, {w['unknown_id']} unknown IDs")
-    head.add_row("CRC failures", str(s["crc_failures"]))
-    head.add_row("sync losses", str(s["sync_losses"]))
-    head.add_row("gaps", str(len(s["gaps"])))
+    dmatch = (Text("matches", style="green") if s["dictionary"]["match"]
+              else Text("differs from the one used to decode", style="red"))
     b = s["bytes"]
-    head.add_row("bytes", f"{b['read']} read = {b['header']} header + {b['in_frames']} in frames + {b['unframed']} unframed")
-    status = "[green]clean[/green]" if s["status"] == "clean" else "[yellow]anomalies[/yellow]"
-    head.add_row("status", status)
-    console.print(head)
-    t = Table(title="words by identification code")
-    for col in ("id", "name", "count", "parity failures"):
-        t.add_column(col, justify="right" if col in ("count", "parity failures") else "left")
-    for r in s["words_by_id"]:
-        t.add_row(r["id_octal"], r["name"] or "[red]unknown[/red]", str(r["count"]), str(r["parity_failures"]))
-    console.print(t)
+    span = s["time_span"]
+    _fields([
+        ("file", s["file"]),
+        ("station", s["station"]),
+        ("acquired", s["acquisition_utc"] or "unknown"),
+        ("time span", f"{span['first_utc']} → {span['end_utc']} ({span['duration_s'] or 0:.1f} s)"),
+        ("dictionary", Text(f"{s['dictionary']['name']} {s['dictionary']['sha256']} ") + dmatch),
+        ("frames", f"{fr['total']} = {fr['good']} good + {fr['bad']} bad + {fr['missing']} missing"
+                   f"  (+{fr['duplicated']} duplicated, {fr['truncated']} truncated)"),
+        ("words", f"{w['in_good_frames']} in good frames, {w['recovered_from_bad_frames']} recovered "
+                  f"from bad frames, {w['parity_failures']} parity failures, {w['unknown_id']} unknown IDs"),
+        ("CRC failures", str(s["crc_failures"])),
+        ("sync losses", str(s["sync_losses"])),
+        ("gaps", str(len(s["gaps"]))),
+        ("bytes", f"{b['read']} read = {b['header']} header + {b['in_frames']} in frames + {b['unframed']} unframed"),
+        ("status", Text("clean", style="green") if s["status"] == "clean" else Text("anomalies", style="yellow")),
+    ])
+    _table("words by identification code",
+           [("id", "left", False), ("name", "left", False), ("count", "right", False),
+            ("parity failures", "right", False)],
+           [[r["id_octal"], r["name"] or Text("unknown", style="red"), str(r["count"]), str(r["parity_failures"])]
+            for r in s["words_by_id"]])
     kinds = {k: v for k, v in s["issues"].items() if v}
     if kinds:
-        console.print("issues: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
+        _say("issues: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
     for g in s["gaps"][:20]:
-        console.print(f"gap after frame {g['after_frame']}: {g['start_utc']} → {g['end_utc']} ({g['duration_s']:.3f} s)")
+        _say(f"gap after frame {g['after_frame']}: {g['start_utc']} → {g['end_utc']} ({g['duration_s']:.3f} s)")
+
+
+class _UtcTime(click.ParamType):
+    """An ISO 8601 UTC time (``1966-07-05T14:53:17Z``) as integer ns since 1970 (UTC)."""
+
+    name = "UTC"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int):
+            return value
+        try:
+            t = dt.datetime.fromisoformat(str(value).replace("Z", "+00:00"))
+        except ValueError:
+            self.fail(f"{value!r} is not an ISO 8601 UTC time such as 1966-07-05T14:53:17Z", param, ctx)
+        if t.tzinfo is None:
+            t = t.replace(tzinfo=dt.timezone.utc)
+        d = t - dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
+        return (d.days * 86_400 + d.seconds) * 1_000_000_000 + d.microseconds * 1000
 
 
 @cli.command("decode")
-@click.argument("inputs", nargs=-1, required=False, type=click.Path(exists=True))
+@click.argument("inputs", nargs=-1, required=False, type=click.Path())
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
-              help="Archive directory to write (replaced atomically if it exists).")
+              help="Archive directory to write (a non-empty one is refused unless --overwrite).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing lvdc archive at --out (atomically).")
 @click.option("--mcap", "mcap_path", type=click.Path(dir_okay=False), default=None,
               help="Also write an MCAP file for Foxglove.")
-@click.option("--dictionary", "dict_path", type=click.Path(exists=True, dir_okay=False), default=None,
+@click.option("--dictionary", "dict_path", type=click.Path(), default=None,
               help="Decode with this dictionary CSV, even if the recordings name another.")
 @click.option("--mission", default=None, help="Mission partition name (default: from the recordings' metadata).")
-@click.option("--yalvdc", "pio_log", type=click.Path(exists=True, dir_okay=False), default=None,
+@click.option("--yalvdc", "pio_log", type=click.Path(), default=None,
               help="Decode a Virtual AGC yaLVDC PIO log (--log-pio=1) instead of station recordings.")
-@click.option("--definitions", "tsv", type=click.Path(exists=True, dir_okay=False), default=None,
+@click.option("--definitions", "tsv", type=click.Path(), default=None,
               help="The Virtual AGC telemetry definitions TSV for --yalvdc.")
 @click.option("--program", type=click.Choice(["AS206RAM", "AS512", "AS513"]), default="AS206RAM", show_default=True,
               help="Which definitions section the emulated program uses.")
+@click.option("--epoch", "epoch_ns", type=_UtcTime(), default=None,
+              help="With --yalvdc: the UTC time of the log's first cycle (default: unknown, so the GRR is "
+                   "unknown).")
 @click.option("--json", "as_json", is_flag=True, help="Print the manifest as JSON.")
 @click.pass_context
-def decode_cmd(ctx: click.Context, inputs, out_dir, mcap_path, dict_path, mission, pio_log, tsv, program,
-               as_json) -> None:
+def decode_cmd(ctx: click.Context, inputs, out_dir, overwrite, mcap_path, dict_path, mission, pio_log, tsv, program,
+               epoch_ns, as_json) -> None:
     """Decode station recordings (files or directories) into a Parquet archive (and MCAP).
 
     With --yalvdc LOG --definitions TSV, build the same archive from an emulated LVDC's PIO log.
-    Exit status: 0 clean, 3 decoded with anomalies, 1 an input could not be read at all, 2 usage.
+
+    Example:
+
+    \b
+      $ lvdc decode samples/ --out archive --mcap sa203.mcap
     """
+    # overwrite is passed only when asked for: build_archive(..., overwrite=False) is the agreed default
+    replace = {"overwrite": True} if overwrite else {}
     if pio_log:
         if inputs or not tsv:
             raise click.UsageError("--yalvdc takes no RECORDING arguments and needs --definitions TSV")
         from lvdc.archive.build import build_archive_from_pio
 
-        manifest = build_archive_from_pio(pio_log, tsv, out_dir, program=program, mcap_path=mcap_path, mission=mission)
+        epoch = {} if epoch_ns is None else {"epoch_ns": epoch_ns}
+        with _progress(as_json) as bar:
+            bar.add_task("decoding the yaLVDC log", total=None)
+            manifest = build_archive_from_pio(pio_log, tsv, out_dir, program=program, mcap_path=mcap_path,
+                                              mission=mission, **epoch, **replace)
+        src = manifest.get("source", {})
+        if src.get("telemetry_words") == 0:
+            _fail(ctx, f"{pio_log}: no telemetry word in its {src.get('lines', 0)} line(s) "
+                       f"({src.get('unparsable_lines', 0)} unparsable): not a yaLVDC PIO log (--log-pio=1)?")
         _print_json(manifest) if as_json else _render_manifest(manifest, out_dir)
         ctx.exit(EXIT_ANOMALIES if manifest["status"] == "anomalies" else EXIT_OK)
+    if epoch_ns is not None:
+        raise click.UsageError("--epoch is for --yalvdc logs (station recordings carry their own time)")
     if not inputs:
         raise click.UsageError("give RECORDING files or directories, or --yalvdc LOG --definitions TSV")
-    from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn
-
     from lvdc.archive.build import build_archive
+    from lvdc.decoders.decode import expand_paths
     from lvdc.telemetry.dictionary import load_dictionary
 
+    if not expand_paths(inputs):  # only folders, none holding a recording: say which
+        _fail(ctx, f"no .lvdc recordings in {', '.join(inputs)}")
     d = load_dictionary(dict_path) if dict_path else None
-    with Progress("[progress.description]{task.description}", BarColumn(), DownloadColumn(), TimeRemainingColumn(),
-                  console=err_console, transient=True, disable=as_json) as bar:
-        task = bar.add_task("decoding", total=None)
+    with _progress(as_json) as bar:
+        task = bar.add_task("surveying", total=None)
         manifest = build_archive(inputs, out_dir, dictionary=d, mcap_path=mcap_path, mission=mission,
-                                 progress=lambda done, total: bar.update(task, completed=done, total=total))
+                                 progress=_StepProgress(bar, task, writing="writing the archive"
+                                                        + (" and MCAP" if mcap_path else "")), **replace)
     if as_json:
         _print_json(manifest)
     else:
@@ -172,60 +395,80 @@ def decode_cmd(ctx: click.Context, inputs, out_dir, mcap_path, dict_path, missio
 
 
 def _render_manifest(m: dict, out_dir: str) -> None:
-    t = Table(title=f"archive {out_dir}: mission {m['mission']}, GRR {m['grr_utc']}", box=box.SIMPLE_HEAD)
-    for col in ("pass", "file", "frames good/bad/missing/dup", "words", "samples", "parity", "dup rx",
-                "clock offset ms"):
-        t.add_column(col, justify="left" if col in ("pass", "file") else "right")
-    for p in m["passes"]:
-        t.add_row(p["pass_id"], Path(p["file"]).name,
-                  f"{p['frames_good']}/{p['frames_bad']}/{p['frames_missing']}/{p['frames_duplicated']}",
-                  str(p["words_read"]), str(p["samples"]), str(p["words_quarantined_parity"]),
-                  str(p["words_dropped_duplicate_received"]), f"{p['clock_offset_ns'] / 1e6:.3f}")
-    console.print(t)
+    rows = [[p["pass_id"], Path(p["file"]).name,
+             f"{p['frames_good']}/{p['frames_bad']}/{p['frames_missing']}/{p['frames_duplicated']}",
+             str(p["words_read"]), str(p["samples"]), str(p["words_quarantined_parity"]),
+             str(p["words_dropped_duplicate_received"]), f"{p['clock_offset_ns'] / 1e6:.3f}"]
+            for p in m["passes"]]
+    cols = [(c, "left" if c in ("pass", "file") else "right", False)
+            for c in ("pass", "file", "frames good/bad/missing/dup", "words", "samples", "parity", "dup rx",
+                      "clock offset ms")]
+    _table(f"archive {out_dir}: mission {m['mission']}, GRR {m.get('grr_utc') or 'unknown'}", cols, rows)
     tot = m["totals"]
-    console.print(f"{tot['samples']} samples of {len(m['samples_per_quantity'])} quantities; "
-                  f"{tot['words_quarantined_parity']} words quarantined; "
-                  f"{tot['words_dropped_duplicate_received']} received twice (kept once); "
-                  f"{len(m['gaps'])} coverage gaps; counts reconcile: {'yes' if m['reconciles'] else 'NO'}")
+    _say(f"{tot['samples']} samples of {len(m['samples_per_quantity'])} quantities; "
+         f"{tot['words_quarantined_parity']} words quarantined; "
+         f"{tot['words_dropped_duplicate_received']} received twice (kept once); "
+         f"{len(m['gaps'])} coverage gaps; counts reconcile: {'yes' if m['reconciles'] else 'NO'}")
     if m["issues"]:
-        console.print("issues: " + ", ".join(f"{k} {v}" for k, v in sorted(m["issues"].items())))
+        _say("issues: " + ", ".join(f"{k} {v}" for k, v in sorted(m["issues"].items())))
     for u in m["unreadable"]:
-        err_console.print(f"[red]unreadable:[/red] {u['error']}", soft_wrap=True)
+        _say(("unreadable:", "red"), " ", u["error"], c=err_console)
     if m.get("mcap"):
-        console.print(f"MCAP: {m['mcap']['file']} ({m['mcap']['messages']} messages)")
+        _say(f"MCAP: {m['mcap']['file']} ({m['mcap']['messages']} messages)")
 
 
 @cli.command("info")
-@click.argument("recordings", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("--dictionary", "dict_path", type=click.Path(exists=True, dir_okay=False), default=None,
+@click.argument("recordings", nargs=-1, required=True, type=click.Path())
+@click.option("--dictionary", "dict_path", type=click.Path(), default=None,
               help="Decode with this dictionary CSV instead of the packaged one.")
-@click.option("--json", "as_json", is_flag=True, help="Print JSON for scripts (a list, one object per file).")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON for scripts (a list, one object per file, "
+              "in argument order).")
 @click.pass_context
 def info_cmd(ctx: click.Context, recordings: tuple[str, ...], dict_path: str | None, as_json: bool) -> None:
-    """Summarize station recordings: station, time span, frames, words by ID, CRC/parity, gaps.
+    """Summarize station recordings (files, or the .lvdc files in folders): station, time span,
+    frames, words by ID, CRC/parity, gaps.
 
-    Exit status: 0 all clean, 3 decoded with anomalies, 1 an input could not be read at all.
+    Example:
+
+    \b
+      $ lvdc info samples/sa203-bda-damaged.lvdc
     """
+    from lvdc.decoders.decode import expand_paths
     from lvdc.decoders.station import summarize_recording
     from lvdc.telemetry.dictionary import load_dictionary
 
     d = load_dictionary(dict_path) if dict_path else None
-    summaries, failed = [], []
-    for path in recordings:
-        try:
-            summaries.append(summarize_recording(path, d))
-        except LvdcError as exc:
-            failed.append({"file": path, "error": str(exc)})
+    items: list[tuple[str, str | None]] = []  # (file, error) in argument order
+    for arg in recordings:
+        found = expand_paths([arg])
+        if not found:
+            items.append((arg, f"{arg}: a folder with no .lvdc recordings"))
+        items += [(str(p), None) for p in found]
+    results = []
+    with _progress(as_json or len(items) < 2) as bar:
+        task = bar.add_task("reading", total=len(items))
+        for path, error in items:
+            bar.update(task, description=path)
+            if error is None:
+                try:
+                    results.append(summarize_recording(path, d))
+                except LvdcError as exc:
+                    error = str(exc)
+            if error is not None:
+                results.append({"file": path, "error": error, "status": "unreadable"})
+            bar.advance(task)
     if as_json:
-        _print_json(summaries + [{"file": f["file"], "error": f["error"], "status": "unreadable"} for f in failed])
+        _print_json(results)
     else:
-        for s in summaries:
-            _render_info(s)
-        for f in failed:
-            err_console.print(f"[red]error:[/red] {f['error']}", highlight=False, soft_wrap=True)
-    if failed:
+        for s in results:
+            if s["status"] == "unreadable":
+                _print_error(s["error"])
+            else:
+                _render_info(s)
+    if any(s["status"] == "unreadable" for s in results):
         ctx.exit(EXIT_ERROR)
-    ctx.exit(EXIT_ANOMALIES if any(s["status"] != "clean" for s in summaries) else EXIT_OK)
+    ctx.exit(EXIT_ANOMALIES if any(s["status"] != "clean" for s in results) else EXIT_OK)
+
 
 # ---- simulator commands (simulate) ---------------------------------------------------------
 
@@ -236,9 +479,9 @@ def info_cmd(ctx: click.Context, recordings: tuple[str, ...], dict_path: str | N
 @click.option("--orbits", default=4.0, show_default=True, type=click.FloatRange(min=0.0),
               help="Orbits of coast after S-IVB cutoff.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Sensor-noise seed.")
-@click.option("--scenario", "scenario_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--scenario", "scenario_path", type=click.Path(), default=None,
               help="Scenario TOML overriding the packaged SA-203 defaults.")
-@click.option("--preset", "preset_deck", type=click.Path(exists=True, dir_okay=False), default=None,
+@click.option("--preset", "preset_deck", type=click.Path(), default=None,
               help="Take the IGM and vehicle presets from an RTCC-style card deck (samples/decks/sa203_preset.deck).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.pass_context
@@ -248,9 +491,12 @@ def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
 
     Writes RUN/truth.parquet, events.parquet, telemetry_requests.parquet, summary.json, the downlink
     tables and RUN/recordings/*.lvdc (one per station pass).
-    """
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    Example:
+
+    \b
+      $ lvdc simulate --out run --orbits 1
+    """
     from lvdc.mission import run_mission
     from lvdc.simulator.scenario import load_scenario
 
@@ -260,48 +506,42 @@ def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
         from lvdc.mission import scenario_with_presets
 
         scenario = scenario_with_presets(scenario, presets_from_deck(preset_deck))
-    with Progress(TextColumn("simulating and recording"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), console=err_console, transient=as_json) as bar:
-        task = bar.add_task("simulate", total=1.0)
+    with _progress(as_json) as bar:
+        task = bar.add_task("simulating", total=1.0)
         s = run_mission(out_dir, scenario=scenario, orbits=orbits, seed=seed,
-                        progress=lambda f: bar.update(task, completed=f))
+                        progress=lambda f, step: bar.update(task, completed=f, description=step))
     if as_json:
         _print_json(s)
         ctx.exit(EXIT_OK)
     ins = s["insertion"]
-    t = Table(title=f"{s['mission']} insertion (S-IVB velocity cutoff)", box=box.SIMPLE_HEAD)
-    t.add_column("quantity")
-    t.add_column("value", justify="right")
-    t.add_row("cutoff, s from liftoff", f"{ins['t_liftoff_s']:.2f}")
-    t.add_row("velocity, m/s", f"{ins['velocity_m_s']:.3f} ({ins['velocity_error_m_s']:+.3f})")
-    t.add_row("radius, m", f"{ins['radius_m']:.1f} ({ins['radius_error_m']:+.1f})")
-    t.add_row("altitude, m", f"{ins['altitude_m']:.0f}")
-    t.add_row("flight-path angle, deg", f"{ins['flight_path_angle_deg']:+.4f}")
-    t.add_row("inclination, deg", f"{ins['inclination_deg']:.5f} ({ins['inclination_error_deg']:+.5f})")
-    t.add_row("descending node, deg", f"{ins['descending_node_deg']:.5f} "
-              f"({ins['descending_node_error_deg']:+.5f})")
-    t.add_row("eccentricity", f"{ins['eccentricity']:.5f}")
-    t.add_row("perigee / apogee altitude, km",
-              f"{ins['perigee_altitude_m'] / 1e3:.1f} / {ins['apogee_altitude_m'] / 1e3:.1f}")
+    rows = [
+        ["cutoff, s from liftoff", f"{ins['t_liftoff_s']:.2f}"],
+        ["velocity, m/s", f"{ins['velocity_m_s']:.3f} ({ins['velocity_error_m_s']:+.3f})"],
+        ["radius, m", f"{ins['radius_m']:.1f} ({ins['radius_error_m']:+.1f})"],
+        ["altitude, m", f"{ins['altitude_m']:.0f}"],
+        ["flight-path angle, deg", f"{ins['flight_path_angle_deg']:+.4f}"],
+        ["inclination, deg", f"{ins['inclination_deg']:.5f} ({ins['inclination_error_deg']:+.5f})"],
+        ["descending node, deg", f"{ins['descending_node_deg']:.5f} ({ins['descending_node_error_deg']:+.5f})"],
+        ["eccentricity", f"{ins['eccentricity']:.5f}"],
+        ["perigee / apogee altitude, km",
+         f"{ins['perigee_altitude_m'] / 1e3:.1f} / {ins['apogee_altitude_m'] / 1e3:.1f}"],
+    ]
     for key, nav in s["navigation_error"].items():
-        t.add_row(f"navigation error {key.replace('_', ' ')}",
-                  f"{nav['position_m']:.1f} m, {nav['velocity_m_s']:.3f} m/s")
-    console.print(t)
-    ev = Table(title="events", box=box.SIMPLE_HEAD)
-    for col in ("event", "s from GRR", "s from liftoff"):
-        ev.add_column(col, justify="left" if col == "event" else "right")
-    for name, e in s["events"].items():
-        lo = "" if e["t_liftoff_s"] is None else f"{e['t_liftoff_s']:.2f}"
-        ev.add_row(name, f"{e['t_grr_s']:.2f}", lo)
-    console.print(ev)
+        rows.append([f"navigation error {key.replace('_', ' ')}", f"{nav['position_m']:.1f} m, "
+                     f"{nav['velocity_m_s']:.3f} m/s"])
+    _table(f"{s['mission']} insertion (S-IVB velocity cutoff)", [("quantity", "left", False),
+                                                                 ("value", "right", False)], rows)
+    _table("events", [("event", "left", False), ("s from GRR", "right", False), ("s from liftoff", "right", False)],
+           [[name, f"{e['t_grr_s']:.2f}", "" if e["t_liftoff_s"] is None else f"{e['t_liftoff_s']:.2f}"]
+            for name, e in s["events"].items()])
     tel = s["telemetry"]
-    console.print(f"telemetry: {tel['words_sent']} words sent (at most {tel['max_words_in_60s']} in any 60 s), "
-                  f"{len(tel['passes'])} station passes recorded; compressed samples: "
-                  f"{tel['compressed_samples_taken']} taken, {tel['compressed_samples_dumped']} dumped, "
-                  f"{tel['compressed_samples_lost']} lost (buffer high water {tel['buffer_high_water_words']} of "
-                  f"{tel['buffer_words']} words)")
-    console.print(f"wrote {out_dir}/truth.parquet, events.parquet, telemetry_requests.parquet, summary.json and "
-                  f"{len(tel['recordings'])} recordings in {out_dir}/recordings")
+    _say(f"telemetry: {tel['words_sent']} words sent (at most {tel['max_words_in_60s']} in any 60 s), "
+         f"{len(tel['passes'])} station passes recorded; compressed samples: "
+         f"{tel['compressed_samples_taken']} taken, {tel['compressed_samples_dumped']} dumped, "
+         f"{tel['compressed_samples_lost']} lost (buffer high water {tel['buffer_high_water_words']} of "
+         f"{tel['buffer_words']} words)")
+    _say(f"wrote {out_dir}/truth.parquet, events.parquet, telemetry_requests.parquet, summary.json and "
+         f"{len(tel['recordings'])} recordings in {out_dir}/recordings")
     ctx.exit(EXIT_OK)
 
 
@@ -312,59 +552,69 @@ def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.pass_context
 def demo_cmd(ctx: click.Context, out_dir: str, orbits: float, as_json: bool) -> None:
-    """The whole pipeline on its defaults: simulate SA-203, record the station passes, decode, archive."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    """The whole pipeline on its defaults: simulate SA-203, record the station passes, decode, archive.
 
+    Example:
+
+    \b
+      $ lvdc demo --out lvdc-demo
+    """
     from lvdc.mission import run_demo
 
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+    with _progress(as_json) as bar:
         task = bar.add_task("simulating", total=1.0)
-        s = run_demo(out_dir, orbits=orbits, progress=lambda what, f: bar.update(task, description=what,
-                                                                                  completed=f))
+
+        def progress(step: str, f: float | None) -> None:
+            if f is None:  # a step that cannot be measured: keep the bar where it is, say what runs
+                bar.update(task, description=step)
+            else:
+                bar.update(task, description=step, completed=f)
+
+        s = run_demo(out_dir, orbits=orbits, progress=progress)
     if as_json:
         _print_json(s)
         ctx.exit(EXIT_OK if s["archive"]["status"] == "clean" else EXIT_ANOMALIES)
     ins, tel, arc, files = s["insertion"], s["telemetry"], s["archive"], s["files"]
-    console.print(f"[bold]SA-203 flown[/bold]: S-IVB cutoff at T+{ins['t_liftoff_s']:.1f} s, "
-                  f"{ins['velocity_m_s']:.2f} m/s at {ins['altitude_m'] / 1e3:.1f} km, inclination "
-                  f"{ins['inclination_deg']:.4f} deg, orbit {ins['perigee_altitude_m'] / 1e3:.0f} x "
-                  f"{ins['apogee_altitude_m'] / 1e3:.0f} km")
+    _say(("SA-203 flown", "bold"), f": S-IVB cutoff at T+{ins['t_liftoff_s']:.1f} s, "
+         f"{ins['velocity_m_s']:.2f} m/s at {ins['altitude_m'] / 1e3:.1f} km, inclination "
+         f"{ins['inclination_deg']:.4f} deg, orbit {ins['perigee_altitude_m'] / 1e3:.0f} x "
+         f"{ins['apogee_altitude_m'] / 1e3:.0f} km")
     stations = sorted({p["station"] for p in s["stations"]})
-    console.print(f"[bold]stations[/bold]: {len(s['stations'])} passes by {len(stations)} stations "
-                  f"({', '.join(stations)})")
-    console.print(f"[bold]downlink[/bold]: {tel['words_sent']} LVDC words sent, never more than "
-                  f"{tel['max_words_in_60s']} in 60 s (mean {tel['mean_words_per_min']:.0f}/min)")
-    console.print(f"[bold]compression[/bold]: {tel['compressed_samples_taken']} samples taken out of view, "
-                  f"{tel['compressed_samples_dumped']} dumped, {tel['compressed_samples_lost']} lost "
-                  f"(buffer high water {tel['buffer_high_water_words']} words)")
-    console.print(f"[bold]archive[/bold]: {arc['samples']} real-time samples of {arc['quantities']} quantities and "
-                  f"{arc['compressed_samples']} reconstructed from the dumps, status "
-                  f"{arc['status']}, counts reconcile: {'yes' if arc['reconciles'] else 'NO'}")
-    console.print(f"[bold]files[/bold]: run {files['run']}, recordings {files['recordings']}, "
-                  f"archive {files['archive']}, MCAP {files['mcap']}")
-    console.print("next: [cyan]lvdc info " + files["recordings"] + "/*.lvdc[/cyan], or read "
-                  + files["archive"] + "/samples with pandas, polars or DuckDB")
+    _say(("stations", "bold"), f": {len(s['stations'])} passes by {len(stations)} stations ({', '.join(stations)})")
+    _say(("downlink", "bold"), f": {tel['words_sent']} LVDC words sent, never more than "
+         f"{tel['max_words_in_60s']} in 60 s (mean {tel['mean_words_per_min']:.0f}/min)")
+    _say(("compression", "bold"), f": {tel['compressed_samples_taken']} samples taken out of view, "
+         f"{tel['compressed_samples_dumped']} dumped, {tel['compressed_samples_lost']} lost "
+         f"(buffer high water {tel['buffer_high_water_words']} words)")
+    _say(("archive", "bold"), f": {arc['samples']} real-time samples of {arc['quantities']} quantities and "
+         f"{arc['compressed_samples']} reconstructed from the dumps; status {arc['status']}; "
+         f"counts reconcile: {'yes' if arc['reconciles'] else 'NO'}")
+    _say(("files", "bold"), ":")
+    for label, key in (("run", "run"), ("recordings", "recordings"), ("archive", "archive"), ("MCAP", "mcap")):
+        _say(f"  {label:<11}", files[key])
+    _say(("next", "bold"), ": ", ("lvdc info " + files["recordings"] + "/*.lvdc", "cyan"))
+    _say(("  or read ", ""), files["archive"] + "/samples", " with pandas, polars or DuckDB")
     ctx.exit(EXIT_OK if arc["status"] == "clean" else EXIT_ANOMALIES)
 
 
 # ---- compression commands (compress ...) ---------------------------------------------------
 
 
-@cli.group("compress")
+@cli.group("compress", cls=LvdcGroup)
 def compress_group() -> None:
     """Redundancy-reduction codecs (ZOP, ZOI, FOP, FOI) and compression-ratio analysis."""
 
 
 @compress_group.command("analyze")
-@click.argument("run", type=click.Path(exists=True, file_okay=False))
+@click.argument("run", type=click.Path())
 @click.option("--quantity", "-q", "quantities", multiple=True, metavar="MNEMONIC",
-              help="Quantity to analyze (repeatable; default: every section III.M quantity in the run).")
+              help="Quantity to analyze (repeatable; default: every section III.M quantity in the run). "
+                   "One the run does not hold, or not a III.M quantity, is an error (exit 1).")
 @click.option("--aperture", "-k", "apertures", multiple=True, type=click.IntRange(min=0), metavar="LSB",
               help="Aperture half-width K in LSB (repeatable; default 1 2 4 8 16).")
 @click.option("--coverage", type=click.FloatRange(0.0, 1.0), default=None,
               help="Fraction of the run in station view (budget = 200 words/min x time out of view); "
-                   "default: from the run's station passes.")
+                   "default: from the run's station passes (summary.json).")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Write the JSON report to this file (atomically).")
 @click.option("--plots", "plots_dir", type=click.Path(file_okay=False), default=None,
@@ -372,57 +622,54 @@ def compress_group() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON report instead of tables.")
 @click.pass_context
 def compress_analyze(ctx, run, quantities, apertures, coverage, out_path, plots_dir, as_json) -> None:
-    """Bits per sample, ratio and error of every codec on the quantities of simulator run RUN."""
-    import json
+    """Bits per sample, ratio and error of every codec on the quantities of simulator run RUN.
 
-    from rich.progress import Progress
-    from rich.table import Table
+    Example:
 
+    \b
+      $ lvdc compress analyze lvdc-demo/run -q XS -k 4
+    """
     from lvdc.compression.analysis import analyze_run, plot_report, write_report
 
     aps = tuple(apertures) or (1, 2, 4, 8, 16)
-    with Progress(console=err_console, transient=True, disable=as_json) as bar:
-        task = bar.add_task("compressing", total=None)
+    with _progress(as_json) as bar:
+        task = bar.add_task("reading the run", total=None)
+        steps = _StepProgress(bar, task)
 
         def progress(done: int, total: int, label: str) -> None:
-            bar.update(task, completed=done, total=total, description=f"compressing {label}")
+            steps(done, total, label if not total else f"compressing {label}")
 
         report = analyze_run(run, quantities or None, aps, coverage=coverage, progress=progress)
-    if out_path:
-        write_report(report, out_path)
-    if plots_dir:
-        plot_report(report, plots_dir, aperture_lsb=4 if 4 in aps else aps[0])
+        if out_path:
+            bar.update(task, description=f"writing {out_path}", total=None)
+            write_report(report, out_path)
+        if plots_dir:
+            bar.update(task, description=f"plotting into {plots_dir}", total=None)
+            plot_report(report, plots_dir, aperture_lsb=4 if 4 in aps else aps[0])
     if as_json:
         click.echo(json.dumps(report.to_dict(), indent=1))
     else:
+        def ratio(v: float) -> str:
+            return f"{v:.2f}" if v != float("inf") else "-"
+
+        cols = [(c, "left" if c in ("qty", "classic") else "right", False)
+                for c in ("qty", "classic", "bits", "ideal", "dpcm", "sz3", "floor", "×floor", "ideal×fl")]
         for k in aps:
-            table = Table(title=f"K = {k} LSB: bits per sample (26-bit words = 26)",
-                          caption="classic: the best of zop/zoi/fop/foi in LVDC words; ideal: the best "
-                                  "classic codec's tuples under an ideal zero-order code; ×floor: bits over "
-                                  "the floor (- where the floor estimate is 0)")
-            for col in ("qty", "classic", "bits", "ideal", "dpcm", "sz3", "floor", "×floor", "ideal×fl"):
-                table.add_column(col, justify="left" if col in ("qty", "classic") else "right")
-
-            def ratio(v: float) -> str:
-                return f"{v:.2f}" if v != float("inf") else "-"
-
-            for row in report.summary(k):
-                table.add_row(
-                    row["quantity"], row["best_classic"], f"{row['best_classic_bits']:.3f}",
-                    f"{row['classic_ideal_bits']:.3f}", f"{row['dpcm_bits']:.3f}", f"{row['sz3_bits']:.3f}",
-                    f"{row['floor_bits']:.3f}", ratio(row["classic_over_floor"]),
-                    ratio(row["classic_ideal_over_floor"]),
-                )
-            console.print(table)
-        totals = Table(title=f"all quantities: budget {report.budget_words:.0f} words")
-        for col in ("method", "K", "words", "words/min", "fits", "within bound"):
-            totals.add_column(col, justify="right")
-        for t in report.totals:
-            totals.add_row(t["method"], str(t["aperture_lsb"]), str(t["n_words"]), f"{t['words_per_min']:.0f}",
-                           "yes" if t["fits_budget"] else "no", "yes" if t["all_within_bound"] else "NO")
-        console.print(totals)
+            rows = [[row["quantity"], row["best_classic"], f"{row['best_classic_bits']:.3f}",
+                     f"{row['classic_ideal_bits']:.3f}", f"{row['dpcm_bits']:.3f}", f"{row['sz3_bits']:.3f}",
+                     f"{row['floor_bits']:.3f}", ratio(row["classic_over_floor"]),
+                     ratio(row["classic_ideal_over_floor"])] for row in report.summary(k)]
+            _table(f"K = {k} LSB: bits per sample (26-bit words = 26)", cols, rows,
+                   caption="classic: the best of zop/zoi/fop/foi in LVDC words; ideal: the best classic codec's "
+                           "tuples under an ideal zero-order code; ×floor: bits over the floor (- where the "
+                           "floor estimate is 0)")
+        _table(f"all quantities: budget {report.budget_words:.0f} words",
+               [(c, "right", False) for c in ("method", "K", "words", "words/min", "fits", "within bound")],
+               [[t["method"], str(t["aperture_lsb"]), str(t["n_words"]), f"{t['words_per_min']:.0f}",
+                 "yes" if t["fits_budget"] else "no", "yes" if t["all_within_bound"] else "NO"]
+                for t in report.totals])
         if report.missing:
-            err_console.print(f"not in the run: {', '.join(report.missing)}", highlight=False)
+            _say(f"not in the run: {', '.join(report.missing)}", c=err_console)
     ok = all(r.within_bound for r in report.results)
     ctx.exit(EXIT_OK if ok else EXIT_ANOMALIES)
 
@@ -430,15 +677,11 @@ def compress_analyze(ctx, run, quantities, apertures, coverage, out_path, plots_
 # ---- RTCC card commands (cards ...) --------------------------------------------------------
 
 
-def _cards_issue_table(issues):
-    from rich.table import Table
-
-    table = Table(title=f"{len(issues)} issue(s)", title_justify="left")
-    for col in ("card", "columns", "kind", "message"):
-        table.add_column(col, overflow="fold")
-    for row in issues.itertuples(index=False):
-        table.add_row(str(row.card), f"{row.first_column}-{row.last_column}", row.kind, row.message)
-    return table
+def _cards_issue_table(issues, c: Console | None = None) -> None:
+    _table(f"{len(issues)} issue(s)",
+           [("card", "right", False), ("columns", "left", False), ("kind", "left", False), ("message", "left", True)],
+           [[str(row.card), f"{row.first_column}-{row.last_column}", row.kind, row.message]
+            for row in issues.itertuples(index=False)], c=c)
 
 
 def _cards_json(result) -> str:
@@ -488,11 +731,13 @@ def cards_group() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the decoded cards, fields and issues as JSON.")
 @click.pass_context
 def cards_decode(ctx: click.Context, deck: str, kind: str | None, out: str | None, as_json: bool) -> None:
-    """Decode DECK into a table of parameters with units (exit 3 if it has problems)."""
-    from pathlib import Path
+    """Decode DECK into a table of parameters with units (exit 3 if it has problems).
 
-    from rich.table import Table
+    Example:
 
+    \b
+      $ lvdc cards decode samples/decks/table_ii_example.deck
+    """
     from lvdc.decoders.cards import decode_deck
 
     result = decode_deck(Path(deck), kind=kind)
@@ -501,22 +746,21 @@ def cards_decode(ctx: click.Context, deck: str, kind: str | None, out: str | Non
     if as_json:
         click.echo(_cards_json(result))
     elif not out:
-        table = Table(title=f"{result.source}: {result.kind}, {len(result.cards)} cards", title_justify="left")
-        for col in ("card", "no.", "field", "symbol", "name", "value", "unit"):
-            table.add_column(col, justify="right" if col in ("card", "no.", "field", "value") else "left")
+        rows = []
         for row in result.table.itertuples(index=False):
             if row.type in ("unused", "reserved") and not row.text.strip():
                 continue
             value = (row.text.strip() if row.type == "text" else
                      f"{int(row.value)}" if row.type == "int" and row.value == row.value else f"{row.value!r}")
             name = row.name + (f"[{row.index}]" if row.index else "")
-            table.add_row(str(row.card), str(row.card_number), str(row.field), row.symbol, name, value, row.unit)
-        console.print(table)
+            rows.append([str(row.card), str(row.card_number), str(row.field), row.symbol, name, value, row.unit])
+        _table(f"{result.source}: {result.kind}, {len(result.cards)} cards",
+               [(c, "right" if c in ("card", "no.", "field", "value") else "left", False)
+                for c in ("card", "no.", "field", "symbol", "name", "value", "unit")], rows)
     if out and not as_json:
-        console.print(f"wrote {out}: {len(result.table)} fields of {len(result.cards)} cards",
-                      soft_wrap=True, highlight=False)
+        _say(f"wrote {out}: {len(result.table)} fields of {len(result.cards)} cards")
     if not result.valid and not as_json:
-        err_console.print(_cards_issue_table(result.issues))
+        _cards_issue_table(result.issues, c=err_console)
     ctx.exit(EXIT_OK if result.valid else EXIT_ANOMALIES)
 
 
@@ -525,22 +769,31 @@ def cards_decode(ctx: click.Context, deck: str, kind: str | None, out: str | Non
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="The deck file to write.")
 @click.pass_context
 def cards_encode(ctx: click.Context, table_path: str, out: str) -> None:
-    """Punch the Parquet TABLE (from `cards decode --out`) as a card deck (exit 3 if it has problems)."""
+    """Punch the Parquet TABLE (from `cards decode --out`) as a card deck (exit 3 if it has problems).
+
+    Example:
+
+    \b
+      $ lvdc cards encode table.parquet --out again.deck
+    """
     import pandas as pd
 
     from lvdc.decoders.cards import decode_deck, encode_deck
     from lvdc.errors import CardDeckError
 
+    if Path(table_path).is_dir():
+        raise CardDeckError(f"cannot read table {table_path}: it is a folder, expected a Parquet file")
     try:
         table = pd.read_parquet(table_path)
     except (OSError, ValueError) as exc:
-        raise CardDeckError(f"cannot read table {table_path}: {exc}") from exc
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise CardDeckError(f"cannot read table {table_path}: {reason}") from exc
     deck = encode_deck(table)
     _cards_write_atomic(out, lambda p: p.write_text(deck, encoding="utf-8", newline=""))
     result = decode_deck(deck, kind=str(table["deck"].iloc[0]))
-    console.print(f"wrote {out}: {len(result.cards)} cards ({result.kind})", soft_wrap=True, highlight=False)
+    _say(f"wrote {out}: {len(result.cards)} cards ({result.kind})")
     if not result.valid:
-        err_console.print(_cards_issue_table(result.issues))
+        _cards_issue_table(result.issues, c=err_console)
     ctx.exit(EXIT_OK if result.valid else EXIT_ANOMALIES)
 
 
@@ -551,9 +804,13 @@ def cards_encode(ctx: click.Context, table_path: str, out: str) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the issue rows as JSON.")
 @click.pass_context
 def cards_validate(ctx: click.Context, deck: str, kind: str | None, as_json: bool) -> None:
-    """Check DECK: exit 0 valid, 3 decoded with problems, 1 unreadable."""
-    from pathlib import Path
+    """Check DECK: exit 0 valid, 3 decoded with problems, 1 unreadable.
 
+    Example:
+
+    \b
+      $ lvdc cards validate samples/decks/table_x_constants.deck
+    """
     from lvdc.decoders.cards import decode_deck
 
     result = decode_deck(Path(deck), kind=kind)
@@ -563,10 +820,9 @@ def cards_validate(ctx: click.Context, deck: str, kind: str | None, as_json: boo
         click.echo(json.dumps({"kind": result.kind, "source": result.source, "valid": result.valid,
                                "issues": json.loads(_cards_json(result))["issues"]}, indent=1))
     elif result.valid:
-        console.print(f"{result.source}: valid {result.kind} deck, {len(result.cards)} cards",
-                      soft_wrap=True, highlight=False)
+        _say(f"{result.source}: valid {result.kind} deck, {len(result.cards)} cards")
     else:
-        console.print(_cards_issue_table(result.issues))
+        _cards_issue_table(result.issues)
     ctx.exit(EXIT_OK if result.valid else EXIT_ANOMALIES)
 
 

@@ -193,7 +193,7 @@ def test_version():
 # ---- text is shown verbatim ------------------------------------------------------------------
 
 
-ODD = "odd[red]*[/red]\\[b]name.lvdc"
+ODD = "odd[red]*[bold]\\[b]name.lvdc"
 
 
 def test_file_names_with_markup_characters_are_shown_verbatim(tmp_path):
