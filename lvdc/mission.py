@@ -152,6 +152,11 @@ def run_demo(out_dir: str | Path, *, orbits: float = 4, seed: int = 0,
     def decode_step(done: int, total: int, step: str = "decoding") -> None:
         # build_archive calls progress(done, total) today and progress(done, total, step) with the
         # agreed interface; a total of 0 is a step it cannot measure. The bar never runs backwards.
+        if step == "decoding" and total > 0 and done >= total:
+            # every recording is read; the archive (and MCAP) is being written, which today's
+            # build_archive does not measure
+            progress("decoding: writing the archive and MCAP", None)
+            return
         if total > 0:
             high[0] = max(high[0], 0.6 + 0.4 * min(done / total, 1.0))
         progress(step if step.startswith("decoding") else f"decoding: {step}", high[0] if total > 0 else None)
