@@ -120,9 +120,11 @@ def run_demo(out_dir: str | Path, *, orbits: float = 4, seed: int = 0,
     run = out / "run"
     summary = run_mission(run, orbits=orbits, seed=seed,
                           progress=(lambda f: progress("simulating and recording", f)) if progress else None)
+    # the demo owns its folder: rerunning it replaces the archive and MCAP it wrote before (and only
+    # those: a folder there that is not an lvdc archive is still refused)
     manifest = build_archive([run / "recordings"], out / "archive", mcap_path=out / "sa203.mcap",
-                             mission="SA-203",
-                             progress=(lambda d, t: progress("decoding", d / max(t, 1))) if progress else None)
+                             mission="SA-203", overwrite=True,
+                             progress=(lambda d, t, step: progress(step, d / max(t, 1))) if progress else None)
     ins = summary["insertion"]
     tel = summary["telemetry"]
     return {

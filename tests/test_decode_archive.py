@@ -91,7 +91,7 @@ def test_parquet_types_metadata_and_readers(passes, tmp_path):
     t = pq.read_table(f).column("time").to_numpy()
     assert np.all(np.diff(t.astype("int64")) >= 0)  # sorted by time
     wide = pd.read_parquet(tmp_path / "arch" / "groups" / "navigation")
-    assert {"XS", "XDS", "cycle", "t_grr_s"} <= set(wide.columns)
+    assert {"XS", "XDS", "cycle", "row_t_grr_s", "XS_time", "XS_t_grr_s"} <= set(wide.columns)  # each value at its time
     nav_schema = pq.read_schema(next((tmp_path / "arch" / "groups" / "navigation").rglob("*.parquet")))
     assert nav_schema.field("XS").metadata[b"unit"] == b"m"
     ev = pd.read_parquet(tmp_path / "arch" / "events")
@@ -230,10 +230,10 @@ def test_archive_is_replaced_atomically(passes, tmp_path):
     out = tmp_path / "arch"
     build_archive([root / "bda.lvdc"], out)
     first = json.loads((out / "manifest.json").read_text())
-    build_archive([root], out)
+    build_archive([root], out, overwrite=True)  # an existing archive is replaced only when asked (issue 12)
     second = json.loads((out / "manifest.json").read_text())
     assert len(first["passes"]) == 1 and len(second["passes"]) == 3
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".arch")]
+    assert [p.name for p in tmp_path.iterdir()] == ["arch"]  # no temporary folder or lock left beside it
 
 
 def test_samples_file_is_sorted_even_when_batches_arrive_out_of_order(tmp_path):

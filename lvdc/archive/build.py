@@ -2,17 +2,28 @@
 
 :func:`build_archive` runs the three passes of :mod:`lvdc.decoders.decode`, streams samples to
 the Parquet writers, pairs event words into the events table, collects every issue row, and writes
-a manifest whose counts reconcile. The archive is assembled in a temporary directory beside the
-target and renamed into place when complete.
+a manifest whose counts reconcile.
+
+The output folder is lvdc's only if lvdc made it: a folder that is not empty and carries no
+``.lvdc-archive`` marker is refused, an archive is replaced only with ``overwrite``, and a folder
+that holds or is inside an input is refused, all before anything is written (DESIGN.md,
+invariant 6). One decode writes into a folder at a time (an O_EXCL lock file beside it). The
+archive is assembled in a temporary folder lvdc names and marks with its process id, then moved
+into place, so an interrupted run leaves the old archive or none, and the next run removes the
+leftovers of writers that are gone.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import json
 import os
+import secrets
 import shutil
-import tempfile
+import socket
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable, Iterable
@@ -21,14 +32,22 @@ import numpy as np
 import pyarrow as pa
 
 from lvdc import __version__
-from lvdc.archive.parquet import EVENT_PAIRS, SamplesWriter, WideWriter, atomic_write_text, write_table
-from lvdc.decoders.decode import PassInfo, emit_pass, expand_paths, find_duplicates, survey
+from lvdc.archive.parquet import (
+    EVENT_PAIRS,
+    QuarantineWriter,
+    SamplesWriter,
+    WideWriter,
+    atomic_write_text,
+    write_table,
+)
+from lvdc.decoders.decode import PassInfo, SampleBatch, emit_pass, expand_paths, find_duplicates, survey
 from lvdc.decoders.station import utc_iso
-from lvdc.errors import LvdcError, RecordingError
+from lvdc.errors import ArchiveError, LvdcError, RecordingError
+from lvdc.telemetry.names import check_name, safe_name
 from lvdc.telemetry.dictionary import Dictionary
 from lvdc.telemetry.recording import RecordingReader
 
-__all__ = ["build_archive"]
+__all__ = ["build_archive", "build_archive_from_pio", "MARKER", "LOCK_SUFFIX"]
 
 _TS = pa.timestamp("ns", tz="UTC")
 
@@ -124,13 +143,12 @@ class _EventPairer:
         self.chunks: list[dict] = []
         self.tb: list[tuple] = []
 
-    def add(self, s) -> None:
+    def add(self, s, pid: str, station: str) -> None:
         sel = np.flatnonzero(np.isin(s.id_code, self.codes))
         if not sel.size:
             return
         sel = sel[np.argsort(s.time_ns[sel], kind="stable")]
         code = s.id_code[sel].astype(np.int64)
-        pid, station = s.info.pass_id, s.info.station
         for tc, ic, kind in self.pairs:
             tpos = np.flatnonzero(code == tc)
             ipos = np.flatnonzero(code == ic)
@@ -183,9 +201,9 @@ class _EventPairer:
         return self.chunks
 
 
-def _coverage(infos: list[PassInfo], grr_ns: int) -> tuple[list[dict], list[dict]]:
+def _coverage(infos: list[PassInfo], grr_ns: int, pid_of: dict) -> tuple[list[dict], list[dict]]:
     spans = sorted(((i.first_ns - i.clock_offset_ns - grr_ns) / 1e9, (i.last_ns - i.clock_offset_ns - grr_ns) / 1e9,
-                    i.pass_id) for i in infos if i.first_ns is not None)
+                    pid_of[i.index]) for i in infos if i.first_ns is not None)
     merged: list[list] = []
     for lo, hi, pid in spans:
         if merged and lo <= merged[-1][1]:
@@ -199,22 +217,369 @@ def _coverage(infos: list[PassInfo], grr_ns: int) -> tuple[list[dict], list[dict
     return cover, gaps
 
 
-def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictionary: Dictionary | None = None,
-                  mcap_path: str | Path | None = None, mission: str | None = None,
-                  match_tolerance_s: float | None = None,
-                  progress: Callable[[int, int], None] | None = None,
+# ---- the output folder: what lvdc may write, replace and clean up (DESIGN.md, invariants 4 and 6) ----
+
+MARKER = ".lvdc-archive"  # written into every archive: lvdc replaces a folder only if it carries this
+LOCK_SUFFIX = ".lvdc-lock"  # ".<name>.lvdc-lock" beside the target: one decode writes there at a time
+_TMP = ".lvdc-tmp."  # temporary folders lvdc makes (staging, the yaLVDC recording)
+_OLD = ".lvdc-old."  # the replaced archive's entries, between the swap and their removal
+_WRITER = ".lvdc-writer"  # inside each temporary folder: the process that owns it
+# the top-level entries lvdc writes into an archive: only these are replaced (a user's own files stay)
+_OURS = (MARKER, "manifest.json", "_dictionary.json", "samples", "received", "quarantine", "groups", "events",
+         "issues")
+
+
+def _owner() -> dict:
+    return {"pid": os.getpid(), "host": socket.gethostname(), "lvdc_version": __version__,
+            "started_utc": utc_iso(time.time_ns())}
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _owner_alive(owner) -> bool:
+    """Whether the process that wrote ``owner`` (a dict from :func:`_owner`) may still run. A
+    process on another host, or an owner that cannot be read, counts as alive: never remove what
+    might be in use."""
+    if not isinstance(owner, dict) or not isinstance(owner.get("pid"), int):
+        return True
+    if owner.get("host") != socket.gethostname():
+        return True
+    try:
+        os.kill(owner["pid"], 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def _make_tmp_dir(parent: Path, label: str, prefix: str = _TMP) -> Path:
+    """A temporary folder lvdc names (``.lvdc-tmp.<label>.<pid>.<random>``) and marks as its own
+    (``.lvdc-writer``), so a later run can tell a dead writer's leftover from anything else. Made
+    with os.mkdir, so it follows the umask (mkdtemp would make it 0700)."""
+    path = parent / f"{prefix}{label}.{os.getpid()}.{secrets.token_hex(4)}"
+    os.mkdir(path)
+    atomic_write_text(path / _WRITER, json.dumps(_owner()))
+    return path
+
+
+def _remove_leftovers(folder: Path, prefixes: tuple[str, ...]) -> None:
+    """Remove the temporary folders and files of dead lvdc writers in ``folder``: folders named
+    with one of ``prefixes`` that carry a ``.lvdc-writer`` of a process that is gone, and files
+    ``.<name>.<pid>.<random>.lvdc-tmp`` (parquet.temporary_name) of a pid that is gone."""
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return
+    for e in entries:
+        if e.is_dir(follow_symlinks=False) and e.name.startswith(prefixes):
+            owner = _read_json(Path(e.path) / _WRITER)
+            if owner is not None and not _owner_alive(owner):
+                shutil.rmtree(e.path, ignore_errors=True)
+        elif e.is_file(follow_symlinks=False) and e.name.startswith(".") and e.name.endswith(".lvdc-tmp"):
+            parts = e.name.rsplit(".", 3)
+            if len(parts) == 4 and parts[1].isdigit() and not _owner_alive({"pid": int(parts[1]),
+                                                                               "host": socket.gethostname()}):
+                Path(e.path).unlink(missing_ok=True)
+
+
+def _is_archive(path: Path) -> bool:
+    """lvdc wrote this folder: its marker, or (archives from before the marker) a manifest with
+    ``lvdc_version`` beside ``_dictionary.json``."""
+    if (path / MARKER).is_file():
+        return True
+    m = _read_json(path / "manifest.json")
+    return isinstance(m, dict) and "lvdc_version" in m and (path / "_dictionary.json").is_file()
+
+
+class _Target:
+    """The archive folder to write: checked before anything is written, locked while writing,
+    assembled in a temporary folder and swapped into place."""
+
+    def __init__(self, out_dir, inputs: Iterable, overwrite: bool):
+        self.given = Path(out_dir)
+        self.out = Path(os.path.abspath(out_dir))  # "." becomes the folder it names
+        self.overwrite = overwrite
+        self.inputs = [Path(os.path.realpath(p)) for p in inputs]
+        self.staging: Path | None = None
+        self.lock: Path | None = None
+        self.existed = False
+        self.check()
+
+    def check(self) -> None:
+        out = self.out
+        if out.parent == out:
+            raise ArchiveError(f"the archive cannot be the root folder {out}: give a folder to write it in")
+        real = Path(os.path.realpath(out))
+        for p in self.inputs:
+            if real == p or p in real.parents:
+                raise ArchiveError(f"output folder {self.given} is inside the input {p}: lvdc never writes into "
+                                   "its input; choose a folder outside it")
+            if real in p.parents:
+                raise ArchiveError(f"output folder {self.given} holds the input {p}: writing the archive there "
+                                   "would replace it; choose another folder")
+        for anc in [out, *out.parents]:
+            if anc.exists() and not anc.is_dir():
+                raise ArchiveError(f"cannot write the archive {self.given}: {anc} is a file, not a folder")
+            if anc.exists():
+                break
+        self.existed = out.is_dir()
+        if not self.existed:
+            return
+        mine = [e for e in os.listdir(out) if not e.startswith((_TMP, _OLD))]
+        if not mine:
+            return
+        if not _is_archive(out):
+            shown = ", ".join(sorted(mine)[:5]) + (", ..." if len(mine) > 5 else "")
+            raise ArchiveError(f"output folder {self.given} is not empty and is not an lvdc archive (it holds "
+                               f"{shown}): expected an empty folder, a new one, or an archive lvdc wrote")
+        if not self.overwrite:
+            raise ArchiveError(f"output folder {self.given} already holds an lvdc archive: pass overwrite=True "
+                               "(lvdc decode --overwrite) to replace it")
+
+    def __enter__(self) -> "_Target":
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            self._lock()
+            try:
+                _remove_leftovers(self.out.parent, (f"{_TMP}{self.out.name}.", f"{_OLD}{self.out.name}."))
+                if self.out.is_dir():
+                    _remove_leftovers(self.out, (_TMP, _OLD))
+                    stale = self.out / _WRITER  # a swap interrupted after its rename
+                    if stale.is_file() and not _owner_alive(_read_json(stale)):
+                        stale.unlink()
+                self.check()  # again, under the lock: the folder may have changed since
+                self.staging = _make_tmp_dir(self.out if self.existed else self.out.parent,
+                                             "staging" if self.existed else self.out.name)
+            except BaseException:
+                self._unlock()
+                raise
+        except ArchiveError:
+            raise
+        except OSError as exc:
+            raise ArchiveError(f"cannot write the archive {self.given}: {exc}") from exc
+        return self
+
+    def _lock(self) -> None:
+        self.lock = self.out.parent / f".{self.out.name}{LOCK_SUFFIX}"
+        for _ in range(3):
+            try:
+                fd = os.open(self.lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            except FileExistsError:
+                holder = _read_json(self.lock)
+                if holder is None:  # being written, or left empty by a crash: stale after a minute
+                    try:
+                        fresh = time.time() - self.lock.stat().st_mtime < 60
+                    except FileNotFoundError:
+                        continue
+                    if fresh:
+                        break
+                elif _owner_alive(holder):
+                    break
+                # stale: move it aside under a name of our own (of two takers, one wins the rename),
+                # then check that what we moved is still the dead writer's lock
+                aside = self.lock.with_name(f"{self.lock.name}.{os.getpid()}.{secrets.token_hex(4)}.stale")
+                try:
+                    os.rename(self.lock, aside)
+                except FileNotFoundError:
+                    continue
+                moved = _read_json(aside)
+                if moved is not None and _owner_alive(moved):  # another taker's fresh lock: put it back
+                    try:
+                        os.link(aside, self.lock)
+                    except OSError:
+                        pass
+                    aside.unlink(missing_ok=True)
+                    break
+                aside.unlink(missing_ok=True)
+                continue
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(json.dumps(_owner()))
+            return
+        holder = _read_json(self.lock) or {}
+        self.lock = None
+        raise ArchiveError(f"another decode is writing to {self.given} (process {holder.get('pid', '?')} on "
+                           f"{holder.get('host', '?')}, since {holder.get('started_utc', '?')}): wait for it to "
+                           f"finish; if no decode runs, remove {self.out.parent / f'.{self.out.name}{LOCK_SUFFIX}'}")
+
+    def _unlock(self) -> None:
+        if self.lock is not None:
+            self.lock.unlink(missing_ok=True)
+            self.lock = None
+
+    def commit(self) -> None:
+        """Move the finished archive into place: a new folder by one rename; into an existing one,
+        lvdc's own entries are swapped (marker first, the manifest last), a user's files stay."""
+        st, out = self.staging, self.out
+        if not self.existed:
+            os.rename(st, out)
+            (out / _WRITER).unlink(missing_ok=True)
+        else:
+            old = _make_tmp_dir(out, "swap", prefix=_OLD)
+            os.replace(st / MARKER, out / MARKER)
+            for name in ("manifest.json",) + _OURS:  # the manifest leaves first: no stale manifest on a half swap
+                if name != MARKER and (out / name).exists():
+                    os.rename(out / name, old / name)
+            for name in sorted(os.listdir(st)):
+                if name not in (_WRITER, "manifest.json"):
+                    os.rename(st / name, out / name)
+            os.rename(st / "manifest.json", out / "manifest.json")
+            shutil.rmtree(st, ignore_errors=True)
+            shutil.rmtree(old, ignore_errors=True)
+        self.staging = None
+
+    def __exit__(self, typ, exc, tb) -> None:
+        try:
+            if self.staging is not None:  # failed before commit: remove what this run wrote
+                shutil.rmtree(self.staging, ignore_errors=True)
+                self.staging = None
+        finally:
+            self._unlock()
+
+
+def _call_progress(progress):
+    """``progress(done, total, step)``; a two-argument callable (the older form) still works."""
+    if progress is None:
+        return lambda done, total, step: None
+    try:
+        inspect.signature(progress).bind(0, 0, "")
+        return progress
+    except TypeError:
+        return lambda done, total, step: progress(done, total)
+    except ValueError:  # no signature to inspect (a builtin): assume the documented form
+        return progress
+
+
+class _Masked:
+    """A batch's rows where ``keep`` is True (every per-row array masked on first use)."""
+
+    __slots__ = ("_b", "_keep", "_n", "_cache")
+
+    def __init__(self, b, keep: np.ndarray):
+        self._b, self._keep, self._n, self._cache = b, keep, len(b), {}
+
+    def __getattr__(self, k):
+        if k not in self._cache:
+            v = getattr(self._b, k)
+            self._cache[k] = v[self._keep] if isinstance(v, np.ndarray) and v.shape[:1] == (self._n,) else v
+        return self._cache[k]
+
+    def __len__(self) -> int:
+        return int(np.count_nonzero(self._keep))
+
+
+# the decoder of docs/dev/trust.md yields the losing duplicate copies itself (SampleBatch.duplicate);
+# the current one drops them, so build asks it for all words and marks the losers by byte offset
+_DECODER_MARKS_DUPLICATES = "duplicate" in {f.name for f in dataclasses.fields(SampleBatch)}
+
+
+def _issue(file, station, pass_id, kind, detail, offset=0, frame=-1, length=0, raw=b"") -> dict:
+    return {"file": str(file), "station": station, "pass_id": pass_id, "offset": offset, "frame": frame,
+            "kind": kind, "detail": detail, "length": length, "raw": raw}
+
+
+def _safe_names(infos: list[PassInfo], mission: str | None) -> tuple[str, dict, dict, list[dict]]:
+    """Mission, station and pass id of every pass as names fit to be paths (DESIGN.md, invariant 7).
+
+    A name read from a recording that is not safe is an issue row (kind ``unsafe_name``, naming
+    the field) and is replaced by one lvdc makes: mission ``unknown``, station ``unsafe-NN``, pass
+    id ``<station>-NN`` (NN the acquisition order)."""
+    rows: list[dict] = []
+    if mission is None:
+        for i in infos:
+            m = i.metadata.get("mission")
+            if m is None:
+                continue
+            if safe_name(str(m)) is None or not isinstance(m, str):
+                rows.append(_issue(i.path, "", "", "unsafe_name", f"field mission: the recording's metadata names "
+                                   f"{_shown(m)}, not a safe name; the archive uses another"))
+            elif mission is None:
+                mission = m
+        mission = mission or "unknown"
+    station_of, pid_of, used = {}, {}, set()
+    for i in infos:
+        st = safe_name(i.station)
+        if st is None:
+            st = f"unsafe-{i.index:02d}"
+            rows.append(_issue(i.path, st, "", "unsafe_name", f"field station: the recording names station "
+                               f"{_shown(i.station)}, not a safe name; written as {st}"))
+        pid = safe_name(i.pass_id)
+        if pid is None or pid == "compressed" or pid in used:
+            fallback = f"{st}-{i.index:02d}"
+            while fallback in used:
+                fallback += "x"
+            why = "not a safe name" if pid is None else "reserved or not unique"
+            rows.append(_issue(i.path, st, fallback, "unsafe_name", f"field pass_id: {_shown(i.pass_id)} is {why}; "
+                               f"written as {fallback}"))
+            pid = fallback
+        used.add(pid)
+        station_of[i.index], pid_of[i.index] = st, pid
+    return mission, station_of, pid_of, rows
+
+
+def _shown(v) -> str:
+    r = repr(v)
+    return r if len(r) <= 80 else r[:77] + "..."
+
+
+def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, overwrite: bool = False,
+                  dictionary: Dictionary | None = None, mcap_path: str | Path | None = None,
+                  mission: str | None = None, match_tolerance_s: float | None = None,
+                  progress: Callable[[int, int, str], None] | None = None,
                   extra_issues: list[dict] | None = None, source_note: dict | None = None,
                   workers: int = 2) -> dict:
     """Decode recordings (files or directories of ``*.lvdc``) into an archive; returns the manifest.
 
-    ``progress(done_bytes, total_bytes)`` is called as recordings are read (three passes, so the
-    total is three times the input size). Unreadable recordings are listed in the manifest under
-    ``unreadable`` and skipped; :class:`RecordingError` is raised only if none can be read.
+    ``out_dir`` must be new, empty, or an archive lvdc wrote (replaced only with ``overwrite``);
+    it may neither hold nor be inside an input. Anything else is :class:`ArchiveError` before
+    anything is written, as is another decode writing there, or a write that fails (the old
+    archive, or none, is left). ``mission`` must be a safe name (:class:`UnsafeNameError`).
+
+    ``progress(done_bytes, total_bytes, step)`` is called as the work advances; ``step`` is one of
+    ``"surveying"``, ``"matching overlaps"``, ``"decoding"``, ``"compression dumps"``,
+    ``"writing MCAP"`` (the bytes count three passes over the input). Unreadable recordings are
+    listed in the manifest under ``unreadable`` and skipped; :class:`RecordingError` is raised
+    only if none can be read.
     """
+    return _build(list(inputs), out_dir, overwrite=overwrite, dictionary=dictionary, mcap_path=mcap_path,
+                  mission=mission, match_tolerance_s=match_tolerance_s, progress=progress,
+                  extra_issues=extra_issues, source_note=source_note, workers=workers)
+
+
+def _check_mcap_path(mcap_path, inputs: list, overwrite: bool) -> None:
+    p = Path(os.path.realpath(mcap_path))
+    for i in inputs:
+        i = Path(os.path.realpath(i))
+        if p == i or i in p.parents:
+            raise ArchiveError(f"MCAP file {mcap_path} would be written into the input {i}: choose another path")
+    if p.is_dir():
+        raise ArchiveError(f"MCAP path {mcap_path} is a folder: expected a file name")
+    if p.exists():
+        with open(p, "rb") as f:
+            magic = f.read(8)
+        if magic != b"\x89MCAP0\r\n":
+            raise ArchiveError(f"{mcap_path} exists and is not an MCAP file (it starts {magic!r}): lvdc replaces "
+                               "only files it wrote")
+        if not overwrite:
+            raise ArchiveError(f"MCAP file {mcap_path} exists: pass overwrite=True (lvdc decode --overwrite) to "
+                               "replace it")
+
+
+def _build(inputs: list, out_dir, *, overwrite: bool, dictionary, mcap_path, mission, match_tolerance_s, progress,
+           extra_issues, source_note, workers, protect: Iterable = (), time_reference: str = "utc") -> dict:
+    if mission is not None:
+        check_name(mission, "mission")  # an option: refused before anything is written
     paths = expand_paths(inputs)
     if not paths:
         raise RecordingError("no recordings given (expected .lvdc files or directories holding them)")
-    out = Path(out_dir)
+    target = _Target(out_dir, [*inputs, *paths, *protect], overwrite)
+    if mcap_path is not None:
+        _check_mcap_path(mcap_path, [*inputs, *paths, *protect], overwrite)
     readable, unreadable = [], []
     for p in paths:
         try:
@@ -224,116 +589,184 @@ def build_archive(inputs: Iterable[str | Path], out_dir: str | Path, *, dictiona
             unreadable.append({"file": str(p), "error": str(exc)})
     if not readable:
         raise RecordingError("no readable recording: " + "; ".join(u["error"] for u in unreadable))
+    report = _call_progress(progress)
+    with target:
+        try:
+            manifest = _decode_into(target, readable, unreadable, report, dictionary=dictionary, mcap_path=mcap_path,
+                                    mission=mission, match_tolerance_s=match_tolerance_s,
+                                    extra_issues=extra_issues, source_note=source_note, workers=workers,
+                                    time_reference=time_reference)
+        except LvdcError:
+            raise
+        except (OSError, pa.ArrowException) as exc:
+            raise ArchiveError(f"writing the archive {target.given} failed ({exc}); the folder is as it was "
+                               "before this run") from exc
+        try:
+            target.commit()
+        except OSError as exc:
+            raise ArchiveError(f"moving the finished archive into {target.given} failed ({exc}); the folder may "
+                               "hold part of it: decode again with overwrite=True") from exc
+    return manifest
+
+
+def _decode_into(target: _Target, readable, unreadable, report, *, dictionary, mcap_path, mission,
+                 match_tolerance_s, extra_issues, source_note, workers, time_reference) -> dict:
+    tmp_root = target.staging
     total = 3 * sum(os.path.getsize(p) for p in readable)
     done = [0]
     lock = threading.Lock()
+    step = ["surveying"]
 
     def tick(n: int) -> None:
         with lock:
             done[0] += n
-            if progress:
-                progress(min(done[0], total), total)
+            report(min(done[0], total), total, step[0])
 
-    infos, d, grr_ns = survey(readable, dictionary, progress=tick, workers=workers)
-    mission = mission or next((str(i.metadata["mission"]) for i in infos if i.metadata.get("mission")), "unknown")
+    report(0, total, "surveying")
+    infos, d, grr_ns = survey(readable, dictionary, workers=workers, progress=tick)
+    mission, station_of, pid_of, name_issues = _safe_names(infos, mission)
+    step[0] = "matching overlaps"
+    report(min(done[0], total), total, step[0])
     drop, kept = find_duplicates(infos, d, grr_ns, match_tolerance_s=match_tolerance_s)
     tick(total // 3)  # the overlap pass re-reads only overlapping passes: count it as one pass
-
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_root = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    step[0] = "decoding"
+    report(min(done[0], total), total, step[0])
     dump_codes = np.array([d[n].id_code for n in ("CMPH", "CMPD") if n in d], np.int64)
-    try:
-        def one(info: PassInfo):
-            writer = SamplesWriter(tmp_root, mission, info, d)
-            wide = WideWriter(tmp_root, mission, info, d)
-            events = _EventPairer(d)
-            dump_words = []
-            for batch in emit_pass(info, d, grr_ns, drop, kept, progress=tick):
-                writer.write(batch)
-                wide.add(batch)
-                events.add(batch)
-                sel = np.flatnonzero(np.isin(batch.id_code, dump_codes))
-                if sel.size:
-                    dump_words.append((batch.t_grr_s[sel], batch.id_code[sel], batch.data_bits[sel], info.station))
-            written = [writer.close()] + wide.close()
-            return [str(q.relative_to(tmp_root)) for q in written if q], writer.counts, events, dump_words
 
-        # passes are independent now: decode and write them two at a time (NumPy, numba, Arrow and
-        # zstd release the GIL), then merge their events
-        if workers > 1 and len(infos) > 1:
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                results = list(pool.map(one, infos))
-        else:
-            results = [one(i) for i in infos]
-        files: list[str] = []
-        counts = np.zeros(4096, np.int64)
+    def one(info: PassInfo):
+        st, pid = station_of[info.index], pid_of[info.index]
+        writer = SamplesWriter(tmp_root, mission, info, d, station=st, pass_id=pid)
+        received = SamplesWriter(tmp_root, mission, info, d, station=st, pass_id=pid, received=True)
+        quarantine = QuarantineWriter(tmp_root, mission, st, pid, str(info.path), d)
+        wide = WideWriter(tmp_root, mission, info, d, station=st, pass_id=pid)
         events = _EventPairer(d)
-        dump_words = []
-        for f, c, ev_pass, dw in results:
-            files += f
-            counts += c
-            events.chunks += ev_pass.chunks
-            events.tb += ev_pass.tb
-            dump_words += dw
-        dumps, compressed_counts = _write_dumps(dump_words, d, tmp_root, mission, grr_ns, files)
-        ev = _events_table(events.finish())
-        files.append(str(write_table(ev, tmp_root / "events" / f"mission={mission}" / "events.parquet").relative_to(tmp_root)))
-        issue_rows = []
-        for i in infos:
-            for iss in i.issues:
-                issue_rows.append({"file": str(i.path), "station": i.station, "pass_id": i.pass_id, "offset": iss.offset,
-                                   "frame": iss.frame, "kind": iss.kind, "detail": iss.detail, "length": iss.length,
-                                   "raw": iss.raw})
-            if not i.dictionary_match:
-                issue_rows.append({"file": str(i.path), "station": i.station, "pass_id": i.pass_id, "offset": 0,
-                                   "frame": -1, "kind": "dictionary", "detail": "decoded with an explicitly given "
-                                   "dictionary that differs from the one the recording names", "length": 0, "raw": b""})
-            if i.station_grr_ns is None:
-                issue_rows.append({"file": str(i.path), "station": i.station, "pass_id": i.pass_id, "offset": 0,
-                                   "frame": -1, "kind": "clock", "detail": "no TASEC time word received: the "
-                                   "station clock offset is assumed zero", "length": 0, "raw": b""})
-        issue_rows.extend(extra_issues or [])
-        for iss in dumps.issues:
-            issue_rows.append({"file": "", "station": "", "pass_id": "", "offset": -1, "frame": -1, "kind": iss["kind"],
-                               "detail": f"t_grr {iss['t_grr_s']:.3f} s: {iss['detail']}", "length": 0, "raw": b""})
-        for u in unreadable:
-            issue_rows.append({"file": u["file"], "station": "", "pass_id": "", "offset": 0, "frame": -1,
-                               "kind": "unreadable", "detail": u["error"], "length": 0, "raw": b""})
-        files.append(str(write_table(_issues_table(issue_rows), tmp_root / "issues" / f"mission={mission}"
-                                     / "issues.parquet").relative_to(tmp_root)))
-        cover, gaps = _coverage(infos, grr_ns)
-        manifest = _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, gaps, files)
-        manifest["compressed"] = {
-            "blocks": len(dumps.blocks), "samples": int(dumps.id_code.size),
-            "samples_per_quantity": compressed_counts,
-            "incomplete_or_damaged_blocks": len(dumps.issues),
-        }
-        if source_note:
-            manifest["source"] = source_note
-        atomic_write_text(tmp_root / "_dictionary.json", json.dumps(d.to_rows(), indent=1))
-        atomic_write_text(tmp_root / "manifest.json", json.dumps(manifest, indent=2) + "\n")
-        if out.exists():
-            old = out.with_name(f".{out.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(out, old)
-            os.replace(tmp_root, out)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp_root, out)
-    except BaseException:
-        shutil.rmtree(tmp_root, ignore_errors=True)
-        raise
+        dump_words, batch_issues = [], []
+        losers = np.array(sorted(drop[info.index]), np.int64)
+        emit_drop = drop if _DECODER_MARKS_DUPLICATES else {**drop, info.index: set()}
+        n_dup = 0
+        for batch in emit_pass(info, d, grr_ns, emit_drop, kept, progress=tick):
+            dup = getattr(batch, "duplicate", None)
+            if dup is None:
+                dup = np.isin(batch.byte_offset, losers) if losers.size else np.zeros(len(batch), bool)
+            dup = np.asarray(dup, bool)
+            received.write(batch, duplicate=dup)
+            q = getattr(batch, "quarantine", None)
+            if q is not None:
+                quarantine.write(q)
+            batch_issues.extend(getattr(batch, "issues", None) or ())
+            nd = int(np.count_nonzero(dup))
+            n_dup += nd
+            s = _Masked(batch, ~dup) if nd else batch  # samples/ and everything derived keep one copy
+            if not len(s):
+                continue
+            writer.write(s)
+            wide.add(s)
+            events.add(s, pid, st)
+            sel = np.flatnonzero(np.isin(s.id_code, dump_codes))
+            if sel.size:
+                dump_words.append((s.t_grr_s[sel], s.id_code[sel], s.data_bits[sel], st))
+        if not _DECODER_MARKS_DUPLICATES:
+            info.words -= n_dup  # the decoder counted the losing copies it was asked to yield
+        written = [writer.close(), received.close(), quarantine.close()] + wide.close()
+        seen = {(i.offset, i.frame, i.kind, i.detail) for i in batch_issues}
+        issues = batch_issues + [i for i in info.issues if (i.offset, i.frame, i.kind, i.detail) not in seen]
+        extra = {"received_words": received.rows, "words_quarantined": quarantine.rows, "issues": len(issues)}
+        return [str(q.relative_to(tmp_root)) for q in written if q], writer.counts, events, dump_words, issues, extra
+
+    # passes are independent now: decode and write them two at a time (NumPy, numba, Arrow and
+    # zstd release the GIL), then merge their events
+    if workers > 1 and len(infos) > 1:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            results = list(pool.map(one, infos))
+    else:
+        results = [one(i) for i in infos]
+    files: list[str] = []
+    counts = np.zeros(4096, np.int64)
+    events = _EventPairer(d)
+    dump_words = []
+    pass_issues, pass_extra = {}, {}
+    for info, (f, c, ev_pass, dw, iss, extra) in zip(infos, results):
+        files += f
+        counts += c
+        events.chunks += ev_pass.chunks
+        events.tb += ev_pass.tb
+        dump_words += dw
+        pass_issues[info.index], pass_extra[info.index] = iss, extra
+    step[0] = "compression dumps"
+    report(min(done[0], total), total, step[0])
+    dumps, compressed_counts = _write_dumps(dump_words, d, tmp_root, mission, grr_ns, files)
+    ev = _events_table(events.finish())
+    files.append(str(write_table(ev, tmp_root / "events" / f"mission={mission}" / "events.parquet").relative_to(tmp_root)))
+    issue_rows = list(name_issues)
+    for i in infos:
+        st, pid = station_of[i.index], pid_of[i.index]
+        for iss in pass_issues[i.index]:
+            issue_rows.append(_issue(i.path, st, pid, iss.kind, iss.detail, iss.offset, iss.frame, iss.length, iss.raw))
+        if not i.dictionary_match:
+            issue_rows.append(_issue(i.path, st, pid, "dictionary", "decoded with an explicitly given dictionary "
+                                     "that differs from the one the recording names"))
+        if i.station_grr_ns is None:
+            issue_rows.append(_issue(i.path, st, pid, "clock", "no TASEC time word received: the station clock "
+                                     "offset is assumed zero"))
+    issue_rows.extend(extra_issues or [])
+    for iss in dumps.issues:
+        issue_rows.append(_issue("", "", "", iss["kind"], f"t_grr {iss['t_grr_s']:.3f} s: {iss['detail']}", offset=-1))
+    for u in unreadable:
+        issue_rows.append(_issue(u["file"], "", "", "unreadable", u["error"]))
+    issues_path = tmp_root / "issues" / f"mission={mission}" / "issues.parquet"
+    files.append(str(write_table(_issues_table(issue_rows), issues_path).relative_to(tmp_root)))
+    cover, gaps = _coverage(infos, grr_ns, pid_of)
+    files.append("_dictionary.json")
+    manifest = _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, gaps, files,
+                         station_of, pid_of, pass_extra)
+    manifest["compressed"] = {
+        "blocks": len(dumps.blocks), "samples": int(dumps.id_code.size),
+        "samples_per_quantity": compressed_counts,
+        "incomplete_or_damaged_blocks": len(dumps.issues),
+    }
+    if time_reference != "utc":
+        # no epoch: the time columns count from an origin at the Unix epoch that is no date; grr_utc_ns
+        # stays 0 (that origin), not a time of day, so tools that need an integer still find one
+        manifest["grr_utc"] = None
+    manifest["time_reference"] = time_reference
+    if source_note:
+        manifest["source"] = source_note
+    atomic_write_text(tmp_root / "_dictionary.json", json.dumps(d.to_rows(), indent=1))
+    atomic_write_text(tmp_root / MARKER, json.dumps({"lvdc_version": __version__, "what": "an lvdc archive: lvdc "
+                                                     "decode may replace the entries it wrote here"}) + "\n")
+    atomic_write_text(tmp_root / "manifest.json", json.dumps(manifest, indent=2) + "\n")
     if mcap_path is not None:
         from lvdc.archive.mcap_export import write_mcap
 
-        manifest["mcap"] = write_mcap(out, mcap_path)
-        atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2) + "\n")
+        # written from the finished staging folder, before the swap: if it fails, the old archive stays
+        report(total, total, "writing MCAP")
+        summary = write_mcap(tmp_root, mcap_path)
+        report(total, total, "writing MCAP")
+        more = [_mcap_issue(r, mcap_path) for r in (summary.get("issues") or [])] if isinstance(summary, dict) else []
+        if more:
+            issue_rows.extend(more)
+            write_table(_issues_table(issue_rows), issues_path)
+            for r in more:
+                manifest["issues"][r["kind"]] = manifest["issues"].get(r["kind"], 0) + 1
+            if manifest["status"] == "clean":
+                manifest["status"] = "anomalies"
+        manifest["mcap"] = summary
+        atomic_write_text(tmp_root / "manifest.json", json.dumps(manifest, indent=2, default=str) + "\n")
     return manifest
 
 
+def _mcap_issue(r: dict, mcap_path) -> dict:
+    """An issue row from write_mcap's summary (keys of the issues table; missing ones defaulted)."""
+    return _issue(r.get("file", str(mcap_path)), r.get("station", ""), r.get("pass_id", ""), r.get("kind", "mcap"),
+                  r.get("detail", ""), int(r.get("byte_offset", r.get("offset", -1))), int(r.get("frame", -1)),
+                  int(r.get("length", 0)), bytes(r.get("raw", b"") or b""))
+
+
 def _write_dumps(dump_words, d: Dictionary, root: Path, mission: str, grr_ns: int, files: list[str]):
-    """Reassemble the compression dumps and write their samples (source = compressed) per station."""
+    """Reassemble the compression dumps and write their samples (source = compressed) per station.
+
+    A reconstructed sample's ``time`` is its tick time; its ``receipt_time`` is the receipt of its
+    block's last word when the dump decoder says (``DumpResult.receipt_t_grr_s``), else null."""
     from types import SimpleNamespace
 
     from lvdc.decoders.decode import SampleBatch
@@ -348,6 +781,7 @@ def _write_dumps(dump_words, d: Dictionary, root: Path, mission: str, grr_ns: in
     else:
         t, bits, st, names = np.empty(0), np.empty(0, np.uint32), np.empty(0, object), np.empty(0, str)
     r = reassemble_dumps(t, names, bits, st, d)
+    receipt_s = getattr(r, "receipt_t_grr_s", None)
     counts: dict[str, int] = {}
     for station in sorted(set(r.station.tolist())):
         sel = r.station == station
@@ -355,10 +789,16 @@ def _write_dumps(dump_words, d: Dictionary, root: Path, mission: str, grr_ns: in
         w = SamplesWriter(root, mission, info, d, stem="compressed")
         t_ns = grr_ns + np.rint(r.t_grr_s[sel] * 1e9).astype(np.int64)
         n = int(sel.sum())
+        if receipt_s is not None:
+            rx_s = np.asarray(receipt_s, np.float64)[sel]
+            known = np.isfinite(rx_s)
+            rx_ns = grr_ns + np.rint(np.where(known, rx_s, 0.0) * 1e9).astype(np.int64)
+        else:
+            known, rx_ns = np.zeros(n, bool), np.zeros(n, np.int64)
         w.write(SampleBatch(info=info, time_ns=t_ns, t_grr_s=r.t_grr_s[sel], id_code=r.id_code[sel],
                             data_bits=r.raw[sel], value=r.value[sel], quality=np.zeros(n, np.uint8),
                             frame=np.full(n, -1, np.int64), byte_offset=np.full(n, -1, np.int64)),
-                source="compressed")
+                source="compressed", receipt_ns=rx_ns, receipt_known=known)
         p = w.close()
         if p:
             files.append(str(p.relative_to(root)))
@@ -369,55 +809,76 @@ def _write_dumps(dump_words, d: Dictionary, root: Path, mission: str, grr_ns: in
 
 def build_archive_from_pio(log_path: str | Path, definitions_path: str | Path, out_dir: str | Path, *,
                            program: str = "AS206RAM", mcap_path: str | Path | None = None,
-                           epoch_ns: int = 0, mission: str | None = None) -> dict:
+                           epoch_ns: int | None = None, mission: str | None = None, overwrite: bool = False,
+                           progress: Callable[[int, int, str], None] | None = None) -> dict:
     """The same archive from a Virtual AGC yaLVDC PIO log and its definitions TSV.
 
-    The log's telemetry words become one pass (station ``YALV``) timed from ``epoch_ns`` plus the
-    emulator's cycle count; its unparsable lines are issue rows (kind ``pio_format``, with the line
-    number in ``frame`` and the byte offset in the log).
+    The log's telemetry words become one pass (station ``YALV``) timed by the emulator's cycle
+    count from ``epoch_ns`` (the GRR instant, ns UTC). Without ``epoch_ns`` the log says nothing
+    about the date: the manifest has ``grr_utc: null`` and ``time_reference: "emulator cycles"``,
+    and the ``time`` columns count emulator time from the Unix epoch, a stand-in, not a date.
+    Unparsable lines are issue rows (kind ``pio_format``, with the line number in ``frame`` and
+    the byte offset in the log). The log is converted to a recording in a temporary folder of
+    lvdc's own, always removed; the output folder follows :func:`build_archive`'s rules.
     """
     from lvdc.decoders.yalvdc import load_definitions, read_pio_log
     from lvdc.telemetry.recording import RecordingHeader, write_recording
     from lvdc.telemetry.words import pack_telemetry_words
 
+    if mission is not None:
+        check_name(mission, "mission")
+    protect = [log_path, definitions_path]
+    target = _Target(out_dir, protect, overwrite)  # refuse a bad output before reading or writing anything
     d = load_definitions(definitions_path, program)
     log = read_pio_log(log_path, d)
-    extra = [{"file": str(log_path), "station": "YALV", "pass_id": "YALV-00", "offset": i["byte_offset"],
-              "frame": i["line"], "kind": "pio_format", "detail": f"line {i['line']}: {i['detail']}",
-              "length": len(i["raw"]), "raw": bytes(i["raw"])} for i in log.issues]
-    out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=".pio-", dir=out.parent) as tmp:
-        rec = Path(tmp) / (Path(log_path).stem + ".lvdc")
-        h = RecordingHeader(station="YALV", acquisition_ns=epoch_ns, dictionary_name=d.name, dictionary_sha256=d.sha256,
-                            metadata={"mission": mission or f"yaLVDC-{program}", "source_log": str(log_path)})
-        t_ns = epoch_ns + np.rint(log.t_s * 1e9).astype(np.int64)
+    extra = [_issue(log_path, "YALV", "YALV-00", "pio_format", f"line {i['line']}: {i['detail']}",
+                    i["byte_offset"], i["line"], len(i["raw"]), bytes(i["raw"])) for i in log.issues]
+    origin_ns = 0 if epoch_ns is None else int(epoch_ns)
+    try:
+        target.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = _make_tmp_dir(target.out.parent, f"{target.out.name}.pio")
+    except OSError as exc:
+        raise ArchiveError(f"cannot write the archive {out_dir}: {exc}") from exc
+    try:
+        rec = tmp / (Path(log_path).stem + ".lvdc")
+        meta = {"mission": mission or f"yaLVDC-{program}", "source_log": str(log_path)}
+        if epoch_ns is not None:
+            meta["grr_utc_ns"] = origin_ns
+        h = RecordingHeader(station="YALV", acquisition_ns=origin_ns, dictionary_name=d.name,
+                            dictionary_sha256=d.sha256, metadata=meta)
+        t_ns = origin_ns + np.rint(log.t_s * 1e9).astype(np.int64)
         words = pack_telemetry_words(log.id_code, log.data_bits)
         if words.size:
-            write_recording(rec, h, t_ns, words, start_ns=epoch_ns)
+            write_recording(rec, h, t_ns, words, start_ns=origin_ns)
         else:
-            rec.write_bytes(h.pack())  # a valid recording with no frames
+            rec.write_bytes(h.pack())  # a valid recording with no frames (in lvdc's own temporary folder)
         note = {"kind": "yaLVDC PIO log", "log": str(log_path), "definitions": str(definitions_path),
                 "program": program, "lines": log.lines, "bytes": log.bytes, "telemetry_words": int(log.id_code.size),
                 "mode_register_loads": log.mode_loads, "inputs": log.inputs, "other_io_by_channel": log.other_io,
                 "unparsable_lines": len(log.issues), "blank_lines": log.blank}
         note["lines_reconcile"] = (int(log.id_code.size) + log.mode_loads + log.inputs + sum(log.other_io.values())
                                    + len(log.issues) + log.blank) == log.lines
-        manifest = build_archive([rec], out, dictionary=d, mcap_path=mcap_path, mission=mission or f"yaLVDC-{program}",
-                                 extra_issues=extra, source_note=note)
+        manifest = _build([rec], out_dir, overwrite=overwrite, dictionary=d, mcap_path=mcap_path,
+                          mission=mission or f"yaLVDC-{program}", match_tolerance_s=None, progress=progress,
+                          extra_issues=extra, source_note=note, workers=2, protect=protect,
+                          time_reference="utc" if epoch_ns is not None else "emulator cycles")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return manifest
 
 
-def _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, gaps, files) -> dict:
+def _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, gaps, files, station_of, pid_of,
+              pass_extra) -> dict:
     passes = []
     tot = {k: 0 for k in ("bytes_read", "header_bytes", "bytes_in_frames", "bytes_unframed", "frames_good",
                           "frames_bad", "frames_missing", "frames_duplicated", "frames_truncated", "words_read",
                           "samples", "words_quarantined_parity", "words_dropped_duplicate_received",
-                          "words_in_duplicate_frames", "words_kept_also_received")}
+                          "words_in_duplicate_frames", "words_kept_also_received", "received_words",
+                          "words_quarantined")}
     for i in infos:
         st = i.stats
         row = {
-            "file": str(i.path), "pass_id": i.pass_id, "station": i.station,
+            "file": str(i.path), "pass_id": pid_of[i.index], "station": station_of[i.index],
             "acquisition_utc": utc_iso(i.acquisition_ns), "first_frame_utc": utc_iso(i.first_ns),
             "end_utc": utc_iso(i.last_ns), "dictionary_match": i.dictionary_match,
             "clock_offset_ns": i.clock_offset_ns, "clock_spread_ns": i.clock_spread_ns,
@@ -431,7 +892,10 @@ def _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, 
             "words_dropped_duplicate_received": i.duplicates_dropped,
             "words_in_duplicate_frames": i.words_in_duplicate_frames,
             "words_kept_also_received": i.duplicates_kept,
-            "issues": len(i.issues),
+            # every word in the pass's received/ file, and those in its quarantine/ file
+            "received_words": pass_extra[i.index]["received_words"],
+            "words_quarantined": pass_extra[i.index]["words_quarantined"],
+            "issues": pass_extra[i.index]["issues"],
         }
         row["bytes_reconcile"] = row["header_bytes"] + row["bytes_in_frames"] + row["bytes_unframed"] == row["bytes_read"]
         row["words_reconcile"] = (row["samples"] + row["words_quarantined_parity"] + row["words_dropped_duplicate_received"]

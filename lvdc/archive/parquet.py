@@ -3,35 +3,45 @@
 Layout (docs/archive.md)::
 
     ARCHIVE/
+      .lvdc-archive                                   marker: this folder is an lvdc archive (lvdc may replace it)
       manifest.json                                   counts that reconcile, outputs, dictionary identity
       _dictionary.json                                the dictionary the values were decoded with
-      samples/mission=M/station=S/pass-NN.parquet     long table, one row per sample, sorted by time
-      groups/<group>/mission=M/station=S/pass-NN.parquet  wide table per measurement group, one row per cycle
+      samples/mission=M/station=S/<pass_id>.parquet   long table, one row per sample, sorted by time
+      samples/mission=M/station=S/compressed.parquet  samples reconstructed from the compression dumps
+      received/mission=M/station=S/<pass_id>.parquet  every word the pass received (duplicate copies flagged)
+      quarantine/mission=M/station=S/<pass_id>.parquet  words that are not samples, with their bytes and reason
+      groups/<group>/mission=M/station=S/<pass_id>.parquet  wide table per measurement group, each value at its time
       events/mission=M/events.parquet                 discretes, interrupts, switch selector, commands, stations
       issues/mission=M/issues.parquet                 everything that could not be decoded or trusted
 
-Files are written to a temporary name and renamed into place; the whole archive is built in a
-temporary directory beside the target and renamed when complete, so an interrupted run leaves the
-old archive or none. Times: ``time`` is ``timestamp[ns, tz=UTC]``; ``t_grr_s`` is float64 seconds
-from guidance reference release. Units, descriptions and the dictionary's identity are in Arrow
-field metadata and in the file's key-value metadata (``lvdc.columns``, ``lvdc.dictionary``).
+Every file is written to a temporary name in its folder, fsynced and renamed (:func:`atomic_file`,
+:func:`commit_file`); the archive as a whole is assembled in a temporary folder and moved into
+place when complete (lvdc.archive.build), so an interrupted run leaves the old archive or none.
+Times: ``time`` is ``timestamp[ns, tz=UTC]``, the sample time; ``t_grr_s`` is float64 seconds from
+guidance reference release. Units, descriptions and the dictionary's identity are in Arrow field
+metadata and in the file's key-value metadata (``lvdc.columns``, ``lvdc.dictionary``).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from numba import njit
 
 from lvdc.decoders.decode import QUALITY_FLAGS, SampleBatch
 from lvdc.errors import ArchiveError
 from lvdc.telemetry.dictionary import Dictionary
 
-__all__ = ["SAMPLE_SCHEMA", "SamplesWriter", "WideWriter", "write_table", "atomic_write_text", "EVENT_PAIRS"]
+__all__ = ["SAMPLE_SCHEMA", "RECEIVED_SCHEMA", "QUARANTINE_SCHEMA", "SamplesWriter", "WideWriter", "QuarantineWriter",
+           "write_table", "atomic_file", "atomic_write_text", "commit_file", "temporary_name", "EVENT_PAIRS"]
 
 _TS = pa.timestamp("ns", tz="UTC")
 _STR = pa.dictionary(pa.int32(), pa.string())
@@ -42,8 +52,11 @@ def _field(name: str, typ, unit: str, description: str) -> pa.Field:
 
 
 SAMPLE_SCHEMA = pa.schema([
-    _field("time", _TS, "ns UTC", "ground receipt time, corrected to the reference clock"),
-    _field("t_grr_s", pa.float64(), "s", "mission time from guidance reference release"),
+    _field("time", _TS, "ns UTC", "sample time: when the LVDC took the value (for a real-time word, when it was "
+           "sent and received; for a reconstructed sample, its tick time), on the reference clock"),
+    _field("receipt_time", _TS, "ns UTC", "ground receipt time, corrected to the reference clock: equal to time for "
+           "a real-time word; for a reconstructed sample, the receipt of its block's last word (null if unknown)"),
+    _field("t_grr_s", pa.float64(), "s", "sample time as mission time from guidance reference release"),
     _field("id_octal", _STR, "", "identification code, mode << 9 | channel, 4 octal digits"),
     _field("name", _STR, "", "dictionary mnemonic"),
     _field("value", pa.float64(), "see lvdc.units", "engineering value in the quantity's unit (lvdc.units)"),
@@ -53,6 +66,21 @@ SAMPLE_SCHEMA = pa.schema([
     _field("quality", pa.uint8(), "flags", "bit flags: " + ", ".join(f"{v}={k}" for k, v in QUALITY_FLAGS.items())),
     _field("frame", pa.int64(), "", "frame counter of the station recording"),
     _field("byte_offset", pa.int64(), "bytes", "offset of the word in its recording file"),
+])
+# received/: every word a pass received, the losing copies of words another pass also received included
+RECEIVED_SCHEMA = SAMPLE_SCHEMA.append(
+    _field("duplicate", pa.bool_(), "", "True for the losing copy of a word another pass also received (that "
+           "copy is not in samples/)"))
+QUARANTINE_SCHEMA = pa.schema([
+    _field("receipt_time", _TS, "ns UTC", "ground receipt time of the word's frame, corrected to the reference "
+           "clock (null if unknown)"),
+    _field("pass_id", _STR, "", "station pass the word was read from"),
+    _field("file", _STR, "", "the recording"),
+    _field("byte_offset", pa.int64(), "bytes", "offset of the word in its recording file"),
+    _field("frame", pa.int64(), "", "frame counter of the station recording (-1 if unknown)"),
+    _field("slot", pa.int64(), "", "word slot within the frame"),
+    _field("raw", pa.binary(5), "", "the 5 bytes of the 40-bit telemetry word as recorded (bit 39 first)"),
+    _field("reason", _STR, "", "why it is not a sample: parity, unknown_id or untimed_frame (docs/dev/trust.md)"),
 ])
 
 # (time word, identity word, event kind): MDD III.J item (6) and the self-describing words of issue 2
@@ -67,11 +95,50 @@ EVENT_PAIRS = (
 # time bases are telemetered every cycle (TBN, the base; T(I), when it began): an event is a change
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
+def temporary_name(path: Path) -> Path:
+    """A temporary name beside ``path`` that lvdc owns: hidden, with this process's id, unique."""
+    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.lvdc-tmp")
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def commit_file(tmp: Path, path: Path) -> Path:
+    """Make a finished temporary file ``path``: fsync (so a crash cannot leave a renamed but empty
+    file), then rename, which replaces atomically in the same folder."""
+    _fsync(tmp)
     os.replace(tmp, path)
+    return path
+
+
+@contextmanager
+def atomic_file(path: Path) -> Iterator[Path]:
+    """The one way archive/ writes a file: yields a temporary path in the same folder to write;
+    on success it is committed to ``path`` (:func:`commit_file`), on any failure removed. An
+    :class:`OSError` or Arrow error becomes :class:`ArchiveError` naming ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_name(path)
+    try:
+        yield tmp
+        commit_file(tmp, path)
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, (OSError, pa.ArrowException)) and not isinstance(exc, ArchiveError):
+            raise ArchiveError(f"cannot write {path}: {exc}") from exc
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    with atomic_file(path) as tmp:
+        # os.open with 0o666: the file follows the umask, like every other file lvdc writes
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
 
 
 def _kv(dictionary: Dictionary, columns: dict, extra: dict | None = None) -> dict:
@@ -102,29 +169,40 @@ def _writer_props() -> dict:
     )
 
 
-class SamplesWriter:
-    """Stream one pass's samples to ``samples/mission=M/station=S/pass-NN.parquet``.
+def _columns_meta(schema: pa.Schema) -> dict:
+    return {f.name: {"unit": f.metadata[b"unit"].decode(), "description": f.metadata[b"description"].decode()}
+            for f in schema}
 
-    Batches arrive in file order, which is time order except where frames arrived out of order;
-    each row group is sorted by time, and the file is rewritten sorted if batches overlap.
+
+class SamplesWriter:
+    """Stream one pass's samples to ``samples/mission=M/station=S/<pass_id>.parquet``.
+
+    With ``received=True`` the file is ``received/...`` instead, in :data:`RECEIVED_SCHEMA`: every
+    word the pass received, with a ``duplicate`` column. Batches arrive in file order, which is
+    time order except where frames arrived out of order; each row group is sorted by time, and the
+    file is rewritten sorted if batches overlap.
     """
 
     def __init__(self, root: Path, mission: str, info, dictionary: Dictionary, row_group_rows: int = 1 << 20,
-                 stem: str | None = None):
-        self.dir = root / "samples" / f"mission={mission}" / f"station={info.station}"
+                 stem: str | None = None, *, station: str | None = None, pass_id: str | None = None,
+                 received: bool = False):
+        # mission, station and pass id are checked names (lvdc.telemetry.names) by the time they get here
+        station = station or info.station
+        self.pass_id = pass_id or info.pass_id
+        base = SAMPLE_SCHEMA if not received else RECEIVED_SCHEMA
+        self.received = received
+        self.dir = root / ("received" if received else "samples") / f"mission={mission}" / f"station={station}"
         self.dir.mkdir(parents=True, exist_ok=True)
-        stem = stem or f"pass-{info.index:02d}"
+        stem = stem or self.pass_id
         self.path = self.dir / f"{stem}.parquet"
-        self.tmp = self.dir / f".{stem}.parquet.tmp"
+        self.tmp = temporary_name(self.path)
         self.d = dictionary
         self.info = info
-        columns = {f.name: {"unit": f.metadata[b"unit"].decode(), "description": f.metadata[b"description"].decode()}
-                   for f in SAMPLE_SCHEMA}
         units = {m.name: m.unit for m in dictionary}  # the long table's value column has one unit per quantity
-        schema = SAMPLE_SCHEMA.with_metadata(_kv(dictionary, columns, {"pass": info.pass_id, "station": info.station,
-                                                                       "units": units}))
+        schema = base.with_metadata(_kv(dictionary, _columns_meta(base), {"pass": self.pass_id, "station": station,
+                                                                         "units": units}))
         props = _writer_props()
-        props["use_dictionary"] = [c for c in props["use_dictionary"] if c in SAMPLE_SCHEMA.names]
+        props["use_dictionary"] = [c for c in props["use_dictionary"] if c in base.names]
         # every row group is sorted by time (and the file is rewritten sorted if batches overlap)
         props["sorting_columns"] = [pq.SortingColumn(0)]
         self._w = pq.ParquetWriter(self.tmp, schema, **props)
@@ -138,16 +216,22 @@ class SamplesWriter:
             self._dense[m.id_code] = k
         self._names = pa.array([m.name for m in dictionary] + [""])
         self._octal = pa.array([m.id_octal for m in dictionary] + ["????"])
-        self._source = {}
-        self._pass = pa.array([info.pass_id])
+        self._pass = pa.array([self.pass_id])
         self.row_group_rows = row_group_rows
         self.counts = np.zeros(4096, np.int64)
 
-    def write(self, s: SampleBatch, source: str = "realtime") -> None:
+    def write(self, s: SampleBatch, source: str = "realtime", *, receipt_ns: np.ndarray | None = None,
+              receipt_known: np.ndarray | None = None, duplicate: np.ndarray | None = None) -> None:
+        """``receipt_ns`` defaults to the batch's own (the decoder's ``receipt_ns``, else its
+        ``time_ns``: a real-time word is received as it is taken); ``receipt_known`` masks the
+        receipts that are unknown (null)."""
         n = len(s)
         if not n:
             return
         t = s.time_ns
+        if receipt_ns is None:
+            receipt_ns = getattr(s, "receipt_ns", None)
+            receipt_ns = t if receipt_ns is None else receipt_ns
         order = None if n < 2 or bool(np.all(t[1:] >= t[:-1])) else np.argsort(t, kind="stable")
 
         def o(a: np.ndarray) -> np.ndarray:
@@ -161,8 +245,10 @@ class SamplesWriter:
         self.counts += np.bincount(ids, minlength=4096)
         dense = pa.array(self._dense[ids])
         zeros = pa.array(np.zeros(n, np.int32))
+        mask = None if receipt_known is None else ~o(receipt_known)
         cols = [
             pa.array(t, _TS),
+            pa.array(o(np.asarray(receipt_ns, np.int64)), _TS, mask=mask),
             pa.array(o(s.t_grr_s)),
             pa.DictionaryArray.from_arrays(dense, self._octal),
             pa.DictionaryArray.from_arrays(dense, self._names),
@@ -174,6 +260,8 @@ class SamplesWriter:
             pa.array(o(s.frame)),
             pa.array(o(s.byte_offset)),
         ]
+        if self.received:
+            cols.append(pa.array(np.zeros(n, bool) if duplicate is None else o(np.asarray(duplicate, bool))))
         self._w.write_table(pa.Table.from_arrays(cols, schema=self.schema), row_group_size=self.row_group_rows)
         self.rows += n
 
@@ -185,25 +273,60 @@ class SamplesWriter:
         if not self.sorted:  # rare: frames out of order across batches; a pass fits in memory then
             table = pq.read_table(self.tmp).sort_by("time")
             pq.write_table(table, self.tmp, **_writer_props(), sorting_columns=[pq.SortingColumn(0)])
-        os.replace(self.tmp, self.path)
-        return self.path
+        return commit_file(self.tmp, self.path)
+
+    def abort(self) -> None:
+        """Close and remove the unfinished file (the decode failed)."""
+        try:
+            self._w.close()
+        except (OSError, pa.ArrowException):
+            pass
+        self.tmp.unlink(missing_ok=True)
+
+
+@njit(cache=True, nogil=True)
+def _runs(col, cyc, n_cols):  # pragma: no cover - compiled
+    """Row of each sample: a new row starts where a quantity repeats or a telemetry cycle begins.
+
+    Sequential by nature (a row ends where its own content says), so compiled rather than looped
+    in Python; ``stamp[c]`` is the last row that holds quantity ``c``."""
+    out = np.empty(col.size, np.int64)
+    stamp = np.full(n_cols, -1, np.int64)
+    row = 0
+    cur = cyc[0] if col.size else 0
+    for k in range(col.size):
+        c = col[k]
+        if stamp[c] == row or cyc[k] != cur:
+            row += 1
+            cur = cyc[k]
+        stamp[c] = row
+        out[k] = row
+    return out
 
 
 class WideWriter:
-    """One wide table per measurement group and pass: one row per LVDC telemetry cycle.
+    """One wide table per measurement group and pass, in which every value sits at its own time.
 
-    Rows are buffered per group and written in row groups of at least :attr:`ROW_GROUP_ROWS`.
+    ``groups/<group>/mission=M/station=S/<pass_id>.parquet``. The group's samples, in time order,
+    are cut into rows: a row is a run of distinct quantities of the group, and a new row starts
+    where a quantity repeats or a telemetry cycle begins (at each BTC word, AS-206RAM; words before
+    a pass's first BTC are cycle 0). Each quantity ``Q`` has three columns: ``Q`` (its value),
+    ``Q_time`` and ``Q_t_grr_s`` (that value's own sample time); a quantity not in a row is null in
+    all three. ``row_time`` / ``row_t_grr_s`` are the time of the row's first value, for ordering
+    and joining only: no value is stored at a time other than its own, and every real-time sample
+    of a known quantity is in its group's table exactly once.
 
-    A cycle starts at each BTC word (begin of telemetry cycle, AS-206RAM); words before a pass's
-    first BTC form cycle 0. A row holds the cycle's start (time and mission time of the group's
-    first word in it) and, for each quantity of the group, the last value received in that cycle
-    (NaN if none). Rows stream out as cycles close; the open cycle is carried to the next batch.
+    Rows are buffered per group and written in row groups of at least :attr:`ROW_GROUP_ROWS`; the
+    open row of each group is carried to the next batch.
     """
 
     ROW_GROUP_ROWS = 1 << 17
 
-    def __init__(self, root: Path, mission: str, info, dictionary: Dictionary):
+    def __init__(self, root: Path, mission: str, info, dictionary: Dictionary, *, station: str | None = None,
+                 pass_id: str | None = None):
         self.root, self.mission, self.info, self.d = root, mission, info, dictionary
+        self.station = station or info.station
+        self.pass_id = pass_id or info.pass_id
         self.groups: dict[str, list] = {}
         for m in dictionary:
             self.groups.setdefault(m.group, []).append(m)
@@ -216,8 +339,9 @@ class WideWriter:
                 self.group_of[m.id_code] = gi
                 self.col_of[m.id_code] = ci
         self.btc = dictionary["BTC"].id_code if "BTC" in dictionary else -1
-        self._carry = None  # (ids, value, time_ns, t_grr_s) of the open cycle
-        self._carry_cycle = 0
+        self._cycle = 0
+        self._carry: dict[int, tuple] = {}  # group index -> (cycle, col, value, time_ns, t_grr_s) of its open row
+        self._next_row: dict[int, int] = {}
         self._writers: dict[int, tuple] = {}  # group index -> (ParquetWriter, schema, tmp, path)
         self._pending: dict[int, list] = {}  # group index -> row batches not yet written
 
@@ -226,51 +350,64 @@ class WideWriter:
             return
         t = s.time_ns
         if t.size < 2 or bool(np.all(t[1:] >= t[:-1])):
-            parts = [s.id_code, s.value, s.time_ns, s.t_grr_s]
+            ids, val, tg = s.id_code, s.value, s.t_grr_s
         else:
             order = np.argsort(t, kind="stable")
-            parts = [s.id_code[order], s.value[order], s.time_ns[order], s.t_grr_s[order]]
-        if self._carry is not None:
-            parts = [np.concatenate((c, p)) for c, p in zip(self._carry, parts)]
-        ids, val, t, tg = parts
-        is_btc = ids == self.btc
-        cyc = self._carry_cycle - int(is_btc[0]) + np.cumsum(is_btc)
-        last = int(cyc[-1])
-        closed = cyc < last
-        if closed.any():
-            k = int(np.argmax(~closed))  # cycles are non-decreasing: the open one is the tail
-            self._rows(cyc[:k], ids[:k], val[:k], t[:k], tg[:k])
-            ids, val, t, tg = ids[k:], val[k:], t[k:], tg[k:]
-        self._carry = (ids, val, t, tg)
-        self._carry_cycle = last
+            ids, val, t, tg = s.id_code[order], s.value[order], t[order], s.t_grr_s[order]
+        cyc = self._cycle + np.cumsum(ids == self.btc)
+        self._cycle = int(cyc[-1])
+        self._split(cyc, ids, val, t, tg, final=False)
 
-    def _rows(self, cyc, ids, val, t, tg) -> None:
+    def _split(self, cyc, ids, val, t, tg, final: bool) -> None:
         g = self.group_of[ids]
         order = np.argsort(g, kind="stable")  # one pass splits the samples by group, keeping time order
         gs = g[order]
         bounds = np.searchsorted(gs, np.arange(len(self.group_names) + 1, dtype=np.int8))
         for gi in range(len(self.group_names)):
             a, b = bounds[gi], bounds[gi + 1]
-            if a == b:
+            if a == b and gi not in self._carry:
                 continue
             sel = order[a:b]
-            c, col = cyc[sel], self.col_of[ids[sel]]
-            # c is non-decreasing (time order, stable split): rows start where it changes
-            start = np.empty(c.size, bool)
-            start[0] = True
-            np.not_equal(c[1:], c[:-1], out=start[1:])
-            first = np.flatnonzero(start)
-            rows = c[first]
-            grid = np.full((len(self.groups[self.group_names[gi]]), rows.size), np.nan)
-            grid[col, np.cumsum(start) - 1] = val[sel]  # later samples overwrite: last value in the cycle
-            w, schema, _, _ = self._writer(gi)
-            head = sel[first]  # the first sample of each row
-            arrays = [pa.array(rows), pa.array(t[head], _TS), pa.array(tg[head])]
-            arrays += [pa.array(grid[k]) for k in range(grid.shape[0])]
-            pend = self._pending.setdefault(gi, [])
-            pend.append(pa.Table.from_arrays(arrays, schema=schema))
-            if sum(x.num_rows for x in pend) >= self.ROW_GROUP_ROWS:  # row groups of >= 128 k rows
-                self._flush(gi)
+            parts = (cyc[sel], self.col_of[ids[sel]], val[sel], t[sel], tg[sel])
+            if gi in self._carry:
+                parts = tuple(np.concatenate((c, p)) for c, p in zip(self._carry.pop(gi), parts))
+            self._rows(gi, *parts, final=final)
+
+    def _rows(self, gi, cyc, col, val, t, tg, final: bool) -> None:
+        if not cyc.size:
+            return
+        row = _runs(col, cyc.astype(np.int64), len(self.groups[self.group_names[gi]]))
+        if not final:  # the last row may continue in the next batch: carry it
+            k = int(np.searchsorted(row, row[-1]))
+            self._carry[gi] = (cyc[k:], col[k:], val[k:], t[k:], tg[k:])
+            cyc, col, val, t, tg, row = cyc[:k], col[:k], val[:k], t[:k], tg[:k], row[:k]
+            if not row.size:
+                return
+        row = row - row[0]
+        n_rows = int(row[-1]) + 1
+        n_cols = len(self.groups[self.group_names[gi]])
+        first = np.flatnonzero(np.concatenate(([True], row[1:] != row[:-1])))
+        v_grid = np.zeros((n_cols, n_rows))
+        t_grid = np.zeros((n_cols, n_rows), np.int64)
+        tg_grid = np.zeros((n_cols, n_rows))
+        have = np.zeros((n_cols, n_rows), bool)
+        v_grid[col, row] = val  # a row holds each quantity at most once: nothing is overwritten
+        t_grid[col, row] = t
+        tg_grid[col, row] = tg
+        have[col, row] = True
+        w, schema, _, _ = self._writer(gi)
+        r0 = self._next_row.get(gi, 0)
+        self._next_row[gi] = r0 + n_rows
+        arrays = [pa.array(np.arange(r0, r0 + n_rows, dtype=np.int64)), pa.array(cyc[first].astype(np.int64)),
+                  pa.array(t[first], _TS), pa.array(tg[first])]
+        for k in range(n_cols):
+            null = ~have[k]
+            arrays += [pa.array(v_grid[k], mask=null), pa.array(t_grid[k], _TS, mask=null),
+                       pa.array(tg_grid[k], mask=null)]
+        pend = self._pending.setdefault(gi, [])
+        pend.append(pa.Table.from_arrays(arrays, schema=schema))
+        if sum(x.num_rows for x in pend) >= self.ROW_GROUP_ROWS:  # row groups of >= 128 k rows
+            self._flush(gi)
 
     def _flush(self, gi: int) -> None:
         pend = self._pending.pop(gi, [])
@@ -280,51 +417,123 @@ class WideWriter:
     def _writer(self, gi: int):
         if gi not in self._writers:
             ms = self.groups[self.group_names[gi]]
-            fields = [_field("cycle", pa.int64(), "", "telemetry cycle within the pass (from BTC words)"),
-                      _field("time", _TS, "ns UTC", "ground time of the cycle's first word of this group"),
-                      _field("t_grr_s", pa.float64(), "s", "mission time of the cycle's first word of this group")]
-            fields += [_field(m.name, pa.float64(), m.unit, m.description) for m in ms]
-            columns = {f.name: {"unit": f.metadata[b"unit"].decode(), "description": f.metadata[b"description"].decode()}
-                       for f in fields}
-            schema = pa.schema(fields).with_metadata(_kv(self.d, columns, {"group": self.group_names[gi],
-                                                                           "pass": self.info.pass_id}))
+            fields = [_field("row", pa.int64(), "", "row number within the pass; a row is a run of distinct "
+                             "quantities of the group (a new row where one repeats or a cycle begins)"),
+                      _field("cycle", pa.int64(), "", "telemetry cycle within the pass (from BTC words)"),
+                      _field("row_time", _TS, "ns UTC", "sample time of the row's first value (for ordering only: "
+                             "each value's own time is in its <name>_time column)"),
+                      _field("row_t_grr_s", pa.float64(), "s", "mission time of the row's first value")]
+            for m in ms:
+                fields += [_field(m.name, pa.float64(), m.unit, m.description),
+                           _field(f"{m.name}_time", _TS, "ns UTC", f"sample time of {m.name} in this row"),
+                           _field(f"{m.name}_t_grr_s", pa.float64(), "s", f"mission time of {m.name} in this row")]
+            schema = pa.schema(fields)
+            schema = schema.with_metadata(_kv(self.d, _columns_meta(schema), {"group": self.group_names[gi],
+                                                                              "pass": self.pass_id}))
             path = (self.root / "groups" / self.group_names[gi] / f"mission={self.mission}"
-                    / f"station={self.info.station}" / f"pass-{self.info.index:02d}.parquet")
+                    / f"station={self.station}" / f"{self.pass_id}.parquet")
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{path.name}.tmp")
+            tmp = temporary_name(path)
             w = pq.ParquetWriter(tmp, schema, compression="zstd", compression_level=-1,
-                                 column_encoding={"time": "DELTA_BINARY_PACKED", "cycle": "DELTA_BINARY_PACKED"},
-                                 use_dictionary=False, write_statistics=["cycle", "time", "t_grr_s"])
+                                 column_encoding={"row_time": "DELTA_BINARY_PACKED", "row": "DELTA_BINARY_PACKED",
+                                                  "cycle": "DELTA_BINARY_PACKED"},
+                                 use_dictionary=False, write_statistics=["row", "cycle", "row_time", "row_t_grr_s"])
             self._writers[gi] = (w, schema, tmp, path)
         return self._writers[gi]
 
     def close(self) -> list[Path]:
-        if self._carry is not None and self._carry[0].size:
-            ids, val, t, tg = self._carry
-            self._rows(np.full(ids.size, self._carry_cycle), ids, val, t, tg)
-        self._carry = None
+        carry = self._carry
+        self._carry = {}
+        for gi in sorted(carry):
+            self._rows(gi, *carry[gi], final=True)
         out = []
         for gi in sorted(self._writers):
             self._flush(gi)
             w, _, tmp, path = self._writers[gi]
             w.close()
-            os.replace(tmp, path)
-            out.append(path)
+            out.append(commit_file(tmp, path))
         return out
+
+    def abort(self) -> None:
+        for w, _, tmp, _ in self._writers.values():
+            try:
+                w.close()
+            except (OSError, pa.ArrowException):
+                pass
+            tmp.unlink(missing_ok=True)
+
+
+def _col(q, name: str) -> np.ndarray:
+    """A column of a quarantine batch: attribute (a dataclass), key (a dict) or Arrow table column."""
+    if isinstance(q, pa.Table):
+        return q.column(name).to_numpy(zero_copy_only=False)
+    return np.asarray(getattr(q, name) if hasattr(q, name) else q[name])
+
+
+class QuarantineWriter:
+    """Stream one pass's quarantined words (docs/dev/trust.md, section 3) to
+    ``quarantine/mission=M/station=S/<pass_id>.parquet``: their 5 bytes, offset, frame, slot and
+    reason. No file when the pass quarantined nothing."""
+
+    def __init__(self, root: Path, mission: str, station: str, pass_id: str, file: str, dictionary: Dictionary):
+        self.path = root / "quarantine" / f"mission={mission}" / f"station={station}" / f"{pass_id}.parquet"
+        self.schema = QUARANTINE_SCHEMA.with_metadata(_kv(dictionary, _columns_meta(QUARANTINE_SCHEMA),
+                                                          {"pass": pass_id, "station": station}))
+        self.pass_id, self.file = pass_id, file
+        self._w = None
+        self.tmp = None
+        self.rows = 0
+
+    def write(self, q) -> None:
+        off = _col(q, "byte_offset").astype(np.int64)
+        n = off.size
+        if not n:
+            return
+        if self._w is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.tmp = temporary_name(self.path)
+            self._w = pq.ParquetWriter(self.tmp, self.schema, compression="zstd", compression_level=-1,
+                                       use_dictionary=["pass_id", "file", "reason"])
+        word = _col(q, "word").astype(np.uint64)
+        raw = (word[:, None] >> (np.uint64(8) * np.arange(4, -1, -1, dtype=np.uint64))) & np.uint64(0xFF)
+        raw = np.ascontiguousarray(raw.astype(np.uint8)).view("S5").ravel()
+        rx = _col(q, "receipt_ns").astype(np.int64)
+        zeros = pa.array(np.zeros(n, np.int32))
+        reason = np.asarray(_col(q, "reason")).astype(str)
+        cols = [
+            pa.array(rx, _TS, mask=rx == -1),
+            pa.DictionaryArray.from_arrays(zeros, pa.array([self.pass_id])),
+            pa.DictionaryArray.from_arrays(zeros, pa.array([self.file])),
+            pa.array(off),
+            pa.array(_col(q, "frame").astype(np.int64)),
+            pa.array(_col(q, "slot").astype(np.int64)),
+            pa.array(raw.tolist(), pa.binary(5)),
+            pa.array(reason).dictionary_encode(),
+        ]
+        self._w.write_table(pa.Table.from_arrays(cols, schema=self.schema))
+        self.rows += n
+
+    def close(self) -> Path | None:
+        if self._w is None:
+            return None
+        self._w.close()
+        return commit_file(self.tmp, self.path)
+
+    def abort(self) -> None:
+        if self._w is not None:
+            try:
+                self._w.close()
+            except (OSError, pa.ArrowException):
+                pass
+            self.tmp.unlink(missing_ok=True)
 
 
 def write_table(table: pa.Table, path: Path) -> Path:
     """Write one Parquet file atomically (zstd, our encodings where the columns exist)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
     props = _writer_props()
     names = set(table.schema.names)
     props["use_dictionary"] = [c for c in props["use_dictionary"] if c in names]
     props["column_encoding"] = {k: v for k, v in props["column_encoding"].items() if k in names}
-    try:
+    with atomic_file(path) as tmp:
         pq.write_table(table, tmp, **props)
-    except (pa.ArrowException, OSError) as exc:
-        tmp.unlink(missing_ok=True)
-        raise ArchiveError(f"cannot write {path}: {exc}") from exc
-    os.replace(tmp, path)
     return path
