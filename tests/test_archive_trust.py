@@ -178,6 +178,10 @@ def test_output_under_a_file_or_unwritable_is_one_clear_error(passes, tmp_path, 
     with pytest.raises(ArchiveError, match="not a folder"):
         build_archive([root], f)
     assert f.read_text() == "x"
+    (tmp_path / "link").symlink_to(tmp_path / "nowhere")
+    with pytest.raises(ArchiveError, match="symbolic link"):
+        build_archive([root], tmp_path / "link")
+    assert (tmp_path / "link").is_symlink()
     ro = tmp_path / "ro"
     ro.mkdir()
     real_open = os.open
@@ -429,3 +433,18 @@ def test_progress_names_each_step(passes, tmp_path):
     two = []
     build_archive([root], tmp_path / "arch2", progress=lambda d, t: two.append(d))  # the older two-argument form
     assert two
+
+
+def test_the_mission_keeps_every_realtime_value_in_its_group_table(mission_run):
+    # issue 12: the wide navigation table kept 917 of 8,216 real-time values, at the wrong times
+    root, _, _ = mission_run
+    out = root / "archive"
+    s = pd.read_parquet(out / "samples", columns=["time", "name", "value", "source"])
+    s = s[(s.source == "realtime") & s.name.isin([m.name for m in D])]
+    g = _group_values(out)
+    nav = {m.name for m in D if m.group == "navigation"}
+    assert (g.name.isin(nav)).sum() == s.name.isin(nav).sum() > 0
+    key = ["name", "t_ns", "value"]
+    a = pd.DataFrame({"name": s.name.astype(str), "t_ns": s.time.astype("int64"), "value": s.value})
+    pd.testing.assert_frame_equal(a.sort_values(key).reset_index(drop=True),
+                                  g[key].sort_values(key).reset_index(drop=True), check_dtype=False)

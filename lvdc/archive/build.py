@@ -323,6 +323,8 @@ class _Target:
             if real in p.parents:
                 raise ArchiveError(f"output folder {self.given} holds the input {p}: writing the archive there "
                                    "would replace it; choose another folder")
+        if os.path.islink(out) and not out.is_dir():  # a dangling link: the rename would replace the link
+            raise ArchiveError(f"cannot write the archive {self.given}: it is a symbolic link to nothing")
         for anc in [out, *out.parents]:
             if anc.exists() and not anc.is_dir():
                 raise ArchiveError(f"cannot write the archive {self.given}: {anc} is a file, not a folder")

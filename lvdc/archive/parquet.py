@@ -434,9 +434,11 @@ class WideWriter:
                     / f"station={self.station}" / f"{self.pass_id}.parquet")
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = temporary_name(path)
-            w = pq.ParquetWriter(tmp, schema, compression="zstd", compression_level=-1,
-                                 column_encoding={"row_time": "DELTA_BINARY_PACKED", "row": "DELTA_BINARY_PACKED",
-                                                  "cycle": "DELTA_BINARY_PACKED"},
+            # floats byte-stream-split, times and counters delta-coded: half the size of plain zstd
+            # for these columns, and faster to write (bench/bench_archive.py)
+            enc = {f.name: "BYTE_STREAM_SPLIT" if pa.types.is_floating(f.type) else "DELTA_BINARY_PACKED"
+                   for f in schema}
+            w = pq.ParquetWriter(tmp, schema, compression="zstd", compression_level=-1, column_encoding=enc,
                                  use_dictionary=False, write_statistics=["row", "cycle", "row_time", "row_t_grr_s"])
             self._writers[gi] = (w, schema, tmp, path)
         return self._writers[gi]
