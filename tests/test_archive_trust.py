@@ -413,6 +413,8 @@ def test_yalvdc_archive_says_its_time_reference_is_unknown(samples_dir, tmp_path
     assert m["grr_utc"] is None and m["time_reference"] == "emulator cycles"
     assert json.loads((out / "manifest.json").read_text())["grr_utc"] is None
     assert sorted(p.name for p in tmp_path.iterdir()) == ["arch"]  # no temporary .lvdc left beside it
+    assert m["passes"][0]["file"] == str(ya / "boost.pio.log")  # not the temporary recording, now gone
+    assert set(pd.read_parquet(out / "issues").file) == {str(ya / "boost.pio.log")}
     m2 = build_archive_from_pio(ya / "boost.pio.log", ya / "definitions.tsv", tmp_path / "a2",
                                 epoch_ns=-110_192_812_000_000_000)
     assert m2["grr_utc"].startswith("1966-07-05") and m2["time_reference"] == "utc"

@@ -573,7 +573,8 @@ def _check_mcap_path(mcap_path, inputs: list, overwrite: bool) -> None:
 
 
 def _build(inputs: list, out_dir, *, overwrite: bool, dictionary, mcap_path, mission, match_tolerance_s, progress,
-           extra_issues, source_note, workers, protect: Iterable = (), time_reference: str = "utc") -> dict:
+           extra_issues, source_note, workers, protect: Iterable = (), time_reference: str = "utc",
+           file_alias: dict[str, str] | None = None) -> dict:
     if mission is not None:
         check_name(mission, "mission")  # an option: refused before anything is written
     paths = expand_paths(inputs)
@@ -597,7 +598,7 @@ def _build(inputs: list, out_dir, *, overwrite: bool, dictionary, mcap_path, mis
             manifest = _decode_into(target, readable, unreadable, report, dictionary=dictionary, mcap_path=mcap_path,
                                     mission=mission, match_tolerance_s=match_tolerance_s,
                                     extra_issues=extra_issues, source_note=source_note, workers=workers,
-                                    time_reference=time_reference)
+                                    time_reference=time_reference, file_alias=file_alias or {})
         except LvdcError:
             raise
         except (OSError, pa.ArrowException) as exc:
@@ -612,7 +613,9 @@ def _build(inputs: list, out_dir, *, overwrite: bool, dictionary, mcap_path, mis
 
 
 def _decode_into(target: _Target, readable, unreadable, report, *, dictionary, mcap_path, mission,
-                 match_tolerance_s, extra_issues, source_note, workers, time_reference) -> dict:
+                 match_tolerance_s, extra_issues, source_note, workers, time_reference, file_alias) -> dict:
+    """Decode into the target's staging folder; returns the manifest. ``file_alias`` names, in the
+    archive, an input that lvdc made itself (the yaLVDC log's recording) by what it came from."""
     tmp_root = target.staging
     total = 3 * sum(os.path.getsize(p) for p in readable)
     done = [0]
@@ -639,7 +642,7 @@ def _decode_into(target: _Target, readable, unreadable, report, *, dictionary, m
         st, pid = station_of[info.index], pid_of[info.index]
         writer = SamplesWriter(tmp_root, mission, info, d, station=st, pass_id=pid)
         received = SamplesWriter(tmp_root, mission, info, d, station=st, pass_id=pid, received=True)
-        quarantine = QuarantineWriter(tmp_root, mission, st, pid, str(info.path), d)
+        quarantine = QuarantineWriter(tmp_root, mission, st, pid, file_alias.get(str(info.path), str(info.path)), d)
         wide = WideWriter(tmp_root, mission, info, d, station=st, pass_id=pid)
         events = _EventPairer(d)
         dump_words, batch_issues = [], []
@@ -715,12 +718,16 @@ def _decode_into(target: _Target, readable, unreadable, report, *, dictionary, m
         issue_rows.append(_issue("", "", "", iss["kind"], f"t_grr {iss['t_grr_s']:.3f} s: {iss['detail']}", offset=-1))
     for u in unreadable:
         issue_rows.append(_issue(u["file"], "", "", "unreadable", u["error"]))
+    for r in issue_rows:
+        r["file"] = file_alias.get(r["file"], r["file"])
     issues_path = tmp_root / "issues" / f"mission={mission}" / "issues.parquet"
     files.append(str(write_table(_issues_table(issue_rows), issues_path).relative_to(tmp_root)))
     cover, gaps = _coverage(infos, grr_ns, pid_of)
     files.append("_dictionary.json")
     manifest = _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, gaps, files,
                          station_of, pid_of, pass_extra)
+    for row in manifest["passes"]:
+        row["file"] = file_alias.get(row["file"], row["file"])
     manifest["compressed"] = {
         "blocks": len(dumps.blocks), "samples": int(dumps.id_code.size),
         "samples_per_quantity": compressed_counts,
@@ -863,7 +870,8 @@ def build_archive_from_pio(log_path: str | Path, definitions_path: str | Path, o
         manifest = _build([rec], out_dir, overwrite=overwrite, dictionary=d, mcap_path=mcap_path,
                           mission=mission or f"yaLVDC-{program}", match_tolerance_s=None, progress=progress,
                           extra_issues=extra, source_note=note, workers=2, protect=protect,
-                          time_reference="utc" if epoch_ns is not None else "emulator cycles")
+                          time_reference="utc" if epoch_ns is not None else "emulator cycles",
+                          file_alias={str(rec): str(log_path)})
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return manifest
