@@ -243,7 +243,8 @@ def test_an_unsafe_mission_in_a_recording_is_an_issue_row_and_a_fallback(tmp_pat
                             metadata={"mission": name, "grr_utc_ns": GRR_NS})
         counter, times, grid = frames_for_words(h, t, pack_telemetry_words(sent.id_code, sent.bits),
                                                 start_ns=int(t[0]))
-        (rec / f"{'bda' if station == 'BDA' else 'odd'}.lvdc").write_bytes(h.pack() + pack_frames(h, counter, times, grid))
+        fname = "bda.lvdc" if station == "BDA" else "odd.lvdc"
+        (rec / fname).write_bytes(h.pack() + pack_frames(h, counter, times, grid))
     out = tmp_path / "deep" / "in" / "out"
     m = build_archive([rec], out)
     assert m["mission"] == "unknown"
@@ -254,7 +255,8 @@ def test_an_unsafe_mission_in_a_recording_is_an_issue_row_and_a_fallback(tmp_pat
     for p in tmp_path.rglob("*"):
         if p.is_file():
             assert any(a in p.resolve().parents for a in allowed), p
-    assert {p.name for p in (out / "samples" / "mission=unknown").iterdir()} == {"station=BDA", "station=unsafe-01"}  # "../" acquired second
+    # "../" acquired second: it is written as station unsafe-01
+    assert {p.name for p in (out / "samples" / "mission=unknown").iterdir()} == {"station=BDA", "station=unsafe-01"}
 
 
 # 3. wide tables: every value at its own time -------------------------------------------------------
@@ -450,3 +452,22 @@ def test_the_mission_keeps_every_realtime_value_in_its_group_table(mission_run):
     a = pd.DataFrame({"name": s.name.astype(str), "t_ns": s.time.astype("int64"), "value": s.value})
     pd.testing.assert_frame_equal(a.sort_values(key).reset_index(drop=True),
                                   g[key].sort_values(key).reset_index(drop=True), check_dtype=False)
+
+
+def test_the_new_tables_read_in_duckdb_and_polars(passes, tmp_path):
+    import duckdb
+    import polars as pl
+
+    root, _ = passes
+    out = tmp_path / "arch"
+    m = build_archive([root], out)
+    con = duckdb.connect()
+    n, dup = con.execute(f"select count(*), count(*) filter (where duplicate) from read_parquet("
+                         f"'{out}/received/**/*.parquet', hive_partitioning=true)").fetchall()[0]
+    assert n == m["totals"]["received_words"] and dup == m["totals"]["words_dropped_duplicate_received"]
+    xs, typ = con.execute(f"select count(XS), any_value(typeof(XS_time)) from read_parquet("
+                          f"'{out}/groups/navigation/**/*.parquet', hive_partitioning=true)").fetchall()[0]
+    assert xs == m["samples_per_quantity"]["XS"] and typ in ("TIMESTAMPTZ_NS", "TIMESTAMP WITH TIME ZONE")
+    nav = pl.scan_parquet(f"{out}/groups/navigation/**/*.parquet", hive_partitioning=True).collect()
+    assert nav["XS"].null_count() == nav.height - xs and nav.schema["XS_time"] == pl.Datetime("ns", "UTC")
+    assert set(nav["station"].unique()) == {"BDA", "CYI"}

@@ -43,8 +43,8 @@ from lvdc.archive.parquet import (
 from lvdc.decoders.decode import PassInfo, SampleBatch, emit_pass, expand_paths, find_duplicates, survey
 from lvdc.decoders.station import utc_iso
 from lvdc.errors import ArchiveError, LvdcError, RecordingError
-from lvdc.telemetry.names import check_name, safe_name
 from lvdc.telemetry.dictionary import Dictionary
+from lvdc.telemetry.names import check_name, safe_name
 from lvdc.telemetry.recording import RecordingReader
 
 __all__ = ["build_archive", "build_archive_from_pio", "MARKER", "LOCK_SUFFIX"]
@@ -333,7 +333,10 @@ class _Target:
         self.existed = out.is_dir()
         if not self.existed:
             return
-        mine = [e for e in os.listdir(out) if not e.startswith((_TMP, _OLD))]
+        try:
+            mine = [e for e in os.listdir(out) if not e.startswith((_TMP, _OLD))]
+        except OSError as exc:
+            raise ArchiveError(f"cannot write the archive {self.given}: {exc}") from exc
         if not mine:
             return
         if not _is_archive(out):
