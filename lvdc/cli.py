@@ -201,10 +201,9 @@ def _progress(disable: bool):
 
 
 class _StepProgress:
-    """``progress(done, total, step="decoding")`` for build_archive: the bar shows the step running.
+    """``progress(done, total, step)`` for build_archive: the bar shows the step running.
 
-    Accepts today's ``progress(done, total)`` and the agreed ``progress(done, total, step)``; a
-    total of 0 is a step that cannot be measured (the bar pulses). When the decode is complete
+    A total of 0 is a step that cannot be measured (the bar pulses). When every recording is read
     and the library still works (writing the archive and MCAP), the bar says so instead of
     sitting at 100 %.
     """
@@ -212,7 +211,7 @@ class _StepProgress:
     def __init__(self, bar, task, *, writing: str = "writing the archive"):
         self.bar, self.task, self.writing = bar, task, writing
 
-    def __call__(self, done: int, total: int, step: str = "decoding") -> None:
+    def __call__(self, done: int, total: int, step: str) -> None:
         if total and total > 0:
             if step == "decoding" and done >= total:
                 self.bar.update(self.task, description=self.writing, completed=done, total=None)

@@ -149,11 +149,11 @@ def run_demo(out_dir: str | Path, *, orbits: float = 4, seed: int = 0,
 
     high = [0.6]
 
-    def decode_step(done: int, total: int, step: str = "decoding") -> None:
-        # build_archive calls progress(done, total) today and progress(done, total, step) with the
-        # agreed interface; a total of 0 is a step it cannot measure. The bar never runs backwards.
+    def decode_step(done: int, total: int, step: str) -> None:
+        # build_archive's progress(done, total, step); a total of 0 is a step it cannot measure.
+        # The bar never runs backwards.
         if step == "decoding" and total > 0 and done >= total:
-            # every recording is read; the archive (and MCAP) is being written, which today's
+            # every recording is read; the archive (and MCAP) is being written, which
             # build_archive does not measure
             progress("decoding: writing the archive and MCAP", None)
             return
@@ -162,8 +162,10 @@ def run_demo(out_dir: str | Path, *, orbits: float = 4, seed: int = 0,
         progress(step if step.startswith("decoding") else f"decoding: {step}", high[0] if total > 0 else None)
 
     summary = run_mission(run, orbits=orbits, seed=seed, progress=mission_step if progress else None)
+    # the demo owns its folder: rerunning it replaces the archive and MCAP it wrote before (and only
+    # those: a folder there that is not an lvdc archive is still refused)
     manifest = build_archive([run / "recordings"], out / "archive", mcap_path=out / "sa203.mcap",
-                             mission="SA-203", progress=decode_step if progress else None)
+                             mission="SA-203", overwrite=True, progress=decode_step if progress else None)
     if progress:
         progress("done", 1.0)
     ins = summary["insertion"]

@@ -3,10 +3,6 @@
 One exit-status table for every command (0 clean, 3 decoded with anomalies, 1 unreadable input or
 any other lvdc error, 2 usage), one red line on stderr for an error and never a traceback, user
 text shown verbatim (no rich markup), identifiers never cut, progress that names its step.
-
-Tests marked ``needs_other_branch`` code to interfaces that land from other branches
-(``build_archive(..., overwrite=)``, a 3-argument ``progress(done, total, step)``, a yaLVDC
-manifest with ``grr_utc: null``); they are ``xfail(strict=False)`` until those land.
 """
 
 from __future__ import annotations
@@ -29,10 +25,6 @@ CLEAN = SAMPLES / "sa203-bda-clean.lvdc"
 DAMAGED = SAMPLES / "sa203-bda-damaged.lvdc"
 YALVDC = SAMPLES / "yalvdc"
 DECKS = SAMPLES / "decks"
-
-needs_other_branch = pytest.mark.xfail(
-    strict=False, reason="needs an interface from another branch (see the test's comment)")
-
 
 def run(*args: str, **env: str):
     return CliRunner(env=env or None).invoke(cli, list(args))
@@ -309,11 +301,11 @@ class _Bar:
         self.calls.append(kw)
 
 
-def test_decode_progress_accepts_todays_and_the_agreed_callback():
+def test_decode_progress_shows_the_step_running():
     bar = _Bar()
     step = lvdc_cli._StepProgress(bar, 0)
-    step(10, 100)  # today's build_archive: progress(done, total)
-    step(5, 10, "writing MCAP")  # the agreed interface: progress(done, total, step)
+    step(10, 100, "decoding")
+    step(5, 10, "writing MCAP")
     step(0, 0, "matching overlaps")  # no measure: a spinner
     assert bar.calls[0]["description"] == "decoding" and bar.calls[0]["total"] == 100
     assert bar.calls[1]["description"] == "writing MCAP" and bar.calls[1]["completed"] == 5
@@ -348,7 +340,6 @@ def test_simulate_reports_its_steps(tmp_path):
 # ---- decode: --overwrite, --epoch, an unknown GRR ---------------------------------------------
 
 
-@needs_other_branch
 def test_decode_overwrite(tmp_path):
     # needs build_archive(..., overwrite: bool = False) from the archive branch
     out = tmp_path / "arc"
@@ -368,7 +359,6 @@ def test_an_unknown_grr_is_shown_as_unknown(tmp_path, monkeypatch):
     assert "GRR unknown" in buf.getvalue() and "1970" not in buf.getvalue()
 
 
-@needs_other_branch
 def test_a_yalvdc_archive_has_an_unknown_grr(tmp_path):
     # needs build_archive_from_pio to write grr_utc: null without an epoch (archive branch)
     r = run("decode", "--yalvdc", str(YALVDC / "boost.pio.log"), "--definitions", str(YALVDC / "definitions.tsv"),

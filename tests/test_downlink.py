@@ -172,7 +172,8 @@ def test_channel_effects_damage_frames_and_the_decode_reconciles(mission_run, tm
     paths = write_recordings(r, tmp_path / "rec")
     m = build_archive(paths, tmp_path / "arch")
     assert m["reconciles"] and m["status"] == "anomalies"
-    assert m["totals"]["frames_bad"] > 0 and m["totals"]["words_quarantined_parity"] > 0
+    # bit errors fail frame CRCs: those frames' words are quarantined (crc_frame, docs/dev/trust.md §1)
+    assert m["totals"]["frames_bad"] > 0 and m["totals"]["words_quarantined"] > 0
     assert m["totals"]["frames_missing"] > 0  # dropouts near AOS and LOS
     again = write_recordings(plan_downlink(req[sel_r], truth[sel_t], config=cfg), tmp_path / "rec2")
     assert [p.read_bytes() for p in paths] == [q.read_bytes() for q in again]  # seeded
