@@ -192,9 +192,14 @@ def _fields(rows: list[tuple[str, object]], c: Console | None = None) -> None:
 
 
 def _progress(disable: bool):
-    """A progress bar on stderr: spinner, the step running (verbatim), bar, percentage, elapsed time."""
+    """A progress bar on stderr: spinner, the step running (verbatim), bar, percentage, elapsed time.
+
+    Off with ``--json`` and when stderr is not a terminal (a pipe or a log file gets no bar, and no
+    blank line where a transient bar was cleared).
+    """
     from rich.progress import BarColumn, Progress, SpinnerColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
+    disable = disable or not err_console.is_terminal
     return Progress(SpinnerColumn(), TextColumn("{task.description}", markup=False), BarColumn(),
                     TaskProgressColumn(), TimeElapsedColumn(), console=err_console, transient=True,
                     disable=disable)

@@ -279,3 +279,14 @@ def test_coded_block_reads_back_and_damage_in_its_table_is_caught():
     bad[N_HEADER_WORDS + 2] ^= 1 << 20  # inside the code table
     with pytest.raises(CompressionError, match="coded block"):
         unpack_block(bad)
+
+
+def test_a_coded_table_key_of_a_long_gap_round_trips():
+    """Hypothesis found it: two ZOI tuples 103 ticks apart give a table key whose Elias gamma code
+    is 67 bits, more than one bit field holds; the stream came out corrupt ("code lengths do not
+    form a complete prefix code"). The code is now written as its zeros, then its bits."""
+    x = np.array([35] * 103 + [13] * 67)
+    c = encode(x, 0, "zoi", t_first_s=812.5, period_s=0.1)
+    words = pack_block(c, 0o0044, TupleCoding(unit_bits=CODED, predictor="hold", value_bits=1))
+    _, c2, _ = unpack_block(words)
+    assert np.array_equal(c2.index, c.index) and np.array_equal(c2.value_lsb, c.value_lsb)

@@ -497,8 +497,12 @@ def _coded_stream(plan: _CodedPlan) -> np.ndarray:
     head_v = np.array([m, plan.kg, plan.kr, n_tab, esc_len], dtype=np.int64)
     head_w = np.array([DATA_FIELD_BITS, 5, 5, _COUNT_BITS, 5], dtype=np.int64)
     deltas = np.diff(plan.table_keys, prepend=-1)
-    tab_v = np.stack([deltas, plan.lengths[:n_tab]], axis=1).ravel()
-    tab_w = np.stack([2 * _bit_length(deltas) - 1, np.full(n_tab, 5)], axis=1).ravel()
+    # each delta's Elias gamma code as two fields, its zeros then its bits: a key of a long gap
+    # (gap - 1 above 2^5, shifted past the 27 residual bits) has a gamma code over the 62 bits one
+    # field can hold (hypothesis found a 67-bit one: the stream came out corrupt)
+    bl = _bit_length(deltas)
+    tab_v = np.stack([np.zeros(n_tab, np.int64), deltas, plan.lengths[:n_tab]], axis=1).ravel()
+    tab_w = np.stack([bl - 1, bl, np.full(n_tab, 5)], axis=1).ravel()
     lengths = np.ascontiguousarray(plan.lengths, dtype=np.int64)
     codes = _bitcode.canonical_codes(lengths, _bitcode.canonical_order(lengths))
     esc = plan.symbol == n_tab
