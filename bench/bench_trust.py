@@ -1,14 +1,15 @@
 """Benchmark: the cost of damaged input is bounded (issue 12, finding 3; docs/dev/trust.md section 2).
 
-    python bench/bench_trust.py [--bytes 1e9] [--frames 400000] [--keep]
+    python bench/bench_trust.py [--bytes 1e9] [--archive-bytes 1e8] [--frames 400000] [--keep]
 
 Builds, in a temporary directory (check ``df -h /tmp``; it needs about twice ``--bytes``):
 
 * a clean recording of about ``--bytes`` bytes (every slot a random SA-203 word), and the same with
   **every frame damaged** (one bit flipped in slot 0: CRC and that word's parity fail), then measures,
   each in a fresh subprocess, the peak RSS of ``lvdc info`` (``summarize_recording``) and of the
-  decoder iteration (``survey`` + ``emit_pass``, consuming the batches), and prints the ratio
-  damaged / clean (target: within 1.5x);
+  decoder iteration (``survey`` + ``emit_pass``, consuming the batches) and of ``lvdc decode`` as
+  users run it (``build_archive``: samples, received, quarantine, wide tables, events, issues
+  written), and prints the ratio damaged / clean (target: within 1.5x);
 * ``--frames`` frames in order and the same frames with every pair swapped (each pair: one missing
   row, then one out_of_order row), and prints the read time of both and their ratio (the reader's
   accounting is O(n log n); it was quadratic: 400 k frames took 60 s).
@@ -74,6 +75,12 @@ t0 = time.perf_counter()
 if what == "info":
     s = summarize_recording(path)
     n = s["words"]["samples"] + s["words"]["quarantined"]
+elif what == "archive":  # lvdc decode as users run it: every table written
+    import tempfile
+    from lvdc.archive.build import build_archive
+    with tempfile.TemporaryDirectory(dir=Path(path).parent) as out:
+        m = build_archive([path], Path(out) / "archive")
+    n = m["totals"]["words_read"]
 elif what == "decode":
     infos, d, grr = survey([Path(path)], None, workers=1)
     drop, kept = find_duplicates(infos, d, grr)
@@ -100,6 +107,8 @@ def measure(what: str, path: Path) -> tuple[float, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bytes", type=float, default=1e9, help="size of each memory-test recording (default 1 GB)")
+    ap.add_argument("--archive-bytes", type=float, default=1e8,
+                    help="size of the recordings decoded into a whole archive (default 100 MB)")
     ap.add_argument("--frames", type=int, default=400_000, help="frames of the out-of-order test")
     ap.add_argument("--keep", action="store_true", help="keep the temporary directory")
     args = ap.parse_args()
@@ -116,8 +125,17 @@ def main() -> None:
         for what in ("info", "decode"):
             rc, tc = measure(what, clean)
             rd, td = measure(what, damaged)
-            print(f"  {what:6s} peak RSS clean {rc:7.0f} MB ({tc:5.1f} s), damaged {rd:7.0f} MB ({td:5.1f} s): "
+            print(f"  {what:7s} peak RSS clean {rc:7.0f} MB ({tc:5.1f} s), damaged {rd:7.0f} MB ({td:5.1f} s): "
                   f"ratio {rd / rc:.2f} (target <= 1.5)")
+        clean.unlink()
+        damaged.unlink()
+        # the whole archive is slower (every table written): measured on --archive-bytes
+        make(clean, int(args.archive_bytes))
+        make(damaged, int(args.archive_bytes), damaged=True)
+        rc, tc = measure("archive", clean)
+        rd, td = measure("archive", damaged)
+        print(f"  archive ({args.archive_bytes / 1e6:.0f} MB) peak RSS clean {rc:7.0f} MB ({tc:5.1f} s), damaged "
+              f"{rd:7.0f} MB ({td:5.1f} s): ratio {rd / rc:.2f} (target <= 1.5)")
         clean.unlink()
         damaged.unlink()
         fb = 20 + 5 * SLOTS
