@@ -198,15 +198,17 @@ def mutate(base: bytes, h: RecordingHeader, rng) -> Mutant:
     # byte edits that shift what follows: applied last, from the end backwards
     shift_edits = sorted(((t, kd) for kd, t, _ in edits if kd in ("insert", "delete", "cut")),
                          key=lambda e: -e[0])
+    limit = len(data)  # where the edit applied before this one begins: below it, offsets are the original's
     for t, kd in shift_edits:
         j = frame_at.index(t)
         a = base_off + int(offsets[j])
-        pos = a + int(rng.integers(fb))
+        pos = min(a + int(rng.integers(fb)), limit)
         if kd == "insert":
             data[pos:pos] = rng.integers(256, size=int(rng.integers(1, 400)), dtype=np.uint8).tobytes()
             m.touched.add(t)
         elif kd == "delete":
-            n = int(rng.integers(1, 2 * fb))
+            # never into the bytes an edit above has already moved: the touched frames stay exact
+            n = min(int(rng.integers(1, 2 * fb)), limit - pos)
             data[pos:pos + n] = b""
             end = pos + n - base_off
             for jj, k in enumerate(frame_at):
@@ -218,6 +220,7 @@ def mutate(base: bytes, h: RecordingHeader, rng) -> Mutant:
             for jj, k in enumerate(frame_at):
                 if offsets[jj + 1] > pos - base_off:
                     m.touched.add(k)
+        limit = pos
     m.data = bytes(data)
     return m
 

@@ -13,7 +13,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import example, HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from lvdc.decoders.decode import emit_pass, find_duplicates, survey
@@ -139,6 +139,9 @@ def _everything(data: bytes, chunk: int):
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), n_damage=st.integers(1, 6))
+# found by hypothesis: the hunt's cut at a buffer's end fell on a sync already judged, and was taken
+# for a frame start (a 27-byte "short frame" with 200-byte buffers, a 40-byte bad frame with one read)
+@example(seed=38288, n_damage=4)
 def test_results_do_not_depend_on_the_buffer_size(seed, n_damage):
     data, h, _ = recording(40, seed=seed % 997)
     hb = len(h.pack())
@@ -158,7 +161,7 @@ def test_results_do_not_depend_on_the_buffer_size(seed, n_damage):
             d[pos:pos] = junk
     d = bytes(d)
     ref = _everything(d, 1 << 20)
-    for chunk in (1, 4 * FB + 1, 5 * FB, 7 * FB + 3, 1000):
+    for chunk in (1, 4 * FB + 1, 5 * FB, 7 * FB + 3, 200, 1000):
         assert _everything(d, chunk) == ref, chunk
 
 

@@ -247,21 +247,35 @@ def survey(paths: list[Path], dictionary: Dictionary | None, *, progress: Callab
             v = i.metadata.get("grr_utc_ns")
             if v is None:
                 continue
-            if _is_int64(v):
+            if _is_int64(v) and abs(v - i.acquisition_ns) <= MAX_GRR_TO_ACQUISITION_NS:
                 meta.append(v)
             else:
                 shown = repr(v) if len(repr(v)) <= 40 else repr(v)[:37] + "..."
                 i.issues.append(Issue(0, -1, "metadata", f"metadata grr_utc_ns is {shown}: expected an integer "
-                                      "ns UTC within int64; not used"))
+                                      f"ns UTC within {MAX_GRR_TO_ACQUISITION_NS // 86_400_000_000_000} days of the "
+                                      "recording's acquisition; not used"))
         if meta:
             grr_ns = int(meta[0])
         else:
             est = [i.station_grr_ns for i in infos if i.station_grr_ns is not None]
             grr_ns = est[0] if est else (infos[0].acquisition_ns if infos else 0)
     for info in infos:
+        if info.station_grr_ns is not None and abs(info.station_grr_ns - grr_ns) > MAX_CLOCK_OFFSET_NS:
+            # time words that put this station's clock a day or more off the others' are damage
+            # (or another mission's), not a clock error: not applied, and the samples say so
+            info.issues.append(Issue(0, -1, "clock", f"time words put the station clock "
+                                     f"{(info.station_grr_ns - grr_ns) / 1e9:.3g} s off the reference (at most "
+                                     f"{MAX_CLOCK_OFFSET_NS / 1e9:.0f} s): offset not applied, assumed zero"))
+            info.station_grr_ns = None
         info.clock_offset_ns = 0 if info.station_grr_ns is None else info.station_grr_ns - grr_ns
     assert used is not None or not paths
     return infos, used, grr_ns
+
+
+# plausibility bounds for times read from input (a crafted header can hold any int64): a GRR epoch
+# more than 30 days from a pass's acquisition, or a station clock a day off, is damage
+MAX_GRR_TO_ACQUISITION_NS = 30 * 86_400 * 1_000_000_000
+MAX_CLOCK_OFFSET_NS = 86_400 * 1_000_000_000
 
 
 def _is_int64(v: object) -> bool:

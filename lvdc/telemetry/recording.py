@@ -677,7 +677,10 @@ class RecordingReader:
                 if judge:
                     # judge the hunted sync with the data a larger buffer would have shown, so the
                     # result does not depend on the buffer size
-                    ok = self._frame_checks(buf, i)
+                    if buf[i : i + 4] == SYNC:
+                        ok = self._frame_checks(buf, i)
+                    else:  # a cut of the hunt (no sync there): not a frame start
+                        ok = False if len(buf) - i >= 4 or eof else None
                     if ok is None and not eof:
                         break
                     judge = False
@@ -792,9 +795,11 @@ class RecordingReader:
             if j < 0:
                 if eof:
                     return len(buf), True
-                # keep enough tail to catch a sync split across reads; the rest is unframed
+                # keep enough tail to catch a sync split across reads; the rest is unframed. The
+                # cut is no sync found (though a sync may stand there by chance, one already
+                # judged): not sure, so the caller judges it again when more data has come
                 cut = max(start, len(buf) - (self.header.frame_bytes * 2))
-                return (cut, True) if cut > start else (None, False)
+                return (cut, False) if cut > start else (None, False)
             ok = self._frame_checks(buf, j)
             if ok is None:
                 if eof:
