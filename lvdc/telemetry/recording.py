@@ -687,6 +687,7 @@ class RecordingReader:
                     if ok is False:
                         j, sure = self._find_frame(buf, i + 1, eof)
                         if j is None:
+                            judge = True  # still a rejected candidate: judged again with more data
                             break
                         self._unframed(buf, base, i, j)
                         i, judge = j, not sure
