@@ -45,7 +45,7 @@ def scenario_with_presets(scenario, presets: dict):
 
 def downlink_config(scenario, seed: int = 0):
     """The scenario's [downlink] section (and launch epoch) as a DownlinkConfig."""
-    from lvdc.telemetry.downlink import DownlinkConfig
+    from lvdc.simulator.downlink import DownlinkConfig
 
     m = scenario.mission
     epoch = dt.datetime.fromisoformat(m["launch_epoch_utc"].replace("Z", "+00:00"))
@@ -87,7 +87,7 @@ def run_mission(out_dir: str | Path, *, scenario=None, orbits: float = 4, seed: 
     """
     from lvdc.simulator.run import simulate, write_run
     from lvdc.simulator.scenario import load_scenario
-    from lvdc.telemetry.downlink import plan_downlink, write_recordings
+    from lvdc.simulator.downlink import plan_downlink, write_recordings
 
     sc = scenario or load_scenario(None)
     out = Path(out_dir)

@@ -10,9 +10,9 @@ import pytest
 
 from lvdc.decoders.station import iter_words
 from lvdc.telemetry.dictionary import default_dictionary
-from lvdc.telemetry.downlink import DownlinkConfig, max_words_in_window, plan_downlink
+from lvdc.simulator.downlink import DownlinkConfig, max_words_in_window, plan_downlink
 from lvdc.telemetry.recording import RecordingReader
-from lvdc.telemetry.stations import load_stations
+from lvdc.simulator.stations import load_stations
 
 D = default_dictionary()
 WINDOW_NS = 60_000_000_000
@@ -161,7 +161,7 @@ def test_whatever_is_not_sent_has_a_reason_and_counts_reconcile(mission_run):
 
 def test_channel_effects_damage_frames_and_the_decode_reconciles(mission_run, tmp_path):
     from lvdc.archive.build import build_archive
-    from lvdc.telemetry.downlink import write_recordings
+    from lvdc.simulator.downlink import write_recordings
 
     root, _, _ = mission_run
     req = pd.read_parquet(root / "run" / "telemetry_requests.parquet")
@@ -180,7 +180,7 @@ def test_channel_effects_damage_frames_and_the_decode_reconciles(mission_run, tm
 
 
 def test_in_view_only_words_are_sent_only_in_view_in_coast(mission_run):
-    from lvdc.telemetry.downlink import IN_VIEW_ONLY
+    from lvdc.simulator.downlink import IN_VIEW_ONLY
 
     root, summary, _ = mission_run
     sent = pd.read_parquet(root / "run" / "downlink_sent.parquet")

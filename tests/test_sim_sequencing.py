@@ -420,7 +420,7 @@ def test_nominal_run_is_not_disturbed_by_the_defaults(nominal):
 
 def test_fault_events_go_through_the_downlink_in_order():
     # the backup's event words are sent (never dropped, FIFO) within 200 words per minute
-    from lvdc.telemetry.downlink import max_words_in_window, plan_downlink
+    from lvdc.simulator.downlink import max_words_in_window, plan_downlink
 
     run = _run(faults={"oeco_signal_failed": True, "memory_errors": [{"t_grr_s": 200.0, "module": 2}]})
     req = run.telemetry_requests.to_pandas()

@@ -30,6 +30,7 @@ from lvdc.simulator.flight_program import (
 )
 from lvdc.simulator.scenario import Scenario, default_scenario
 from lvdc.simulator.sequencing import Sequencer, emr_word, interrupt_table, switch_selector_table
+from lvdc.simulator.stations import PadFrame, find_passes, load_stations
 from lvdc.simulator.vehicle import Vehicle
 
 __all__ = ["SimulationResult", "simulate", "write_run", "orbit_elements", "FP_UNITS",
@@ -864,9 +865,7 @@ _EXECUTED = {"IECO", "OECO_BACKUP", "ULLAGE_IGNITION", "SEPARATION", "J2_START",
 
 def _station_contact(sc, rows: np.ndarray) -> Callable[[float], tuple[str | None, float | None]]:
     """Which MSFN station sees the vehicle at a time, and the next AOS: the same stations, pad
-    frame and elevation mask as the downlink (lvdc.telemetry.stations, [downlink] section)."""
-    from lvdc.telemetry.stations import PadFrame, find_passes, load_stations
-
+    frame and elevation mask as the downlink (lvdc.simulator.stations, [downlink] section)."""
     mask = float(sc.sections.get("downlink", {}).get("elevation_mask_deg", 5.0))
     r = rows[:, [_COL["truth_x_eci_m"], _COL["truth_y_eci_m"], _COL["truth_z_eci_m"]]]
     passes = find_passes(PadFrame(), load_stations(), rows[:, 0], r, mask)

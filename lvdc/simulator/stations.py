@@ -1,6 +1,6 @@
 """MSFN ground stations and their view of the vehicle.
 
-Stations are data (``lvdc/telemetry/data/msfn_1966.csv``). Geometry: the vehicle's position is in
+Stations are data (``lvdc/simulator/data/msfn_1966.csv``). Geometry: the vehicle's position is in
 the SA-203 space-fixed system of MDD section III.B (origin the Earth's centre, +Y the launch-site
 geodetic vertical at guidance reference release, +X down range along the firing azimuth, +Z
 completing the set), which is inertial from GRR on. A station fixed on the rotating Earth (Fischer
@@ -57,8 +57,8 @@ class Pass:
 def load_stations(path: str | Path | None = None) -> list[Station]:
     """Load a station table (the packaged 1966 MSFN one by default); every problem is reported."""
     if path is None:
-        text = resources.files("lvdc.telemetry").joinpath("data/msfn_1966.csv").read_text(encoding="utf-8")
-        source = "lvdc/telemetry/data/msfn_1966.csv"
+        text = resources.files("lvdc.simulator").joinpath("data/msfn_1966.csv").read_text(encoding="utf-8")
+        source = "lvdc/simulator/data/msfn_1966.csv"
     else:
         source = str(path)
         text = Path(path).read_text(encoding="utf-8")

@@ -42,11 +42,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from lvdc.compression.layout import MAX_BLOCK_SAMPLES, N_HEADER_WORDS
+from lvdc.compression.codecs import encode
+from lvdc.compression.layout import MAX_BLOCK_SAMPLES, N_HEADER_WORDS, best_coding, pack_block
 from lvdc.errors import ScenarioError
+from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.telemetry.dictionary import Dictionary, default_dictionary
 from lvdc.telemetry.recording import DEFAULT_WORD_PERIOD_NS, RecordingHeader, frames_for_words, pack_frames
-from lvdc.telemetry.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.telemetry.words import pack_telemetry_words
 
 __all__ = ["DownlinkConfig", "DownlinkResult", "plan_downlink", "write_recordings", "max_words_in_window",
@@ -59,6 +60,9 @@ _WEIGHT = {"time": 4.0, "navigation": 2.0, "guidance": 2.0, "gimbal": 2.0}
 # AS-206RAM orbital telemetry, group (c): words sent only while a ground station is in view
 # (sa203-flight-facts.md section 6: "the minor-loop error code, etc.")
 IN_VIEW_ONLY = frozenset({"ERRP", "ERRY", "ERRR", "DCHIX", "DCHIY", "DCHIZ", "LAD1", "LAD2", "LAD3", "LAD4", "LAD5"})
+# the producer each recording's header names: the module's name when recordings were first written
+# (lvdc.telemetry.downlink, before issue 14 moved it here), kept so recordings stay byte-identical
+PRODUCER = "lvdc.telemetry.downlink"
 _EVENT_NAMES = {"TBN", "T(I)", "INTT", "INTW", "DINT", "DINW", "DOUTT", "DOUTW", "SST", "SSW", "GCVT", "GCVW",
                 "TBA", "TBAW"}
 
@@ -166,9 +170,6 @@ def _compress(per_q, free_words: int, t_ready_s: float):
     the blocks fit; if even the widest (2**16) do not fit, the interval's samples are lost
     (returned as the second value) rather than overwrite what the buffer holds.
     """
-    from lvdc.compression.codecs import encode
-    from lvdc.compression.layout import best_coding, pack_block
-
     factor = 1
     while True:
         out = []
@@ -434,7 +435,7 @@ def write_recordings(result: DownlinkResult, out_dir: str | Path, dictionary: Di
                                       "max_elevation_deg": p.max_elevation_deg, "grr_utc_ns": cfg.grr_ns,
                                       "station_clock_offset_ns": clock_ns, "bit_error_rate": cfg.bit_error_rate,
                                       "fade_s": cfg.fade_s, "edge_dropout": cfg.edge_dropout,
-                                      "producer": "lvdc.telemetry.downlink"})
+                                      "producer": PRODUCER})
         counter, times, grid = frames_for_words(h, cfg.grr_ns + t[sel] + clock_ns, words[sel], start_ns=acq,
                                                 end_ns=cfg.grr_ns + hi + clock_ns)
         if cfg.edge_dropout > 0 and cfg.fade_s > 0:
