@@ -22,7 +22,7 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "simulate": "lvdc.simulator.run",
-    "run_mission": "lvdc.mission",
+    "run_mission": "lvdc.simulator.pipeline",
     "load_dictionary": "lvdc.telemetry.dictionary",
     "default_dictionary": "lvdc.telemetry.dictionary",
     "Dictionary": "lvdc.telemetry.dictionary",

@@ -496,7 +496,7 @@ def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
     \b
       $ lvdc simulate --out run --orbits 1
     """
-    from lvdc.mission import run_mission
+    from lvdc.simulator.pipeline import run_mission
     from lvdc.simulator.scenario import load_scenario
 
     scenario = load_scenario(scenario_path)

@@ -20,6 +20,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
+from lvdc.simulator.downlink import DownlinkConfig  # noqa: E402
 from lvdc.telemetry.dictionary import default_dictionary  # noqa: E402
 from lvdc.telemetry.recording import RecordingHeader, frames_for_words, pack_frames  # noqa: E402
 from lvdc.telemetry.words import FILL_WORD, pack_telemetry_words  # noqa: E402
@@ -52,7 +53,7 @@ def synthetic_values(t_grr_s: float) -> dict[str, float]:
 
 def make_words(t0_grr_s: float, duration_s: float):
     d = default_dictionary()
-    per_word_s = 60.0 / 200.0  # 200 words per minute (MDD III.J)
+    per_word_s = 60.0 / DownlinkConfig().words_per_minute  # the downlink's budget (MDD III.J)
     ids, bits, times = [], [], []
     t = t0_grr_s
     while t < t0_grr_s + duration_s - per_word_s * len(CYCLE):

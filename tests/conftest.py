@@ -27,7 +27,7 @@ def data_dir() -> Path:
 def mission_run(tmp_path_factory):
     """One default four-orbit SA-203 mission, downlinked and recorded (lvdc simulate), and its archive."""
     from lvdc.archive.build import build_archive
-    from lvdc.mission import run_mission
+    from lvdc.simulator.pipeline import run_mission
 
     root = tmp_path_factory.mktemp("mission")
     summary = run_mission(root / "run", orbits=4, seed=0)

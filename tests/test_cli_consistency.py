@@ -328,7 +328,7 @@ def test_the_demo_reports_every_step_to_the_end(tmp_path):
 
 
 def test_simulate_reports_its_steps(tmp_path):
-    from lvdc.mission import run_mission
+    from lvdc.simulator.pipeline import run_mission
 
     seen = []
     run_mission(tmp_path / "run", orbits=0.02, progress=lambda f, step: seen.append((f, step)))

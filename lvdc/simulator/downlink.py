@@ -22,13 +22,12 @@ the LVDC or in any recording. Each slot carries, in this order of precedence:
 The LVDC sends the current value of a variable when its slot comes (its telemetry reads memory at
 the PIO); TASEC, its clock, is read as the word is sent.
 
-Compression (MDD III.M). While no station is in view in coast, each section III.M quantity is
-sampled at its source rate and reduced with its dictionary codec and aperture into a compression
-buffer of ``buffer_words`` LVDC words (default 2,048: a sixteenth of the 32 k-word LVDC memory, see
-docs/downlink.md). Tolerance control (Medlin): before the buffer would overflow, the apertures of
-the interval are doubled until the interval's blocks fit what is free, and the aperture used is
-recorded per block. Blocks are dumped, whole, over the next passes; a block is started only if the
-pass has room for all of it (the LVDC knows its station table).
+Compression (MDD III.M): the buffer that samples the section III.M quantities out of view and
+gives the scheduler its dump words is :mod:`lvdc.simulator.compression_buffer`.
+
+Channel effects (``write_recordings``): each station's clock offset, bit errors, and fades and
+dropouts near AOS and LOS, seeded. The settings and their defaults are :class:`DownlinkConfig`'s,
+the one place the scenario's ``[downlink]`` defaults are written.
 """
 
 from __future__ import annotations
@@ -42,20 +41,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from lvdc.compression.codecs import encode
-from lvdc.compression.layout import MAX_BLOCK_SAMPLES, N_HEADER_WORDS, best_coding, pack_block
 from lvdc.errors import ScenarioError
+from lvdc.simulator.compression_buffer import CompressionBuffer, out_of_view_intervals
 from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.telemetry.dictionary import Dictionary, default_dictionary
 from lvdc.telemetry.recording import DEFAULT_WORD_PERIOD_NS, RecordingHeader, frames_for_words, pack_frames
 from lvdc.telemetry.words import pack_telemetry_words
 
 __all__ = ["DownlinkConfig", "DownlinkResult", "plan_downlink", "write_recordings", "max_words_in_window",
-           "III_M_QUANTITIES", "QMS_PER_S", "IN_VIEW_ONLY"]
+           "schedule_slots", "QMS_PER_S", "IN_VIEW_ONLY", "SCENARIO_KEYS", "scenario_defaults"]
 
 QMS_PER_S = 4063.5  # the real-time clock: 1 ms = 4.0635 qms (sa203-flight-facts.md section 6)
-III_M_QUANTITIES = ("XDM", "YDM", "ZDM", "THETX", "THETY", "THETZ", "CHIX", "CHIY", "CHIZ", "XDS", "YDS", "ZDS",
-                    "XS", "YS", "ZS", "GX", "GY", "GZ", "ERRP", "ERRY", "ERRR", "APSP", "APSY", "APSR")
 _WEIGHT = {"time": 4.0, "navigation": 2.0, "guidance": 2.0, "gimbal": 2.0}
 # AS-206RAM orbital telemetry, group (c): words sent only while a ground station is in view
 # (sa203-flight-facts.md section 6: "the minor-loop error code, etc.")
@@ -69,15 +65,18 @@ _EVENT_NAMES = {"TBN", "T(I)", "INTT", "INTW", "DINT", "DINW", "DOUTT", "DOUTW",
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DownlinkConfig:
-    words_per_minute: int = 200  # MDD III.J; the budget holds for any 60 s window
-    elevation_mask_deg: float = 5.0
-    buffer_words: int = 2048
-    slots_per_frame: int = 64
+    """The downlink's settings. Its defaults are the scenario's ``[downlink]`` defaults
+    (:data:`SCENARIO_KEYS`; the packaged ``sa203.toml`` leaves that section to them)."""
+
+    words_per_minute: int = 200  # MDD III.J: "held to around 200 words per minute"; any 60 s window
+    elevation_mask_deg: float = 5.0  # facts file section 5: a common MSFN acquisition assumption [E]
+    buffer_words: int = 2048  # compression buffer in LVDC memory (docs/downlink.md) [E]
+    slots_per_frame: int = 64  # station recording frame size (docs/FORMAT.md)
     word_period_ns: int = DEFAULT_WORD_PERIOD_NS  # the station recording's slot spacing
     launch_epoch_ns: int = -110_192_807_000_000_000  # AS-203 liftoff 1966-07-05 14:53:13 UTC
     grr_before_liftoff_s: float = 5.0  # GRR at launch commit - 5 s; liftoff at commit (MDD III.A)
-    station_clock_sigma_ms: float = 2.0  # each station's clock error, seeded
-    bit_error_rate: float = 0.0  # channel effects, seeded per recording
+    station_clock_sigma_ms: float = 2.0  # each station's clock error, seeded [E]
+    bit_error_rate: float = 0.0  # channel effects, seeded per recording; off by default
     fade_s: float = 0.0  # within this long after AOS and before LOS: bit errors x100 and dropouts
     edge_dropout: float = 0.0  # probability that a frame within fade_s of AOS/LOS is lost
     seed: int = 0
@@ -102,6 +101,18 @@ class DownlinkConfig:
             raise ScenarioError(f"downlink.edge_dropout must be in [0, 1], found {self.edge_dropout}")
         if not 0 <= self.bit_error_rate < 0.5:
             raise ScenarioError(f"downlink.bit_error_rate must be in [0, 0.5), found {self.bit_error_rate}")
+
+
+#: The DownlinkConfig fields a scenario's ``[downlink]`` section sets (the launch epoch and GRR come
+#: from ``[mission]``, the seed from the run).
+SCENARIO_KEYS = ("words_per_minute", "elevation_mask_deg", "buffer_words", "slots_per_frame",
+                 "station_clock_sigma_ms", "bit_error_rate", "fade_s", "edge_dropout")
+
+
+def scenario_defaults() -> dict:
+    """The scenario's ``[downlink]`` defaults: DownlinkConfig's, key by key (:data:`SCENARIO_KEYS`)."""
+    defaults = DownlinkConfig()
+    return {key: getattr(defaults, key) for key in SCENARIO_KEYS}
 
 
 @dataclass
@@ -135,101 +146,39 @@ def _in_view_intervals(passes: list[Pass]) -> list[tuple[float, float]]:
     return [(a, b) for a, b in merged]
 
 
-def _source_series(truth: pd.DataFrame, d: Dictionary, lo: float, hi: float):
-    """The section III.M quantities in [lo, hi) at their source rates, as uniform blocks of raw LSB."""
-    t = truth["t_grr_s"].to_numpy()
-    per_q = []
-    for name in III_M_QUANTITIES:
-        if name not in truth.columns or name not in d:
-            continue
-        m = d[name]
-        v = truth[name].to_numpy()
-        sel = np.flatnonzero((t >= lo) & (t < hi) & np.isfinite(v))
-        if sel.size < 2:
-            continue
-        raw_bits, _ = m.encode(v[sel], saturate=True)
-        raw = raw_bits.astype(np.int64) - ((raw_bits.astype(np.int64) >> 25) << 26)
-        ts = t[sel]
-        dt = np.diff(ts)
-        period = float(np.median(dt))
-        cuts = np.flatnonzero(np.abs(dt - period) > 1e-6 * max(period, 1e-9)) + 1  # uniform blocks only
-        for part in np.split(np.arange(sel.size), cuts):
-            if part.size < 2:
-                continue
-            # readers refuse a block claiming more samples than its words may hold
-            # (layout.MAX_SAMPLES_PER_WORD); blocks of at most MAX_BLOCK_SAMPLES always fit
-            for piece in np.array_split(part, -(-part.size // MAX_BLOCK_SAMPLES)):
-                per_q.append((name, m, raw[piece], float(ts[piece[0]]), float(ts[part[1]] - ts[part[0]])))
-    return per_q
+@dataclass
+class _Slots:
+    """What the slot scheduler sent: one entry per slot used, in slot order."""
+
+    n_slots: int
+    t_ns: list[int] = field(default_factory=list)  # slot time, ns from GRR
+    t_request_s: list[float] = field(default_factory=list)
+    name: list[str] = field(default_factory=list)
+    value: list[float] = field(default_factory=list)
+    source: list[str] = field(default_factory=list)
+    block: list[int] = field(default_factory=list)
+
+    def add(self, t_ns: int, t_request_s: float, name: str, value: float, source: str, block: int) -> None:
+        self.t_ns.append(t_ns)
+        self.t_request_s.append(t_request_s)
+        self.name.append(name)
+        self.value.append(value)
+        self.source.append(source)
+        self.block.append(block)
 
 
-def _compress(per_q, free_words: int, t_ready_s: float):
-    """Blocks of one out-of-view interval, the apertures widened until they fit the free buffer.
-
-    Tolerance control (Medlin): all apertures of the interval scale by one factor, doubled until
-    the blocks fit; if even the widest (2**16) do not fit, the interval's samples are lost
-    (returned as the second value) rather than overwrite what the buffer holds.
-    """
-    factor = 1
-    while True:
-        out = []
-        for name, m, raw, t0, per in per_q:
-            k = int(m.aperture_lsb or 0) * factor
-            c = encode(raw, k, m.codec, t_first_s=t0, period_s=per)
-            coding = best_coding(c.index, c.value_lsb)
-            out.append({"t_ready_s": t_ready_s, "name": name, "id_code": m.id_code,
-                        "words": pack_block(c, m.id_code, coding), "n_samples": c.n_samples, "n_sent": c.n_sent,
-                        "aperture_lsb": k, "factor": factor, "t_first_s": t0, "period_s": per, "codec": m.codec,
-                        "coding": coding.label})
-        total = sum(len(b["words"]) for b in out)
-        if total <= free_words:
-            return out, []
-        if factor >= 2**16:
-            return [], out
-        factor *= 2
-
-
-def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dictionary | None = None,
-                  config: DownlinkConfig | None = None, *, frame: PadFrame | None = None,
-                  stations=None) -> DownlinkResult:
-    """Schedule the LVDC's telemetry within the budget and cut it into station passes."""
-    cfg = config or DownlinkConfig()
-    cfg.validate()
-    d = dictionary or default_dictionary()
-    frame = frame or PadFrame()
-    st = stations if stations is not None else load_stations()
-    t_truth = truth["t_grr_s"].to_numpy()
-    r = truth[["truth_x_eci_m", "truth_y_eci_m", "truth_z_eci_m"]].to_numpy()
-    passes = find_passes(frame, st, t_truth, r, cfg.elevation_mask_deg)
-    views = _in_view_intervals(passes)
-    t_end = float(t_truth[-1])
-    coast_start = float(requests.loc[requests["phase"] == "coast", "t_grr_s"].min()) if (requests["phase"] == "coast").any() else t_end
-    # out-of-view coast intervals: from coast start (or a LOS) to the next AOS (or the end)
-    gaps: list[tuple[float, float]] = []
-    cur = coast_start
-    for a, b in views:
-        if b <= cur:
-            continue
-        if a > cur:
-            gaps.append((cur, a))
-        cur = max(cur, b)
-    if cur < t_end:
-        gaps.append((cur, t_end))
-    gap_list = list(gaps)
-
-    req = requests.sort_values("t_grr_s", kind="stable")
-    names = req["name"].to_numpy()
-    not_sent: list[tuple[float, str, str]] = []
-    known = np.array([n in d for n in names])
-    for tt, nm in zip(req["t_grr_s"].to_numpy()[~known], names[~known]):
-        not_sent.append((float(tt), str(nm), "not in the telemetry dictionary"))
-    req = req[known]
+def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, float]], coast_start_s: float,
+                   t_end_s: float, slot_ns: int, buffer: CompressionBuffer,
+                   not_sent: list[tuple[float, str, str]]) -> _Slots:
+    """The slot scheduler: fill every slot up to ``t_end_s`` by the precedence of the module
+    docstring (event words, every other slot a dump word in view, the longest-waiting periodic
+    quantity). ``req`` holds the requests the dictionary knows, sorted by time; values not sent are
+    appended to ``not_sent`` with their reason."""
     rt = req["t_grr_s"].to_numpy()
     rn = req["name"].to_numpy()
     rv = req["value"].to_numpy()
     is_event = (req["kind"].to_numpy() == "event") | np.isin(rn, list(_EVENT_NAMES))
-    slot = cfg.slot_ns
-    n_slots = int(t_end * 1e9 // slot) + 1
+    n_slots = int(t_end_s * 1e9 // slot_ns) + 1
     view_lo = np.array([a for a, _ in views]) if views else np.empty(0)
     view_hi = np.array([b for _, b in views]) if views else np.empty(0)
 
@@ -239,26 +188,17 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
             return True, float(view_hi[k])
         return False, 0.0
 
-    sent_t, sent_name, sent_val, sent_src, sent_block, sent_req = [], [], [], [], [], []
+    out = _Slots(n_slots)
     events: list[tuple[float, int, str, float]] = []
     latest: dict[str, tuple[float, float]] = {}  # name -> (t requested, value)
     last_sent: dict[str, float] = {}
     weight = {m.name: (0.5 if m.rate_hz >= 25 else _WEIGHT.get(m.group, 1.0)) for m in d}
-    dump: list[tuple[int, int, int]] = []  # (block id, word index, n words): the block being dumped
-    ready_blocks: list[int] = []
-    blocks: list[dict] = []
-    fill_t, fill_w = [0.0], [0]
-    buffer_words = 0
-    high_water = 0
-    gap_iter = iter(gap_list)
-    next_gap = next(gap_iter, None)
-    overflow_blocks: list[dict] = []
     i = 0
     n_req = rt.size
     seq = 0
     dump_turn = False
     for k in range(n_slots):
-        ts_ns = k * slot
+        ts_ns = k * slot_ns
         ts = ts_ns / 1e9
         while i < n_req and rt[i] <= ts:
             if is_event[i]:
@@ -270,66 +210,27 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
                     not_sent.append((prev[0], str(rn[i]), "superseded by a newer value before a slot was free"))
                 latest[rn[i]] = (float(rt[i]), float(rv[i]))
             i += 1
-        while next_gap is not None and next_gap[1] <= ts:  # an interval's blocks enter the buffer at its end
-            made, lost = _compress(_source_series(truth, d, next_gap[0], next_gap[1]),
-                                   cfg.buffer_words - buffer_words, next_gap[1])
-            overflow_blocks += lost
-            for b in made:
-                b["id"] = len(blocks)
-                blocks.append(b)
-                ready_blocks.append(b["id"])
-                buffer_words += len(b["words"])
-            high_water = max(high_water, buffer_words)
-            fill_t.append(next_gap[1])
-            fill_w.append(buffer_words)
-            next_gap = next(gap_iter, None)
+        buffer.take_intervals_until(ts)
         if events:
             et, _, en, ev = heapq.heappop(events)
-            sent_req.append(et)
-            sent_t.append(ts_ns)
-            sent_name.append(en)
-            sent_val.append(ev)
-            sent_src.append("realtime")
-            sent_block.append(-1)
+            out.add(ts_ns, et, en, ev, "realtime", -1)
             continue
         view, view_end = in_view(ts)
-        if view and (dump or ready_blocks) and (dump_turn or not latest):
-            if not dump:
-                b = blocks[ready_blocks[0]]
-                need_s = 2 * len(b["words"]) * slot / 1e9
-                if ts + need_s <= view_end:  # the whole block fits in this pass
-                    ready_blocks.pop(0)
-                    dump.append((b["id"], 0, len(b["words"])))
-            if dump:
-                bid, wi, nw = dump[0]
-                sent_req.append(blocks[bid]["t_ready_s"])
-                sent_t.append(ts_ns)
-                sent_name.append("CMPH" if wi < N_HEADER_WORDS else "CMPD")
-                sent_val.append(float(blocks[bid]["words"][wi]))
-                sent_src.append("compressed")
-                sent_block.append(bid)
-                buffer_words -= 1
-                if wi + 1 == nw:
-                    dump.pop(0)
-                    fill_t.append(ts)
-                    fill_w.append(buffer_words)
-                else:
-                    dump[0] = (bid, wi + 1, nw)
+        if view and buffer.waiting and (dump_turn or not latest):
+            word = buffer.next_word(ts, view_end, slot_ns)
+            if word is not None:
+                bid, t_ready, name, value = word
+                out.add(ts_ns, t_ready, name, value, "compressed", bid)
                 dump_turn = False
                 continue
         dump_turn = True
         # in coast, the minor-loop diagnostics are telemetered only while a station is in view
         # (AS-206RAM's third orbital group); elsewhere every pending quantity competes
-        cands = latest if (view or ts < coast_start) else [n for n in latest if n not in IN_VIEW_ONLY]
+        cands = latest if (view or ts < coast_start_s) else [n for n in latest if n not in IN_VIEW_ONLY]
         if cands:
             best = max(cands, key=lambda n: ((ts - last_sent.get(n, -1e9)) * weight.get(n, 1.0), n))
             t_req, val = latest.pop(best)
-            sent_req.append(t_req)
-            sent_t.append(ts_ns)
-            sent_name.append(best)
-            sent_val.append(ts if best == "TASEC" else val)
-            sent_src.append("realtime")
-            sent_block.append(-1)
+            out.add(ts_ns, t_req, best, ts if best == "TASEC" else val, "realtime", -1)
             last_sent[best] = ts
     for j in range(i, n_req):  # requested after the last slot
         not_sent.append((float(rt[j]), str(rn[j]), "mission ended before a slot was free"))
@@ -337,21 +238,15 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
         not_sent.append((en_t, en, "mission ended before a slot was free"))
     for n, (tq, _) in latest.items():
         not_sent.append((tq, n, "mission ended before a slot was free"))
-    # every block taken: in the buffer and dumped, in the buffer and not (yet) dumped, or from an
-    # interval whose end the mission never reached (still being sampled at the end)
-    pending_ids = set(ready_blocks) | ({dump[0][0]} if dump else set())
-    never_buffered = []
-    for gap in ([next_gap] if next_gap else []) + list(gap_iter):
-        lost_now, _ = _compress(_source_series(truth, d, gap[0], gap[1]), 1 << 30, gap[1])
-        never_buffered += lost_now
-    dumped_blocks = [b for b in blocks if b["id"] not in pending_ids]
-    waiting = [b for b in blocks if b["id"] in pending_ids]
-    lost_blocks = waiting + never_buffered + overflow_blocks
-    lost_reasons = ([("mission ended before the buffer was dumped", waiting + never_buffered)] +
-                    [("buffer full even at the widest aperture", overflow_blocks)])
-    sent = pd.DataFrame({"t_ns": np.array(sent_t, np.int64), "t_request_s": np.array(sent_req, float),
-                         "name": sent_name, "value": sent_val,
-                         "source": sent_src, "block": np.array(sent_block, np.int64)})
+    return out
+
+
+def _encode_sent(slots: _Slots, d: Dictionary) -> tuple[pd.DataFrame, int]:
+    """The words sent as a table (t_ns, t_request_s, name, value, source, block, id_code, bits) and
+    how many values saturated their word."""
+    sent = pd.DataFrame({"t_ns": np.array(slots.t_ns, np.int64), "t_request_s": np.array(slots.t_request_s, float),
+                         "name": slots.name, "value": slots.value,
+                         "source": slots.source, "block": np.array(slots.block, np.int64)})
     ids = np.array([d[n].id_code for n in sent["name"]], np.int64) if len(sent) else np.empty(0, np.int64)
     bits = np.zeros(len(sent), np.uint32)
     saturated = 0
@@ -369,26 +264,54 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
         saturated += int(sat.sum())
     sent["id_code"] = ids
     sent["bits"] = bits
-    comp = pd.DataFrame([{k: v for k, v in b.items() if k != "words"} | {"n_words": len(b["words"]), "dumped": True,
-                                                                         "lost_reason": ""} for b in dumped_blocks]
-                        + [{k: v for k, v in b.items() if k != "words"} | {"n_words": len(b["words"]), "dumped": False,
-                                                                           "lost_reason": r}
-                           for r, bl in lost_reasons for b in bl])
+    return sent, saturated
+
+
+def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dictionary | None = None,
+                  config: DownlinkConfig | None = None, *, frame: PadFrame | None = None,
+                  stations=None, passes: list[Pass] | tuple[Pass, ...] | None = None) -> DownlinkResult:
+    """Schedule the LVDC's telemetry within the budget and cut it into station passes.
+
+    The slot scheduler (:func:`schedule_slots`) fills the slots; the compression buffer
+    (:class:`~lvdc.simulator.compression_buffer.CompressionBuffer`) gives it the dump words.
+    ``passes`` are the station passes of the truth trajectory when the caller has them already
+    (``SimulationResult.passes``, for this config's elevation mask); without them they are found
+    here from ``truth``, ``frame`` and ``stations``.
+    """
+    cfg = config or DownlinkConfig()
+    cfg.validate()
+    d = dictionary or default_dictionary()
+    frame = frame or PadFrame()
+    t_truth = truth["t_grr_s"].to_numpy()
+    if passes is None:
+        st = stations if stations is not None else load_stations()
+        r = truth[["truth_x_eci_m", "truth_y_eci_m", "truth_z_eci_m"]].to_numpy()
+        passes = find_passes(frame, st, t_truth, r, cfg.elevation_mask_deg)
+    passes = list(passes)
+    views = _in_view_intervals(passes)
+    t_end = float(t_truth[-1])
+    coast_start = float(requests.loc[requests["phase"] == "coast", "t_grr_s"].min()) if (requests["phase"] == "coast").any() else t_end
+    buffer = CompressionBuffer(truth, d, out_of_view_intervals(views, coast_start, t_end), cfg.buffer_words)
+
+    req = requests.sort_values("t_grr_s", kind="stable")
+    names = req["name"].to_numpy()
+    not_sent: list[tuple[float, str, str]] = []
+    known = np.array([n in d for n in names])
+    for tt, nm in zip(req["t_grr_s"].to_numpy()[~known], names[~known]):
+        not_sent.append((float(tt), str(nm), "not in the telemetry dictionary"))
+    slots = schedule_slots(req[known], d, views, coast_start, t_end, cfg.slot_ns, buffer, not_sent)
+    buffer.close()
+    sent, saturated = _encode_sent(slots, d)
     reasons = pd.DataFrame(not_sent, columns=["t_grr_s", "name", "reason"])
     st_stats = {
-        "slots": n_slots, "words_sent": int(len(sent)),
+        "slots": slots.n_slots, "words_sent": int(len(sent)),
         "words_sent_realtime": int((sent["source"] == "realtime").sum()) if len(sent) else 0,
         "words_sent_compressed": int((sent["source"] == "compressed").sum()) if len(sent) else 0,
         "max_words_in_60s": max_words_in_window(sent["t_ns"].to_numpy()),
         "mean_words_per_min": float(len(sent) / max(t_end / 60.0, 1e-9)),
         "not_sent_by_reason": reasons["reason"].value_counts().to_dict(),
         "saturated_words": saturated,
-        "buffer_words": cfg.buffer_words, "buffer_high_water_words": int(high_water),
-        "compressed_samples_taken": int(sum(b["n_samples"] for b in dumped_blocks + lost_blocks)),
-        "compressed_samples_dumped": int(sum(b["n_samples"] for b in dumped_blocks)),
-        "compressed_samples_lost": int(sum(b["n_samples"] for b in lost_blocks)),
-        "compressed_lost_by_reason": {r: int(sum(b["n_samples"] for b in bl)) for r, bl in lost_reasons if bl},
-        "compression_intervals": len(gap_list),
+        **buffer.stats(),
         "passes": len(passes),
     }
     # words sent and not sent per flight phase (phases as the requests mark them)
@@ -407,8 +330,9 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
     ev_sent = sent["name"].isin(list(_EVENT_NAMES)).to_numpy()
     st_stats["event_words_max_wait_s"] = float(wait[ev_sent].max()) if ev_sent.any() else 0.0
     st_stats["values_not_sent_by_phase"] = {labels[k]: int((ph_not == k).sum()) for k in range(len(labels))}
-    fill = pd.DataFrame({"t_grr_s": fill_t, "words": fill_w})
-    return DownlinkResult(cfg, passes, sent, reasons, comp, fill, st_stats)
+    return DownlinkResult(cfg, passes, sent, reasons, buffer.blocks_table(), buffer.fill_table(), st_stats)
+
+
 
 
 def write_recordings(result: DownlinkResult, out_dir: str | Path, dictionary: Dictionary | None = None) -> list[Path]:

@@ -30,7 +30,7 @@ from lvdc.simulator.flight_program import (
 )
 from lvdc.simulator.scenario import Scenario, default_scenario
 from lvdc.simulator.sequencing import Sequencer, emr_word, interrupt_table, switch_selector_table
-from lvdc.simulator.stations import PadFrame, find_passes, load_stations
+from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.simulator.vehicle import Vehicle
 
 __all__ = ["SimulationResult", "simulate", "write_run", "orbit_elements", "FP_UNITS",
@@ -97,6 +97,9 @@ class SimulationResult:
     summary : dict (insertion, events, navigation errors), JSON-serializable.
     scenario : the scenario that was flown.
     events : ``pyarrow.Table`` of every flight event (``RUN/events.parquet``; docs/sequencing.md).
+    passes : the MSFN station passes of the flown trajectory above the ``[downlink]`` elevation
+        mask, sorted by AOS (:func:`lvdc.simulator.stations.find_passes`): computed once, for the
+        ground commands' station visibility, and handed on to the downlink.
     """
 
     table: pa.Table
@@ -104,6 +107,7 @@ class SimulationResult:
     summary: dict
     scenario: Scenario
     events: pa.Table | None = None
+    passes: tuple[Pass, ...] | None = None
 
 
 def orbit_elements(r, v, mu, north, launch_up=(0.0, 1.0, 0.0), equatorial_radius_m=6378166.0):
@@ -375,8 +379,9 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     # the flight program's orbital events (time-base 4 outputs, TV sequence, ground commands, ...)
     t_last = coast["t_ml"][-1] if n_coast > 0 else coast_start_t
     table_rows = np.vstack([powered, coast["rows"]]) if n_coast > 0 else powered
+    passes = _station_passes(sc, table_rows)
     if sc.ground.require_station_in_view:
-        fl.contact = _station_contact(sc, table_rows)
+        fl.contact = _station_contact(passes)
     fl.issue_due(float(t_last))
     if progress is not None:
         progress(0.9)
@@ -400,7 +405,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     if progress is not None:
         progress(1.0)
     return SimulationResult(table=table, telemetry_requests=requests, summary=summary, scenario=sc,
-                            events=seq.events_table())
+                            events=seq.events_table(), passes=passes)
 
 
 def _sequence_table(cfg):
@@ -863,12 +868,16 @@ _EXECUTED = {"IECO", "OECO_BACKUP", "ULLAGE_IGNITION", "SEPARATION", "J2_START",
              "MR_SHIFT", "SIVB_CUTOFF"}
 
 
-def _station_contact(sc, rows: np.ndarray) -> Callable[[float], tuple[str | None, float | None]]:
-    """Which MSFN station sees the vehicle at a time, and the next AOS: the same stations, pad
-    frame and elevation mask as the downlink (lvdc.simulator.stations, [downlink] section)."""
-    mask = float(sc.sections.get("downlink", {}).get("elevation_mask_deg", 5.0))
+def _station_passes(sc, rows: np.ndarray) -> tuple[Pass, ...]:
+    """The MSFN station passes of the trajectory: the same stations, pad frame and elevation mask
+    as the downlink (lvdc.simulator.stations, [downlink] section)."""
     r = rows[:, [_COL["truth_x_eci_m"], _COL["truth_y_eci_m"], _COL["truth_z_eci_m"]]]
-    passes = find_passes(PadFrame(), load_stations(), rows[:, 0], r, mask)
+    mask_deg = float(sc.downlink.elevation_mask_deg)
+    return tuple(find_passes(PadFrame(), load_stations(), rows[:, 0], r, mask_deg))
+
+
+def _station_contact(passes: tuple[Pass, ...]) -> Callable[[float], tuple[str | None, float | None]]:
+    """Which MSFN station sees the vehicle at a time, and the next AOS."""
 
     def contact(t: float) -> tuple[str | None, float | None]:
         for p in passes:  # sorted by AOS

@@ -1,7 +1,8 @@
 """Scenario files: every mission constant of a simulation, in TOML (read with :mod:`tomllib`).
 
-The package default ``data/sa203.toml`` reproduces SA-203. A user file overrides any subset of its
-keys; a key the default does not have, or a value of the wrong kind, is a :class:`ScenarioError`
+The package default ``data/sa203.toml`` reproduces SA-203 (its ``[downlink]`` defaults are
+:class:`lvdc.simulator.downlink.DownlinkConfig`'s, written only there). A user file overrides any
+subset of its keys; a key the default does not have, or a value of the wrong kind, is a :class:`ScenarioError`
 that names the key and the file. All problems are reported together.
 """
 
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from lvdc.errors import ScenarioError
+from lvdc.simulator import downlink
 
 __all__ = ["Scenario", "load_scenario", "default_scenario", "DEFAULT_SCENARIO_NAME"]
 
@@ -100,7 +102,10 @@ def _thaw(value: Any) -> Any:
 
 def _default_raw() -> dict:
     text = resources.files("lvdc.simulator").joinpath("data", DEFAULT_SCENARIO_NAME).read_text()
-    return tomllib.loads(text)
+    raw = tomllib.loads(text)
+    # the [downlink] defaults are written once, in DownlinkConfig
+    raw["downlink"] = downlink.scenario_defaults() | raw.get("downlink", {})
+    return raw
 
 
 def _kind(value: Any) -> str:

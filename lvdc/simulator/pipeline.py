@@ -1,0 +1,104 @@
+"""The sending pipeline: fly SA-203, downlink its telemetry and write the station recordings.
+
+``run_mission(out_dir)`` is ``lvdc simulate``: :func:`lvdc.simulator.run.simulate` and
+:func:`~lvdc.simulator.run.write_run`, then :func:`~lvdc.simulator.downlink.plan_downlink` on the
+station passes the flight computed (once, for its ground-command visibility) and
+:func:`~lvdc.simulator.downlink.write_recordings`: ``RUN/recordings/``, the downlink tables and the
+``telemetry`` section of ``RUN/summary.json``. ``downlink_config`` turns a scenario's
+``[downlink]`` section (defaults: :class:`~lvdc.simulator.downlink.DownlinkConfig`) and launch
+epoch into the downlink's settings.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+from pathlib import Path
+from typing import Callable
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from lvdc.simulator.downlink import SCENARIO_KEYS, DownlinkConfig, plan_downlink, write_recordings
+from lvdc.simulator.run import simulate, write_run
+from lvdc.simulator.scenario import load_scenario
+
+__all__ = ["run_mission", "downlink_config", "MISSION_STEPS"]
+
+
+def downlink_config(scenario, seed: int = 0) -> DownlinkConfig:
+    """The scenario's [downlink] section (and launch epoch) as a DownlinkConfig."""
+    m = scenario.mission
+    epoch = dt.datetime.fromisoformat(m["launch_epoch_utc"].replace("Z", "+00:00"))
+    epoch_ns = int(epoch.timestamp()) * 1_000_000_000 + epoch.microsecond * 1000
+    dl = scenario.downlink
+    defaults = DownlinkConfig()
+    # each key as the type of its DownlinkConfig default (a scenario number may be written 200.0)
+    return DownlinkConfig(
+        **{key: type(getattr(defaults, key))(dl[key]) for key in SCENARIO_KEYS},
+        launch_epoch_ns=epoch_ns,
+        grr_before_liftoff_s=float(m["t_grr_to_launch_commit_s"]) + float(m["t_launch_commit_to_liftoff_s"]),
+        seed=seed,
+    )
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=float) + "\n")
+    os.replace(tmp, path)
+
+
+#: The steps of :func:`run_mission`, as its ``progress`` names them, with the fraction each ends at.
+MISSION_STEPS = (("simulating", 0.8), ("planning the downlink", 0.9), ("writing recordings", 0.95),
+                 ("writing downlink tables", 1.0))
+
+
+def run_mission(out_dir: str | Path, *, scenario=None, orbits: float = 4, seed: int = 0,
+                progress: Callable[[float, str], None] | None = None) -> dict:
+    """Simulate, then downlink: writes the run files, ``recordings/`` and the telemetry figures.
+
+    ``progress(fraction, step)`` is called with the fraction of the whole job done (0..1) and the
+    step running (:data:`MISSION_STEPS`); the fraction is measured while simulating and stands
+    still within the other steps, which are not measurable.
+    """
+    sc = scenario or load_scenario(None)
+    out = Path(out_dir)
+    def step(name: str, f: float | None = None) -> None:
+        if progress:
+            start = dict(MISSION_STEPS)
+            before = [end for n, end in MISSION_STEPS if end < start[name]]
+            lo = max(before) if before else 0.0
+            progress(lo if f is None else lo + (start[name] - lo) * f, name)
+
+    result = simulate(sc, orbits=orbits, seed=seed, progress=(lambda f: step("simulating", f)) if progress else None)
+    write_run(result, out)
+    step("planning the downlink")
+    cfg = downlink_config(sc, seed)
+    truth = result.table.select(["t_grr_s", "truth_x_eci_m", "truth_y_eci_m", "truth_z_eci_m"]
+                                + [c for c in result.table.column_names if not c.startswith("truth_")
+                                   and c != "t_grr_s"]).to_pandas()
+    dl = plan_downlink(result.telemetry_requests.to_pandas(), truth, config=cfg, passes=result.passes)
+    step("writing recordings")
+    rec_dir = out / "recordings"
+    if rec_dir.exists():
+        for p in rec_dir.glob("*.lvdc"):
+            p.unlink()
+    paths = write_recordings(dl, rec_dir)
+    step("writing downlink tables")
+    for name, df in (("downlink_sent", dl.sent), ("downlink_not_sent", dl.not_sent),
+                     ("compression_blocks", dl.compression), ("buffer_fill", dl.buffer_fill)):
+        tmp = out / f".{name}.parquet.tmp"
+        pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp, compression="zstd")
+        os.replace(tmp, out / f"{name}.parquet")
+    summary = dict(result.summary)
+    summary["telemetry"] = dl.stats | {
+        "recordings": [str(p.relative_to(out)) for p in paths],
+        "passes": [{"station": p.station, "aos_t_grr_s": p.aos_s, "los_t_grr_s": p.los_s,
+                    "max_elevation_deg": p.max_elevation_deg} for p in dl.passes],
+        "grr_utc_ns": cfg.grr_ns,
+    }
+    _write_json(out / "summary.json", summary)
+    if progress:
+        progress(1.0, "writing downlink tables")
+    return summary
