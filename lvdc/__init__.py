@@ -22,7 +22,7 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "simulate": "lvdc.simulator.run",
-    "run_mission": "lvdc.mission",
+    "run_mission": "lvdc.simulator.pipeline",
     "load_dictionary": "lvdc.telemetry.dictionary",
     "default_dictionary": "lvdc.telemetry.dictionary",
     "Dictionary": "lvdc.telemetry.dictionary",
@@ -30,8 +30,8 @@ _LAZY = {
     "RecordingHeader": "lvdc.telemetry.recording",
     "RecordingReader": "lvdc.telemetry.recording",
     "write_recording": "lvdc.telemetry.recording",
-    "plan_downlink": "lvdc.telemetry.downlink",
-    "DownlinkConfig": "lvdc.telemetry.downlink",
+    "plan_downlink": "lvdc.simulator.downlink",
+    "DownlinkConfig": "lvdc.simulator.downlink",
     "summarize_recording": "lvdc.decoders.station",
     "build_archive": "lvdc.archive.build",
     "decode_deck": "lvdc.decoders.cards",
