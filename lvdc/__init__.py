@@ -34,8 +34,8 @@ _LAZY = {
     "DownlinkConfig": "lvdc.telemetry.downlink",
     "summarize_recording": "lvdc.decoders.station",
     "build_archive": "lvdc.archive.build",
-    "decode_deck": "lvdc.decoders.cards",
-    "encode_deck": "lvdc.decoders.cards",
+    "decode_deck": "lvdc.rtcc",
+    "encode_deck": "lvdc.rtcc",
 }
 
 __all__ = ["LvdcError", "__version__", *_LAZY]

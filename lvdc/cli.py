@@ -501,7 +501,7 @@ def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
 
     scenario = load_scenario(scenario_path)
     if preset_deck:
-        from lvdc.decoders.cards import presets_from_deck
+        from lvdc.rtcc import presets_from_deck
         from lvdc.mission import scenario_with_presets
 
         scenario = scenario_with_presets(scenario, presets_from_deck(preset_deck))
@@ -737,7 +737,7 @@ def cards_decode(ctx: click.Context, deck: str, kind: str | None, out: str | Non
     \b
       $ lvdc cards decode samples/decks/table_ii_example.deck
     """
-    from lvdc.decoders.cards import decode_deck
+    from lvdc.rtcc import decode_deck
 
     result = decode_deck(Path(deck), kind=kind)
     if out:
@@ -777,7 +777,7 @@ def cards_encode(ctx: click.Context, table_path: str, out: str) -> None:
     """
     import pandas as pd
 
-    from lvdc.decoders.cards import decode_deck, encode_deck
+    from lvdc.rtcc import decode_deck, encode_deck
     from lvdc.errors import CardDeckError
 
     if Path(table_path).is_dir():
@@ -810,7 +810,7 @@ def cards_validate(ctx: click.Context, deck: str, kind: str | None, as_json: boo
     \b
       $ lvdc cards validate samples/decks/table_x_constants.deck
     """
-    from lvdc.decoders.cards import decode_deck
+    from lvdc.rtcc import decode_deck
 
     result = decode_deck(Path(deck), kind=kind)
     if as_json:

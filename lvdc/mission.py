@@ -19,7 +19,7 @@ __all__ = ["run_mission", "run_demo", "downlink_config", "scenario_with_presets"
 
 
 def scenario_with_presets(scenario, presets: dict):
-    """The scenario with an RTCC preset deck's values (``lvdc.decoders.cards.presets_from_deck``).
+    """The scenario with an RTCC preset deck's values (``lvdc.rtcc.presets_from_deck``).
 
     Keys are ``section.key`` or ``section.key[i]`` for an element of a list value.
     """

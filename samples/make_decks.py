@@ -3,7 +3,7 @@
     .venv/bin/python samples/make_decks.py
 
 Each deck ``<case>.deck`` gets a ``<case>.json`` saying what it holds. The decks are made with
-the library's own encoder (``lvdc.decoders.cards``), so they are in the MSC card format of
+the library's own encoder (``lvdc.rtcc``), so they are in the MSC card format of
 MSC IN 68-FM-271 (seed 003) except where the document's own example text is kept verbatim.
 """
 
@@ -14,7 +14,7 @@ import tomllib
 from decimal import Decimal
 from pathlib import Path
 
-from lvdc.decoders.cards import blank_table, decode_deck, encode_deck, field_defs, presets_from_deck
+from lvdc.rtcc import blank_table, decode_deck, encode_deck, field_defs, presets_from_deck
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "samples" / "decks"

@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from lvdc.decoders import cards as C
+from lvdc import rtcc as C
 from lvdc.errors import CardDeckError
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,7 +12,7 @@ import pandas as pd
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lvdc.decoders import cards as C
+from lvdc import rtcc as C
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 SEMANTIC = ["card", "card_number", "block", "group", "opportunity_slot", "field", "name", "index",

@@ -1,1 +1,1 @@
-"""Decoders: station recordings, RTCC card decks and Virtual AGC yaLVDC logs to time histories."""
+"""Decoders: station recordings and Virtual AGC yaLVDC logs to time histories."""

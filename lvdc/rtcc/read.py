@@ -215,12 +215,12 @@ def _our_format(kind: str, title: str, citation: str, marker: str, block: str, n
 
 
 def _load_field_rows() -> list[dict[str, str]]:
-    text = resources.files("lvdc.decoders").joinpath("data/rtcc_cards.csv").read_text(encoding="utf-8")
+    text = resources.files("lvdc.rtcc").joinpath("data/rtcc_cards.csv").read_text(encoding="utf-8")
     return list(csv.DictReader(text.splitlines()))
 
 
 def _load_tape_rows() -> list[dict[str, str]]:
-    text = resources.files("lvdc.decoders").joinpath("data/rtcc_preset_tape.csv").read_text(encoding="utf-8")
+    text = resources.files("lvdc.rtcc").joinpath("data/rtcc_preset_tape.csv").read_text(encoding="utf-8")
     return list(csv.DictReader(text.splitlines()))
 
 
