@@ -683,26 +683,6 @@ def _cards_issue_table(issues, c: Console | None = None) -> None:
             for row in issues.itertuples(index=False)], c=c)
 
 
-def _cards_json(result) -> str:
-    import json
-    import math
-
-    def clean(v):
-        if v is None or (isinstance(v, float) and math.isnan(v)):
-            return None
-        return v.item() if hasattr(v, "item") else v
-
-    cols = ("card", "card_number", "block", "group", "opportunity_slot", "field", "first_column",
-            "last_column", "symbol", "name", "unit", "index", "value", "text")
-    fields = [{c: clean(v) for c, v in zip(cols, row)}
-              for row in result.table[list(cols)].astype(object).itertuples(index=False)]
-    cards = [{c: clean(v) for c, v in row.items()} for row in
-             result.cards.drop(columns=["deck", "line"]).astype(object).to_dict("records")]
-    issues = [{c: clean(v) for c, v in row.items()} for row in result.issues.astype(object).to_dict("records")]
-    return json.dumps({"kind": result.kind, "source": result.source, "valid": result.valid,
-                       "cards": cards, "fields": fields, "issues": issues}, ensure_ascii=False, indent=1)
-
-
 def _cards_write_atomic(path, write) -> None:
     import os
     from pathlib import Path
@@ -743,7 +723,7 @@ def cards_decode(ctx: click.Context, deck: str, kind: str | None, out: str | Non
     if out:
         _cards_write_atomic(out, lambda p: result.table.to_parquet(p, index=False))
     if as_json:
-        click.echo(_cards_json(result))
+        click.echo(json.dumps(result.to_dict(), ensure_ascii=False, indent=1))
     elif not out:
         rows = []
         for row in result.table.itertuples(index=False):
@@ -777,8 +757,8 @@ def cards_encode(ctx: click.Context, table_path: str, out: str) -> None:
     """
     import pandas as pd
 
-    from lvdc.rtcc import decode_deck, encode_deck
     from lvdc.errors import CardDeckError
+    from lvdc.rtcc import decode_deck, encode_deck
 
     if Path(table_path).is_dir():
         raise CardDeckError(f"cannot read table {table_path}: it is a folder, expected a Parquet file")
@@ -814,10 +794,7 @@ def cards_validate(ctx: click.Context, deck: str, kind: str | None, as_json: boo
 
     result = decode_deck(Path(deck), kind=kind)
     if as_json:
-        import json
-
-        click.echo(json.dumps({"kind": result.kind, "source": result.source, "valid": result.valid,
-                               "issues": json.loads(_cards_json(result))["issues"]}, indent=1))
+        click.echo(json.dumps(result.to_dict(content=False), indent=1))
     elif result.valid:
         _say(f"{result.source}: valid {result.kind} deck, {len(result.cards)} cards")
     else:
