@@ -502,7 +502,7 @@ def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
     scenario = load_scenario(scenario_path)
     if preset_deck:
         from lvdc.rtcc import presets_from_deck
-        from lvdc.mission import scenario_with_presets
+        from lvdc.simulator.scenario import scenario_with_presets
 
         scenario = scenario_with_presets(scenario, presets_from_deck(preset_deck))
     with _progress(as_json) as bar:

@@ -15,32 +15,7 @@ from typing import Callable
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["run_mission", "run_demo", "downlink_config", "scenario_with_presets"]
-
-
-def scenario_with_presets(scenario, presets: dict):
-    """The scenario with an RTCC preset deck's values (``lvdc.rtcc.presets_from_deck``).
-
-    Keys are ``section.key`` or ``section.key[i]`` for an element of a list value.
-    """
-    import re
-
-    from lvdc.errors import ScenarioError
-
-    overrides: dict[str, dict] = {}
-    for key, value in presets.items():
-        m = re.fullmatch(r"(\w+)\.(\w+)(?:\[(\d+)\])?", key)
-        if not m or m.group(1) not in scenario.sections or m.group(2) not in scenario.sections[m.group(1)]:
-            raise ScenarioError(f"preset {key!r} names no scenario key")
-        section, name, index = m.group(1), m.group(2), m.group(3)
-        sec = overrides.setdefault(section, {})
-        if index is None:
-            sec[name] = value
-        else:
-            current = list(sec.get(name, scenario.sections[section][name]))
-            current[int(index)] = value
-            sec[name] = current
-    return scenario.replace(**overrides)
+__all__ = ["run_mission", "run_demo", "downlink_config"]
 
 
 def downlink_config(scenario, seed: int = 0):

@@ -92,7 +92,7 @@ def test_encode_unreadable_table_exits_1(tmp_path):
 def test_a_simulation_from_the_preset_deck_matches_the_toml_defaults(tmp_path):
     """Issue 8: `lvdc simulate --preset DECK` gives the same summary as the TOML defaults."""
     from lvdc.rtcc import presets_from_deck
-    from lvdc.mission import scenario_with_presets
+    from lvdc.simulator.scenario import scenario_with_presets
     from lvdc.simulator.run import simulate
     from lvdc.simulator.scenario import default_scenario
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -17,7 +18,7 @@ from typing import Any
 
 from lvdc.errors import ScenarioError
 
-__all__ = ["Scenario", "load_scenario", "default_scenario", "DEFAULT_SCENARIO_NAME"]
+__all__ = ["Scenario", "load_scenario", "default_scenario", "scenario_with_presets", "DEFAULT_SCENARIO_NAME"]
 
 DEFAULT_SCENARIO_NAME = "sa203.toml"
 
@@ -206,3 +207,24 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     if problems:
         raise ScenarioError(f"{len(problems)} problem(s) in scenario:\n  " + "\n  ".join(problems))
     return _build(merged, source)
+
+
+def scenario_with_presets(scenario: Scenario, presets: dict) -> Scenario:
+    """The scenario with an RTCC preset deck's values (``lvdc.rtcc.presets_from_deck``).
+
+    Keys are ``section.key`` or ``section.key[i]`` for an element of a list value.
+    """
+    overrides: dict[str, dict] = {}
+    for key, value in presets.items():
+        m = re.fullmatch(r"(\w+)\.(\w+)(?:\[(\d+)\])?", key)
+        if not m or m.group(1) not in scenario.sections or m.group(2) not in scenario.sections[m.group(1)]:
+            raise ScenarioError(f"preset {key!r} names no scenario key")
+        section, name, index = m.group(1), m.group(2), m.group(3)
+        sec = overrides.setdefault(section, {})
+        if index is None:
+            sec[name] = value
+        else:
+            current = list(sec.get(name, scenario.sections[section][name]))
+            current[int(index)] = value
+            sec[name] = current
+    return scenario.replace(**overrides)
