@@ -1,7 +1,8 @@
-"""The whole pipeline on its defaults: fly, downlink, record, and (for ``lvdc demo``) decode.
+"""``lvdc demo``: the whole pipeline on its defaults: fly, downlink, record, decode, archive.
 
 The simulator and the decoders never import each other (DESIGN.md); this module is where a run
-is handed from one to the other, through the recordings on disk.
+is handed from one to the other, through the recordings on disk. The sending pipeline itself
+(``run_mission``) is :mod:`lvdc.simulator.pipeline`.
 """
 
 from __future__ import annotations
@@ -11,32 +12,7 @@ from typing import Callable
 
 from lvdc.simulator.pipeline import run_mission
 
-__all__ = ["run_demo", "scenario_with_presets"]
-
-
-def scenario_with_presets(scenario, presets: dict):
-    """The scenario with an RTCC preset deck's values (``lvdc.decoders.cards.presets_from_deck``).
-
-    Keys are ``section.key`` or ``section.key[i]`` for an element of a list value.
-    """
-    import re
-
-    from lvdc.errors import ScenarioError
-
-    overrides: dict[str, dict] = {}
-    for key, value in presets.items():
-        m = re.fullmatch(r"(\w+)\.(\w+)(?:\[(\d+)\])?", key)
-        if not m or m.group(1) not in scenario.sections or m.group(2) not in scenario.sections[m.group(1)]:
-            raise ScenarioError(f"preset {key!r} names no scenario key")
-        section, name, index = m.group(1), m.group(2), m.group(3)
-        sec = overrides.setdefault(section, {})
-        if index is None:
-            sec[name] = value
-        else:
-            current = list(sec.get(name, scenario.sections[section][name]))
-            current[int(index)] = value
-            sec[name] = current
-    return scenario.replace(**overrides)
+__all__ = ["run_demo"]
 
 
 def run_demo(out_dir: str | Path, *, orbits: float = 4, seed: int = 0,
