@@ -29,7 +29,7 @@ from lvdc.compression import (  # noqa: E402
     reconstruct,
     unpack_block,
 )
-from lvdc.compression.analysis import analyze_run  # noqa: E402
+from lvdc.studies.compression_ratios import analyze_run  # noqa: E402
 
 N_SAMPLES = 5_000_000
 APERTURE_LSB = 4

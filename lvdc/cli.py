@@ -628,7 +628,7 @@ def compress_analyze(ctx, run, quantities, apertures, coverage, out_path, plots_
     \b
       $ lvdc compress analyze lvdc-demo/run -q XS -k 4
     """
-    from lvdc.compression.analysis import analyze_run, plot_report, write_report
+    from lvdc.studies.compression_ratios import analyze_run, plot_report, write_report
 
     aps = tuple(apertures) or (1, 2, 4, 8, 16)
     with _progress(as_json) as bar:

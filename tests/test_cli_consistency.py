@@ -483,7 +483,7 @@ def test_compress_analyze_budget_comes_from_the_summary(good_run):
 
 
 def test_compress_analyze_reports_each_quantity_and_aperture(good_run):
-    from lvdc.compression.analysis import analyze_run
+    from lvdc.studies.compression_ratios import analyze_run
 
     seen = []
     analyze_run(good_run, ["XS", "APSP"], (2, 4), methods=("zop",), progress=lambda d, t, s: seen.append((d, t, s)))

@@ -17,12 +17,14 @@ import pytest
 from click.testing import CliRunner
 
 import lvdc.compression as compression
+import lvdc.studies as studies
 from compression_fixtures import write_run
 from lvdc.cli import cli
-from lvdc.compression import analysis, baselines
-from lvdc.compression.analysis import analyze_run, encode_series, uniform_blocks, write_report
-from lvdc.compression.quantities import COMPRESSIBLE
 from lvdc.errors import CompressionError
+from lvdc.studies import baselines, quantities
+from lvdc.studies import compression_ratios as analysis
+from lvdc.studies.compression_ratios import analyze_run, encode_series, uniform_blocks, write_report
+from lvdc.studies.quantities import COMPRESSIBLE
 
 APERTURES_LSB = (0, 4, 16)
 
@@ -38,7 +40,7 @@ def report(run_dir):
 
 
 def test_public_api_is_exact():
-    assert sorted(compression.__all__) == sorted(
+    assert sorted(compression.__all__ + studies.__all__) == sorted(
         [
             "BUDGET_WORDS_PER_MIN", "CODECS", "COMPRESSIBLE", "METHODS", "BlockHeader", "CodecResult", "PREDICTORS", "TupleCoding", "best_coding",
             "CompressedSeries", "CompressibleQuantity", "DpcmCompressed", "EncodedSeries", "Report",
@@ -48,8 +50,9 @@ def test_public_api_is_exact():
             "unpack_dpcm", "unpack_stream", "write_report",
         ]
     )
-    for name in compression.__all__:
-        assert hasattr(compression, name)
+    for module in (compression, studies):
+        for name in module.__all__:
+            assert hasattr(module, name)
 
 
 def test_every_quantity_every_codec_within_bound(report):
@@ -70,7 +73,7 @@ def test_every_quantity_every_codec_within_bound(report):
 
 def test_words_are_the_layouts_words(run_dir):
     df = analysis.load_truth(run_dir)
-    q = compression.quantities.BY_MNEMONIC["THETY"]
+    q = quantities.BY_MNEMONIC["THETY"]
     t, x, _ = analysis._series(df, q)
     enc = encode_series(t, x, 4, "zop")
     packed = sum(len(compression.pack_block(b.compressed, q.id_code)) for b in enc.blocks)
@@ -195,7 +198,7 @@ def test_cli_error_is_one_red_line(run_dir):
 
 
 def test_coverage_comes_from_the_runs_station_passes(mission_run):
-    from lvdc.compression.analysis import run_coverage
+    from lvdc.studies.compression_ratios import run_coverage
 
     root, summary, _ = mission_run
     cov = run_coverage(root / "run")

@@ -233,7 +233,7 @@ def test_bad_flags_and_cut_escapes_raise():
 def test_no_layout_goes_below_the_ideal_tuple_code(codec, x, k, coding):
     # baselines.ideal_tuple_bits is a lower bound for every coding of the same tuples: each tuple
     # is one fixed codeword of its (gap, residual) pair, so the data bits are >= M * H0(pairs).
-    from lvdc.compression.baselines import ideal_tuple_bits
+    from lvdc.studies.baselines import ideal_tuple_bits
 
     c = encode(x, k, codec)
     data_bits = DATA_FIELD_BITS * (count_words(c.index, c.value_lsb, coding) - N_HEADER_WORDS - CHECK_WORDS)

@@ -1,28 +1,17 @@
-"""Redundancy-reduction codecs (ZOP, ZOI, FOP, FOI), baselines and compression-ratio analysis.
+"""Redundancy-reduction codecs (ZOP, ZOI, FOP, FOI), dpcm, and the compressed-word layout: a leaf.
 
 * :mod:`lvdc.compression.codecs` - the four classic codecs of the 1960s literature, exactly as in
   section 1.2 of the compression anchors, in integer LSB arithmetic, with a per-sample aperture.
 * :mod:`lvdc.compression.layout` - the compressed-data word layout (26-bit LVDC data fields):
   headers, delta words, escapes; the bit accounting counts these words.
 * :mod:`lvdc.compression.modern` - our error-bounded DPCM + adaptive range coder.
-* :mod:`lvdc.compression.baselines` - zstd, Parquet, SZ3 (optional) and the information floor.
-* :mod:`lvdc.compression.analysis` - ``analyze_run(RUN)``: every codec x aperture x quantity of a
-  simulator run, JSON report and PNG plots.
 
-Design notes and measured numbers: ``docs/compression.md``.
+This package imports nothing of lvdc but :mod:`lvdc.errors` (and NumPy, numba): the simulator
+encodes with it and the decoders decompress dumps with it. The ratio study, the baselines and the
+section III.M quantity list are in :mod:`lvdc.studies`. Design notes and measured numbers:
+``docs/compression.md``.
 """
 
-from lvdc.compression.analysis import (
-    BUDGET_WORDS_PER_MIN,
-    METHODS,
-    CodecResult,
-    EncodedSeries,
-    Report,
-    analyze_run,
-    encode_series,
-    plot_report,
-    write_report,
-)
 from lvdc.compression.codecs import CODECS, CompressedSeries, decode, encode, reconstruct
 from lvdc.compression.layout import (
     PREDICTORS,
@@ -36,37 +25,25 @@ from lvdc.compression.layout import (
     unpack_stream,
 )
 from lvdc.compression.modern import DpcmCompressed, dpcm_encode, dpcm_reconstruct, pack_dpcm, unpack_dpcm
-from lvdc.compression.quantities import COMPRESSIBLE, CompressibleQuantity
 
 __all__ = [
-    "BUDGET_WORDS_PER_MIN",
     "CODECS",
-    "COMPRESSIBLE",
-    "METHODS",
     "BlockHeader",
     "PREDICTORS",
     "TupleCoding",
-    "CodecResult",
     "CompressedSeries",
-    "CompressibleQuantity",
     "DpcmCompressed",
-    "EncodedSeries",
-    "Report",
-    "analyze_run",
     "best_coding",
     "count_words",
     "decode",
     "dpcm_encode",
     "dpcm_reconstruct",
     "encode",
-    "encode_series",
     "pack_block",
     "pack_dpcm",
-    "plot_report",
     "reconstruct",
     "tuple_words",
     "unpack_block",
     "unpack_dpcm",
     "unpack_stream",
-    "write_report",
 ]

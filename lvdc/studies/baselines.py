@@ -1,4 +1,4 @@
-"""Baselines measured on the same samples: general-purpose lossless coders, SZ3, and the floor.
+"""Baselines of the compression study on the same samples: lossless coders, SZ3, and the floor.
 
 Every function returns **bits per original sample**, counting everything the coder emits (frame
 headers, Parquet footers), on the same integer LSB samples the LVDC codecs see. The raw baseline

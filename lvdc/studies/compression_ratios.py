@@ -1,17 +1,19 @@
-"""Compression-ratio analysis of a simulator run: every codec, every aperture, baselines and floor.
+"""Compression-ratio study of a simulator run: every codec, every aperture, baselines and floor.
 
 ``analyze_run(RUN)`` reads ``RUN/truth.parquet`` (one row per minor-loop step, ``t_grr_s`` first,
 flight-program variables by mnemonic in dictionary units, NaN where not computed), takes each
-section III.M quantity at its source rate (NaN dropped), quantizes it to its LSB (the 26-bit word
-the flight program holds) and, for each codec and aperture, encodes it, lays it out in words
-(``layout.py``), reconstructs it from the tuples alone, and measures the error against the truth.
+section III.M quantity (:mod:`lvdc.studies.quantities`) at its source rate (NaN dropped), quantizes
+it to its LSB (the 26-bit word the flight program holds) and, for each codec of
+:mod:`lvdc.compression` and each aperture, encodes it, lays it out in words
+(``lvdc/compression/layout.py``), reconstructs it from the tuples alone, and measures the error
+against the truth; :mod:`lvdc.studies.baselines` gives the lossless coders, SZ3 and the floor.
 
-**Budget assumption (until the downlink scheduler exists).** The LVDC telemeters about 200 words
-per minute (mission document III.J). Compressed data is collected while no station is in view and
-dumped when one is (flight facts §6, inference), so this analysis books
+**Budget.** The LVDC telemeters about 200 words per minute (mission document III.J). The downlink
+scheduler (``docs/downlink.md``) collects compressed data while no station is in view and dumps it
+when one is (flight facts §6, inference), so this study books
 ``budget_words = 200 / 60 * duration_s * (1 - coverage)`` for the run, ``coverage`` being the
-fraction of time in station view (by default read from the run's station passes in
-``summary.json``; 0 when it has none, so the whole run counts as out of view).
+fraction of time in station view: by default the union of the station passes ``lvdc simulate``
+recorded in the run's ``summary.json`` (0 when it has none, so the whole run counts as out of view).
 ``fits_budget`` compares one quantity's words with the whole budget; :attr:`Report.totals` compares
 the sum over the analyzed quantities, which is the figure that matters for the link.
 """
@@ -27,13 +29,15 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+import pyarrow as pa
 
-from lvdc.compression import baselines
 from lvdc.compression.codecs import CODECS, CompressedSeries, decode, encode, reconstruct
 from lvdc.compression.layout import DATA_FIELD_BITS, LINK_WORD_BITS, count_words
 from lvdc.compression.modern import DpcmCompressed, dpcm_encode, dpcm_reconstruct
-from lvdc.compression.quantities import BY_MNEMONIC, COMPRESSIBLE, CompressibleQuantity
 from lvdc.errors import CompressionError
+from lvdc.studies import baselines
+from lvdc.studies.quantities import BY_MNEMONIC, COMPRESSIBLE, CompressibleQuantity
 
 __all__ = [
     "BUDGET_WORDS_PER_MIN",
@@ -337,7 +341,7 @@ class Report:
             "duration_s": self.duration_s,
             "coverage": self.coverage,
             "budget_words": self.budget_words,
-            "budget_assumption": "200 words/min x duration x (1 - coverage); see lvdc.compression.analysis",
+            "budget_assumption": "200 words/min x duration x (1 - coverage); see lvdc.studies.compression_ratios",
             "apertures_lsb": list(self.apertures_lsb),
             "quantities": list(self.quantities),
             "missing": list(self.missing),
@@ -429,9 +433,6 @@ def load_truth(run_dir: str | Path):
         If the run folder or the file is missing or cannot be read as Parquet, or ``t_grr_s`` is
         missing, not numeric, or not strictly increasing, or the table has no rows.
     """
-    import pandas as pd
-    import pyarrow as pa
-
     run = Path(run_dir)
     if not run.exists():
         raise CompressionError(f"run folder {run_dir} does not exist")
@@ -551,8 +552,6 @@ def analyze_run(
     if quantities is not None and missing:  # asked for by name: an error, not a silent omission
         raise CompressionError(f"{Path(run_dir) / 'truth.parquet'} holds no {', '.join(missing)} "
                                "(no such column, or every row NaN)")
-    import pandas as pd
-
     for name in present:
         if not pd.api.types.is_numeric_dtype(df[name]) or pd.api.types.is_bool_dtype(df[name]):
             raise CompressionError(f"{Path(run_dir) / 'truth.parquet'}: column {name} holds {df[name].dtype}, "
@@ -774,10 +773,6 @@ def plot_report(report: Report, out_dir: str | Path, *, aperture_lsb: int = 4, w
         written.append(p)
     fill_path = Path(report.run_dir) / "buffer_fill.parquet"
     if fill_path.exists():  # written by the downlink (lvdc simulate): the compression buffer over the orbits
-        import pandas as pd
-
-        import pyarrow as pa
-
         try:
             fill = pd.read_parquet(fill_path, columns=["t_grr_s", "words"])
         except (OSError, ValueError, pa.ArrowException) as exc:
