@@ -7,6 +7,7 @@ The public API, by the data flow (DESIGN.md)::
     RecordingHeader, RecordingReader, write_recording     the station recording format
     plan_downlink, DownlinkConfig    the 200 words/min downlink and the compression buffer
     summarize_recording              what `lvdc info` reports
+    decode, Decoded, Issue           recordings (paths or bytes) decoded in memory: samples, events, issues
     build_archive                    recordings to the Parquet archive (and MCAP)
     decode_deck, encode_deck         RTCC card decks
     LvdcError                        the base of every error lvdc raises
@@ -33,6 +34,9 @@ _LAZY = {
     "plan_downlink": "lvdc.telemetry.downlink",
     "DownlinkConfig": "lvdc.telemetry.downlink",
     "summarize_recording": "lvdc.decoders.station",
+    "decode": "lvdc.decoders.pipeline",
+    "Decoded": "lvdc.decoders.pipeline",
+    "Issue": "lvdc.telemetry.recording",
     "build_archive": "lvdc.archive.build",
     "decode_deck": "lvdc.decoders.cards",
     "encode_deck": "lvdc.decoders.cards",

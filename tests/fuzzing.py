@@ -2,7 +2,7 @@
 
 One small synthetic pass (TASEC every 0.5 s, navigation words, and a compression dump of three
 checked blocks) is written once; each mutant applies one to three mutations to its bytes and is
-decoded in memory with :func:`lvdc.decoders.decode.decode_recordings`. For every mutant the
+decoded in memory with :func:`lvdc.decoders.pipeline.decode` (``lvdc.decode``). For every mutant the
 campaign checks what issue 12 asks of the decoder:
 
 - **no crash**: only a :class:`~lvdc.errors.RecordingError` is allowed, and only when the header
@@ -35,7 +35,7 @@ import numpy as np
 
 from lvdc.compression import encode
 from lvdc.compression.layout import pack_block
-from lvdc.decoders.decode import decode_recordings
+from lvdc.decoders.pipeline import decode as decode_recordings
 from lvdc.errors import RecordingError
 from lvdc.telemetry.dictionary import default_dictionary
 from lvdc.telemetry.recording import RecordingHeader, frame_size, write_recording

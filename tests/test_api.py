@@ -10,7 +10,7 @@ def test_package_all_is_exact():
     assert sorted(lvdc.__all__) == sorted([
         "LvdcError", "__version__", "simulate", "run_mission", "load_dictionary", "default_dictionary",
         "Dictionary", "Measurement", "RecordingHeader", "RecordingReader", "write_recording", "plan_downlink",
-        "DownlinkConfig", "summarize_recording", "build_archive", "decode_deck", "encode_deck",
+        "DownlinkConfig", "summarize_recording", "decode", "Decoded", "Issue", "build_archive", "decode_deck", "encode_deck",
     ])
     for name in lvdc.__all__:
         assert getattr(lvdc, name) is not None
@@ -33,3 +33,19 @@ def test_error_tree():
     assert issubclass(errors.TruncatedRecordingError, errors.RecordingError)
     assert issubclass(errors.SimulationError, RuntimeError)
     assert issubclass(errors.ArchiveError, OSError)
+
+
+def test_readme_python_example_runs(monkeypatch, capsys):
+    # the README's "Using it from Python" example, as written, from the repository root
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    text = (root / "README.md").read_text(encoding="utf-8")
+    section = text[text.index("## Using it from Python"):]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    assert "lvdc." in code and not re.search(r"^\s*(from|import) lvdc\.", code, re.M)  # public names only
+    monkeypatch.chdir(root)
+    exec(compile(code, "README.md", "exec"), {})
+    out = capsys.readouterr().out
+    assert out.startswith("sa203-bda-clean ")

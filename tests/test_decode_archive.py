@@ -262,7 +262,7 @@ def test_samples_file_is_sorted_even_when_batches_arrive_out_of_order(tmp_path):
 def test_events_table_orders_by_time_then_pass_id_text_and_formats_octal_codes():
     # Ties in time across passes sort by the pass id as text ("pass-10" before "pass-9"), chunks
     # may hold one value or several per string column, and codes keep nine octal digits.
-    from lvdc.archive.build import _events_table
+    from lvdc.archive.parquet import events_table as _events_table
 
     chunks = [
         {"time_ns": np.array([30, 10]), "t_grr_s": np.array([3.0, 1.0]), "t_event_grr_s": np.array([np.nan, 0.5]),

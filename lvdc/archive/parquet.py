@@ -39,9 +39,11 @@ from numba import njit
 from lvdc.decoders.decode import QUALITY_FLAGS, SampleBatch
 from lvdc.errors import ArchiveError
 from lvdc.telemetry.dictionary import Dictionary
+from lvdc.telemetry.recording import Issue
 
 __all__ = ["SAMPLE_SCHEMA", "RECEIVED_SCHEMA", "QUARANTINE_SCHEMA", "SamplesWriter", "WideWriter", "QuarantineWriter",
-           "write_table", "atomic_file", "atomic_write_text", "commit_file", "temporary_name", "EVENT_PAIRS"]
+           "write_table", "atomic_file", "atomic_write_text", "commit_file", "temporary_name",
+           "events_table", "issues_table"]
 
 _TS = pa.timestamp("ns", tz="UTC")
 _STR = pa.dictionary(pa.int32(), pa.string())
@@ -82,18 +84,6 @@ QUARANTINE_SCHEMA = pa.schema([
     _field("raw", pa.binary(5), "", "the 5 bytes of the 40-bit telemetry word as recorded (bit 39 first)"),
     _field("reason", _STR, "", "why it is not a sample: parity, unknown_id or untimed_frame (docs/dev/trust.md)"),
 ])
-
-# (time word, identity word, event kind): MDD III.J item (6) and the self-describing words of issue 2
-EVENT_PAIRS = (
-    ("INTT", "INTW", "interrupt"),
-    ("DINT", "DINW", "discrete_in"),
-    ("DOUTT", "DOUTW", "discrete_out"),
-    ("SST", "SSW", "switch_selector"),
-    ("GCVT", "GCVW", "ground_command"),
-    ("TBA", "TBAW", "station"),
-)
-# time bases are telemetered every cycle (TBN, the base; T(I), when it began): an event is a change
-
 
 def temporary_name(path: Path) -> Path:
     """A temporary name beside ``path`` that lvdc owns: hidden, with this process's id, unique."""
@@ -519,6 +509,79 @@ class QuarantineWriter:
             except (OSError, pa.ArrowException):
                 pass
             self.tmp.unlink(missing_ok=True)
+
+
+def _string_column(parts: list[np.ndarray]) -> tuple[np.ndarray, list[str]]:
+    """Dictionary-encode string parts: (int32 indices over all parts, dictionary). A part that holds
+    one value throughout (most event chunks: one pass, one kind) is encoded without a sort."""
+    values: dict[str, int] = {}
+    idx = []
+    for a in parts:
+        a = np.asarray(a)
+        if a.size and (a == a[0]).all():
+            idx.append(np.full(a.size, values.setdefault(str(a[0]), len(values)), np.int32))
+        elif a.size:
+            u, inv = np.unique(a.astype(str), return_inverse=True)
+            idx.append(np.array([values.setdefault(str(v), len(values)) for v in u], np.int32)[inv])
+    return (np.concatenate(idx) if idx else np.empty(0, np.int32)), list(values)
+
+
+def _octal9(codes: np.ndarray) -> pa.Array:
+    """Codes as 9-digit octal strings (a 26-bit data field is at most 9 octal digits)."""
+    if codes.size and (codes.min() < 0 or codes.max() >= 8**9):
+        return pa.array(np.char.zfill(np.char.mod("%o", codes), 9), pa.string())
+    digits = ((codes[:, None] >> (3 * np.arange(8, -1, -1))) & 7).astype(np.uint8) + ord("0")
+    return pa.array(np.ascontiguousarray(digits).view("S9").ravel(), pa.binary()).cast(pa.string())
+
+
+def events_table(chunks: list[dict]) -> pa.Table:
+    """Event rows (chunks of parallel arrays) as a table sorted by mission time, then pass id.
+
+    The string columns are built as dictionary indices and decoded by Arrow after the sort: the
+    events of a 50 M-word archive run to millions of rows, and sorting or converting NumPy
+    strings row by row was a tenth of the archive's build time (bench/bench_archive.py).
+    """
+    num = ("time_ns", "t_grr_s", "t_event_grr_s", "code")
+    text = ("kind", "name", "station", "pass_id")
+    data = {c: np.concatenate([np.asarray(ch[c]) for ch in chunks]) if chunks else np.empty(0) for c in num}
+    enc = {c: _string_column([ch[c] for ch in chunks]) for c in text}
+    pid_idx, pid_values = enc["pass_id"]
+    pid_rank = np.argsort(np.argsort(np.array(pid_values, dtype=str), kind="stable")).astype(np.int32)
+    t = data["t_grr_s"]
+    order = np.lexsort((pid_rank[pid_idx] if pid_idx.size else pid_idx, t)) if t.size else np.empty(0, int)
+    codes = data["code"].astype(np.int64)[order]
+
+    def text_col(c: str) -> pa.Array:
+        idx, values = enc[c]
+        return pa.DictionaryArray.from_arrays(pa.array(idx[order], pa.int32()),
+                                              pa.array(values, pa.string())).cast(pa.string())
+
+    return pa.table({
+        "time": pa.array(data["time_ns"].astype(np.int64)[order], _TS),
+        "t_grr_s": pa.array(t.astype(np.float64)[order]),
+        "t_event_grr_s": pa.array(data["t_event_grr_s"].astype(np.float64)[order]),
+        "kind": text_col("kind"),
+        "name": text_col("name"),
+        "code": pa.array(codes),
+        "code_octal": _octal9(codes),
+        "station": text_col("station"),
+        "pass_id": text_col("pass_id"),
+    })
+
+
+def issues_table(rows: list[Issue]) -> pa.Table:
+    """The issues table: one row per :class:`lvdc.telemetry.recording.Issue`."""
+    return pa.table({
+        "file": pa.array([r.file for r in rows], pa.string()),
+        "station": pa.array([r.station for r in rows], pa.string()),
+        "pass_id": pa.array([r.pass_id for r in rows], pa.string()),
+        "byte_offset": pa.array([r.offset for r in rows], pa.int64()),
+        "frame": pa.array([r.frame for r in rows], pa.int64()),
+        "kind": pa.array([r.kind for r in rows], pa.string()),
+        "detail": pa.array([r.detail for r in rows], pa.string()),
+        "length": pa.array([r.length for r in rows], pa.int64()),
+        "raw": pa.array([r.raw for r in rows], pa.binary()),
+    })
 
 
 def write_table(table: pa.Table, path: Path) -> Path:

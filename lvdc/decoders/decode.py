@@ -1,6 +1,8 @@
-"""Station recordings (one or many passes) to merged, time-corrected telemetry samples.
+"""Station recordings (one or many passes) to merged, time-corrected telemetry samples: the steps.
 
-The pipeline, in three streaming passes over the recordings (each in bounded memory):
+The three streaming passes over the recordings (each in bounded memory) that
+:class:`lvdc.decoders.pipeline.DecodeSession` conducts (with the names, events, dumps, coverage
+and issue rows around them); a recording is a file or one held in memory (:class:`MemoryRecording`):
 
 1. **Survey** every recording: header, time span of its good frames, and its LVDC time words
    (TASEC, time from guidance reference release). A station's clock offset is the median of
@@ -14,7 +16,8 @@ The pipeline, in three streaming passes over the recordings (each in bounded mem
    flagged ``duplicate`` and counted; the winner carries ``Q_ALSO_RECEIVED``.
 3. **Emit** (:func:`emit_pass`): decode each recording again and hand its samples to a sink batch by
    batch (docs/dev/trust.md section 3): every station's received words, the losing copies flagged,
-   with the batch's quarantined words and issue rows: the archive writer streams them to Parquet.
+   with the batch's quarantined words and issue rows: the session hands them to its consumer (the
+   archive's Parquet writers, or :func:`lvdc.decoders.pipeline.decode` in memory).
 
 What a sample is is one rule, :func:`lvdc.decoders.station.classify_words` (docs/dev/trust.md
 section 1): words whose parity fails, whose code is unknown, or whose frame is at no known time are
@@ -24,6 +27,8 @@ CRC failed (reason ``crc_frame``, with their receipt time where the frame is in 
 
 from __future__ import annotations
 
+import io
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,8 +69,11 @@ __all__ = [
     "find_duplicates",
     "emit_pass",
     "expand_paths",
-    "Decoded",
-    "decode_recordings",
+    "MemoryRecording",
+    "Source",
+    "source_name",
+    "source_size",
+    "open_source",
 ]
 
 Q_CRC_FRAME = 1  # no longer set: words of a CRC-failed frame are quarantined (crc_frame, trust.md §1)
@@ -91,6 +99,40 @@ def expand_paths(inputs: Iterable[str | Path]) -> list[Path]:
     return out
 
 
+@dataclass(frozen=True, slots=True)
+class MemoryRecording:
+    """A recording held in memory (``bytes`` given to :func:`lvdc.decode`, a yaLVDC log's words).
+
+    ``name`` is what the issue rows and the manifest show as its file; its stem names the pass.
+    """
+
+    name: str
+    data: bytes
+
+
+#: What the decoders read: a recording file, or one in memory.
+Source = Path | MemoryRecording
+
+
+def source_name(src: Source) -> str:
+    """The file a source is shown as."""
+    return src.name if isinstance(src, MemoryRecording) else str(src)
+
+
+def source_size(src: Source) -> int:
+    """The source's size in bytes (the progress counts bytes)."""
+    return len(src.data) if isinstance(src, MemoryRecording) else os.path.getsize(src)
+
+
+def open_source(src: Source, *, keep_issues: bool = True) -> RecordingReader:
+    """A reader over the source; :class:`RecordingError` if it cannot be read at all."""
+    if isinstance(src, MemoryRecording):
+        f = io.BytesIO(src.data)
+        f.name = src.name
+        return RecordingReader(f, keep_issues=keep_issues)
+    return RecordingReader(src, keep_issues=keep_issues)
+
+
 @dataclass(slots=True)
 class PassInfo:
     """What the survey learnt about one recording, and the counts its emit pass made.
@@ -100,13 +142,15 @@ class PassInfo:
     flagged ``duplicate``, the losing copies of words another pass also received).
     """
 
-    path: Path
+    path: Path  # the recording (a MemoryRecording's name as a path: its stem names the pass)
     index: int
     station: str
     acquisition_ns: int
     dictionary_match: bool
     metadata: dict
     pass_id: str = ""  # the recording's own name (docs/dev/trust.md section 3), set by survey
+    file: str = ""  # the recording as issue rows and the manifest show it
+    source: Source | None = None  # what to read (default: path)
     bytes: int = 0
     first_ns: int | None = None
     last_ns: int | None = None
@@ -176,8 +220,8 @@ class SampleBatch:
                            duplicate=self.duplicate[k], quarantine=self.quarantine, issues=self.issues)
 
 
-def _open(path: Path, dictionary: Dictionary | None) -> tuple[RecordingReader, Dictionary, bool]:
-    reader = RecordingReader(path, keep_issues=False)
+def _open(src: Source, dictionary: Dictionary | None) -> tuple[RecordingReader, Dictionary, bool]:
+    reader = open_source(src, keep_issues=False)
     try:
         d, match = check_dictionary(reader, dictionary)
     except RecordingError:
@@ -186,16 +230,17 @@ def _open(path: Path, dictionary: Dictionary | None) -> tuple[RecordingReader, D
     return reader, d, match
 
 
-def survey(paths: list[Path], dictionary: Dictionary | None, *, progress: Callable[[int], None] | None = None,
+def survey(paths: list[Source], dictionary: Dictionary | None, *, progress: Callable[[int], None] | None = None,
            grr_ns: int | None = None, workers: int = 2) -> tuple[list[PassInfo], Dictionary, int]:
     """Pass 1: spans and clock offsets. Returns the passes (in acquisition order), the dictionary
     used and the reference GRR epoch (ns UTC). Recordings are surveyed ``workers`` at a time (the
     NumPy, numba and I/O work releases the GIL)."""
-    def one(k: int, path: Path) -> tuple[PassInfo, Dictionary]:
-        reader, d, match = _open(path, dictionary)
+    def one(k: int, src: Source) -> tuple[PassInfo, Dictionary]:
+        reader, d, match = _open(src, dictionary)
         h = reader.header
+        path = Path(src.name) if isinstance(src, MemoryRecording) else src
         info = PassInfo(path=path, index=k, station=h.station, acquisition_ns=h.acquisition_ns,
-                        dictionary_match=match, metadata=dict(h.metadata))
+                        dictionary_match=match, metadata=dict(h.metadata), file=source_name(src), source=src)
         tasec = d["TASEC"].id_code if "TASEC" in d else None
         offsets: list[np.ndarray] = []
         period = reader.header.word_period_ns
@@ -235,7 +280,7 @@ def survey(paths: list[Path], dictionary: Dictionary | None, *, progress: Callab
     used = results[0][1] if results else None
     for (info, d) in results:
         if d.sha256 != used.sha256:
-            raise RecordingError(f"{info.path}: recorded with dictionary {d.name!r}, unlike the other recordings "
+            raise RecordingError(f"{info.file}: recorded with dictionary {d.name!r}, unlike the other recordings "
                                  f"({used.name!r}); decode them separately")
     infos.sort(key=lambda i: (i.acquisition_ns, i.station, str(i.path)))
     for k, info in enumerate(infos):
@@ -298,7 +343,7 @@ def _name_passes(infos: list[PassInfo]) -> None:
 def _window_words(info: PassInfo, d: Dictionary, grr_ns: int, lo_s: float, hi_s: float):
     """(t_grr_s, id, bits, trusted, byte_offset) of a pass's non-quarantined words in a mission-time window."""
     parts = []
-    reader, _, _ = _open(info.path, d)
+    reader, _, _ = _open(info.source or info.path, d)
     with reader:
         for b in iter_words(reader, d):
             keep = b.sample
@@ -375,7 +420,7 @@ def emit_pass(info: PassInfo, d: Dictionary, grr_ns: int, drop: dict[int, set[in
     section 3); a batch may hold no samples and only those. The pass's counters are reset and
     counted anew, and ``info.stats`` set when the pass ends.
     """
-    reader, _, _ = _open(info.path, d)
+    reader, _, _ = _open(info.source or info.path, d)
     drop_arr = np.array(sorted(drop[info.index]), np.int64)
     kept_arr = np.array(sorted(kept[info.index]), np.int64)
     info.words = info.quarantined = info.words_read = info.words_in_duplicate_frames = info.duplicates_dropped = 0
@@ -430,84 +475,3 @@ def _samples_of(info: PassInfo, b: WordBatch, grr_ns: int, drop: np.ndarray, kep
         data_bits=pick(b.data_bits), value=pick(b.value), quality=q, frame=pick(b.frame), byte_offset=off,
         receipt_ns=corrected, duplicate=dup, quarantine=qa, issues=b.issues,
     )
-
-
-# the columns of Decoded.samples, in order (one element per sample)
-SAMPLE_COLUMNS = ("time_ns", "receipt_ns", "t_grr_s", "id_code", "data_bits", "value", "quality", "frame",
-                  "byte_offset", "duplicate", "pass_id")
-QUARANTINE_COLUMNS = ("byte_offset", "frame", "slot", "receipt_ns", "word", "reason", "pass_id")
-
-
-@dataclass(slots=True)
-class Decoded:
-    """Recordings decoded in memory (:func:`decode_recordings`): what the archive would hold, as arrays.
-
-    ``samples`` maps each of :data:`SAMPLE_COLUMNS` to one array over every received sample of
-    every pass (``duplicate`` marks the losing copies the archive keeps in ``received/`` only);
-    ``quarantine`` maps :data:`QUARANTINE_COLUMNS` to the quarantined words; ``issues`` holds every
-    issue row (the reader's and the passes' own) as ``(pass_id, Issue)``; ``dumps`` is the
-    reassembled compression dump of the winning CMPH/CMPD words.
-    """
-
-    passes: list[PassInfo]
-    dictionary: Dictionary
-    grr_ns: int
-    samples: dict[str, np.ndarray]
-    quarantine: dict[str, np.ndarray]
-    issues: list[tuple[str, Issue]]
-    dumps: object
-
-
-def decode_recordings(inputs: Iterable[str | Path], dictionary: Dictionary | None = None, *,
-                      match_tolerance_s: float | None = None, workers: int = 1) -> Decoded:
-    """Decode station recordings (files or folders of ``*.lvdc``) in memory: survey, overlaps, emit.
-
-    The same three passes as the archive (``lvdc decode``), without writing anything; meant for
-    small inputs, tests and notebooks (memory grows with the samples). Raises
-    :class:`RecordingError` for a recording that cannot be read at all.
-
-    >>> from lvdc.decoders.decode import decode_recordings
-    >>> r = decode_recordings(["samples/sa203-bda-clean.lvdc"])  # doctest: +SKIP
-    >>> r.passes[0].pass_id, r.samples["value"].size  # doctest: +SKIP
-    ('sa203-bda-clean', 389)
-    """
-    from lvdc.decoders.dumps import reassemble_dumps
-
-    paths = expand_paths(inputs)
-    if not paths:
-        raise RecordingError("no recordings given (expected .lvdc files or folders holding them)")
-    infos, d, grr_ns = survey(paths, dictionary, workers=workers)
-    drop, kept = find_duplicates(infos, d, grr_ns, match_tolerance_s=match_tolerance_s)
-    cols: dict[str, list] = {c: [] for c in SAMPLE_COLUMNS}
-    qcols: dict[str, list] = {c: [] for c in QUARANTINE_COLUMNS}
-    issues: list[tuple[str, Issue]] = []
-    for info in infos:
-        issues += [(info.pass_id, i) for i in info.issues]
-        for b in emit_pass(info, d, grr_ns, drop, kept):
-            for c in SAMPLE_COLUMNS[:-1]:
-                cols[c].append(getattr(b, c))
-            cols["pass_id"].append(np.full(len(b), info.pass_id, dtype=object))
-            q = b.quarantine
-            for c in QUARANTINE_COLUMNS[:-1]:
-                qcols[c].append(getattr(q, c))
-            qcols["pass_id"].append(np.full(len(q), info.pass_id, dtype=object))
-            issues += [(info.pass_id, i) for i in b.issues]
-
-    def cat(parts: list, dtype) -> np.ndarray:
-        return np.concatenate(parts) if parts else np.empty(0, dtype)
-
-    dtypes = {"time_ns": np.int64, "receipt_ns": np.int64, "t_grr_s": np.float64, "id_code": np.uint16,
-              "data_bits": np.uint32, "value": np.float64, "quality": np.uint8, "frame": np.int64,
-              "byte_offset": np.int64, "duplicate": bool, "pass_id": object, "slot": np.int16,
-              "word": np.uint64, "reason": object}
-    samples = {c: cat(v, dtypes[c]) for c, v in cols.items()}
-    quarantine = {c: cat(v, dtypes[c]) for c, v in qcols.items()}
-    codes = {d[n].id_code: n for n in ("CMPH", "CMPD") if n in d}
-    sel = np.flatnonzero(np.isin(samples["id_code"], list(codes)) & ~samples["duplicate"])
-    station_of = {i.pass_id: i.station for i in infos}
-    dumps = reassemble_dumps(samples["t_grr_s"][sel], np.array([codes[c] for c in samples["id_code"][sel].tolist()],
-                                                               dtype=object),
-                             samples["data_bits"][sel],
-                             np.array([station_of[p] for p in samples["pass_id"][sel].tolist()], dtype=object), d)
-    return Decoded(passes=infos, dictionary=d, grr_ns=grr_ns, samples=samples, quarantine=quarantine,
-                   issues=issues, dumps=dumps)

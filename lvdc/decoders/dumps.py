@@ -33,6 +33,7 @@ import numpy as np
 
 from lvdc.errors import CompressionError
 from lvdc.telemetry.dictionary import Dictionary
+from lvdc.telemetry.recording import Issue
 
 __all__ = ["DumpResult", "reassemble_dumps"]
 
@@ -50,8 +51,13 @@ class DumpResult:
     receipt_t_grr_s: np.ndarray = field(default_factory=lambda: np.empty(0, np.float64))
     #: per block: quantity, codec, coding (TupleCoding.label), samples, tuples, station, verified, copies
     blocks: list[dict] = field(default_factory=list)
-    #: per trouble: t_grr_s and t_last_s (the words it covers), kind, detail
+    #: per trouble: t_grr_s and t_last_s (the words it covers), kind, detail (:meth:`issue_rows` as rows)
     issues: list[dict] = field(default_factory=list)
+
+    def issue_rows(self) -> list[Issue]:
+        """The troubles as issue rows: at no byte of any file (``offset`` -1), the mission time
+        of the first word concerned leading the detail."""
+        return [Issue(-1, -1, i["kind"], f"t_grr {i['t_grr_s']:.3f} s: {i['detail']}") for i in self.issues]
 
 
 def _run_ahead(mask: np.ndarray) -> np.ndarray:

@@ -36,8 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
+from lvdc.decoders.decode import MemoryRecording
 from lvdc.errors import DictionaryError, RecordingError
 from lvdc.telemetry.dictionary import Dictionary, Measurement, _digest, _tables
+from lvdc.telemetry.recording import Issue, RecordingHeader, frames_for_words, pack_frames
+from lvdc.telemetry.words import pack_telemetry_words
 
 __all__ = ["CYCLE_S", "MAX_EMULATED_S", "MAX_CYCLES", "PROGRAMS", "load_definitions", "PioLog", "read_pio_log"]
 
@@ -52,6 +55,8 @@ _SCALE_RANGE = (-60, 60)
 _NO_SCALE = -1000
 _SCALE_COLUMN = 3
 PROGRAMS = ("AS206RAM", "AS512", "AS513")
+STATION = "YALV"  # the station a log's recording names
+PIO_ISSUE_PASS_ID = "YALV-00"  # the pass id the unparsable lines' issue rows name
 MODE_CHANNELS = (0o006, 0o206, 0o406, 0o606)
 _DECIMAL_UNITS = ("RADIAN", "PIRAD", "/", "**", "SECOND", "METER", "KG", "QMS", "RTC", "DECIMAL")
 _UNIT_MAP = {"SECONDS": "s", "PIRADS": "pirad", "METERS": "m", "M/SEC": "m/s", "M/SEC**2": "m/s^2",
@@ -154,6 +159,43 @@ class PioLog:
     @property
     def sha256(self) -> str:
         return hashlib.sha256(Path(self.path).read_bytes()).hexdigest()
+
+    def issue_rows(self, file: str, station: str = STATION, pass_id: str = PIO_ISSUE_PASS_ID) -> list[Issue]:
+        """The unparsable lines as issue rows (kind ``pio_format``, the line number in ``frame``,
+        the byte offset in the log)."""
+        return [Issue(i["byte_offset"], i["line"], "pio_format", f"line {i['line']}: {i['detail']}", len(i["raw"]),
+                      bytes(i["raw"]), file=str(file), station=station, pass_id=pass_id) for i in self.issues]
+
+    def note(self, log_path, definitions_path, program: str) -> dict:
+        """What the log held, line by line, for the manifest's ``source``; the lines reconcile."""
+        note = {"kind": "yaLVDC PIO log", "log": str(log_path), "definitions": str(definitions_path),
+                "program": program, "lines": self.lines, "bytes": self.bytes,
+                "telemetry_words": int(self.id_code.size), "mode_register_loads": self.mode_loads,
+                "inputs": self.inputs, "other_io_by_channel": self.other_io, "unparsable_lines": len(self.issues),
+                "blank_lines": self.blank}
+        note["lines_reconcile"] = (int(self.id_code.size) + self.mode_loads + self.inputs
+                                   + sum(self.other_io.values()) + len(self.issues) + self.blank) == self.lines
+        return note
+
+    def recording(self, d: Dictionary, name: str, *, mission: str, source_log: str,
+                  epoch_ns: int | None = None) -> MemoryRecording:
+        """The log's telemetry words as a station recording held in memory (station ``YALV``),
+        timed by the emulator's cycle count from ``epoch_ns`` (the GRR instant, ns UTC; without it
+        the recording's times count from the Unix epoch, a stand-in, not a date). ``name`` is the
+        file the decoders show (the log); its stem names the pass."""
+        origin_ns = 0 if epoch_ns is None else int(epoch_ns)
+        meta = {"mission": mission, "source_log": source_log}
+        if epoch_ns is not None:
+            meta["grr_utc_ns"] = origin_ns
+        h = RecordingHeader(station=STATION, acquisition_ns=origin_ns, dictionary_name=d.name,
+                            dictionary_sha256=d.sha256, metadata=meta)
+        data = h.pack()  # a valid recording with no frames when the log holds no telemetry word
+        if self.id_code.size:
+            t_ns = origin_ns + np.rint(self.t_s * 1e9).astype(np.int64)
+            counter, times, grid = frames_for_words(h, t_ns, pack_telemetry_words(self.id_code, self.data_bits),
+                                                    start_ns=origin_ns)
+            data += pack_frames(h, counter, times, grid)
+        return MemoryRecording(name, data)
 
 
 def read_pio_log(path: str | Path, definitions: Dictionary) -> PioLog:

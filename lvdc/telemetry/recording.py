@@ -21,7 +21,7 @@ import os
 import struct
 import tempfile
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import BinaryIO, Iterator
 
@@ -200,10 +200,14 @@ class RecordingHeader:
 
 @dataclass(frozen=True, slots=True)
 class Issue:
-    """Something in a recording that could not be decoded or trusted (DESIGN.md, "Issues").
+    """Something that could not be decoded or trusted (DESIGN.md, "Issues"): the one issue row of
+    every source (the recording reader, the decoders' passes, compression dumps, yaLVDC logs, the
+    archive's MCAP export), and a row of the archive's ``issues`` table as it is.
 
-    ``offset`` is the byte offset in the file, ``frame`` the frame counter concerned (-1 if
-    unknown), ``length`` the bytes concerned, ``raw`` up to :data:`RAW_KEEP` of them.
+    ``offset`` is the byte offset in the file (-1 when the row concerns no byte, as a dump's), ``frame``
+    the frame counter concerned (-1 if unknown; a yaLVDC log's line number), ``length`` the bytes
+    concerned, ``raw`` up to :data:`RAW_KEEP` of them. ``file``, ``station`` and ``pass_id`` say
+    where: the reader leaves them empty, the decoders set them (:meth:`at`).
     """
 
     offset: int
@@ -212,6 +216,13 @@ class Issue:
     detail: str
     length: int = 0
     raw: bytes = b""
+    file: str = ""
+    station: str = ""
+    pass_id: str = ""
+
+    def at(self, file: str, station: str, pass_id: str) -> "Issue":
+        """This row, placed in ``file`` (as shown), ``station`` and ``pass_id``."""
+        return replace(self, file=str(file), station=station, pass_id=pass_id)
 
 
 RAW_KEEP = 4096
