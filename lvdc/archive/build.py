@@ -31,6 +31,7 @@ import numpy as np
 import pyarrow as pa
 
 from lvdc import __version__
+from lvdc.archive.mcap_export import write_mcap
 from lvdc.archive.parquet import (
     QuarantineWriter,
     SamplesWriter,
@@ -428,8 +429,6 @@ def _write(session: DecodeSession, root: Path, mcap_path, report) -> dict:
                                                  "decode may replace the entries it wrote here"}) + "\n")
     atomic_write_text(root / "manifest.json", json.dumps(manifest, indent=2) + "\n")
     if mcap_path is not None:
-        from lvdc.archive.mcap_export import write_mcap
-
         # written from the finished staging folder, before the swap: if it fails, the old archive stays
         total = session.total_bytes
         report(total, total, "writing MCAP")

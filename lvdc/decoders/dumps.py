@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lvdc.compression.codecs import reconstruct
+from lvdc.compression.layout import N_HEADER_WORDS, BlockHeader, TupleCoding, unpack_block
 from lvdc.errors import CompressionError
 from lvdc.telemetry.dictionary import Dictionary
 from lvdc.telemetry.recording import Issue
@@ -71,9 +73,6 @@ def _run_ahead(mask: np.ndarray) -> np.ndarray:
 
 def _segment(t, w, is_h, require_check: bool):
     """Walk the header candidates in order; returns (accepted, failed) lists."""
-    from lvdc.compression.codecs import reconstruct
-    from lvdc.compression.layout import N_HEADER_WORDS, BlockHeader, unpack_block
-
     n = t.size
     h_run = _run_ahead(is_h)
     d_run = _run_ahead(~is_h)
@@ -140,8 +139,6 @@ def reassemble_dumps(t_grr_s: np.ndarray, names: np.ndarray, bits: np.ndarray, s
     d : Dictionary
         Quantities by identification code.
     """
-    from lvdc.compression.layout import TupleCoding
-
     order = np.argsort(t_grr_s, kind="stable")
     t, nm, w, st = t_grr_s[order], names[order], bits[order].astype(np.int64), stations[order]
     is_h = nm == "CMPH"
