@@ -31,8 +31,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lvdc.compression.codecs import reconstruct
+from lvdc.compression.layout import N_HEADER_WORDS, BlockHeader, TupleCoding, unpack_block
 from lvdc.errors import CompressionError
 from lvdc.telemetry.dictionary import Dictionary
+from lvdc.telemetry.recording import Issue
 
 __all__ = ["DumpResult", "reassemble_dumps"]
 
@@ -50,8 +53,13 @@ class DumpResult:
     receipt_t_grr_s: np.ndarray = field(default_factory=lambda: np.empty(0, np.float64))
     #: per block: quantity, codec, coding (TupleCoding.label), samples, tuples, station, verified, copies
     blocks: list[dict] = field(default_factory=list)
-    #: per trouble: t_grr_s and t_last_s (the words it covers), kind, detail
+    #: per trouble: t_grr_s and t_last_s (the words it covers), kind, detail (:meth:`issue_rows` as rows)
     issues: list[dict] = field(default_factory=list)
+
+    def issue_rows(self) -> list[Issue]:
+        """The troubles as issue rows: at no byte of any file (``offset`` -1), the mission time
+        of the first word concerned leading the detail."""
+        return [Issue(-1, -1, i["kind"], f"t_grr {i['t_grr_s']:.3f} s: {i['detail']}") for i in self.issues]
 
 
 def _run_ahead(mask: np.ndarray) -> np.ndarray:
@@ -65,9 +73,6 @@ def _run_ahead(mask: np.ndarray) -> np.ndarray:
 
 def _segment(t, w, is_h, require_check: bool):
     """Walk the header candidates in order; returns (accepted, failed) lists."""
-    from lvdc.compression.codecs import reconstruct
-    from lvdc.compression.layout import N_HEADER_WORDS, BlockHeader, unpack_block
-
     n = t.size
     h_run = _run_ahead(is_h)
     d_run = _run_ahead(~is_h)
@@ -134,8 +139,6 @@ def reassemble_dumps(t_grr_s: np.ndarray, names: np.ndarray, bits: np.ndarray, s
     d : Dictionary
         Quantities by identification code.
     """
-    from lvdc.compression.layout import TupleCoding
-
     order = np.argsort(t_grr_s, kind="stable")
     t, nm, w, st = t_grr_s[order], names[order], bits[order].astype(np.int64), stations[order]
     is_h = nm == "CMPH"
