@@ -689,14 +689,20 @@ def _cards_issue_table(issues, c: Console | None = None) -> None:
 
 
 def _cards_write_atomic(path, write) -> None:
+    """Write ``path`` through ``write(tmp)`` and a rename; a file that cannot be written is an
+    ArchiveError naming it (one red line), and the temporary name is removed."""
     import os
     from pathlib import Path
+
+    from lvdc.errors import ArchiveError
 
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         write(tmp)
         os.replace(tmp, path)
+    except OSError as exc:
+        raise ArchiveError(f"cannot write {path}: {exc.strerror or exc}") from exc
     finally:
         if tmp.exists():
             tmp.unlink()

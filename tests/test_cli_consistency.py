@@ -53,8 +53,9 @@ def bad(tmp_path_factory) -> dict[str, Path]:
     (root / "folder").mkdir()
     (root / "empty").write_bytes(b"")
     (root / "garbage").write_bytes(bytes(range(256)) * 3)
+    (root / "truncated").write_bytes(CLEAN.read_bytes()[:40])  # a recording cut inside its header
     return {"missing": root / "nope.x", "folder": root / "folder", "empty": root / "empty",
-            "garbage": root / "garbage"}
+            "garbage": root / "garbage", "truncated": root / "truncated"}
 
 
 def _commands(out: Path) -> dict:
@@ -86,7 +87,7 @@ _NOT_AN_ERROR = {
 }
 
 
-@pytest.mark.parametrize("kind", ["missing", "folder", "empty", "garbage"])
+@pytest.mark.parametrize("kind", ["missing", "folder", "empty", "garbage", "truncated"])
 @pytest.mark.parametrize("command", list(_commands(Path("/"))))
 def test_every_command_treats_bad_input_the_same(command, kind, bad, tmp_path):
     args = _commands(tmp_path)[command](str(bad[kind]))
@@ -97,6 +98,29 @@ def test_every_command_treats_bad_input_the_same(command, kind, bad, tmp_path):
         return
     line = assert_clean_failure(r, expected)
     assert bad[kind].name in line  # the message names the file it could not use
+
+
+def _outputs(f: str) -> dict:
+    """Every command that writes, with its output put at ``f``."""
+    return {
+        "decode --out": ["decode", str(CLEAN), "--out", f],
+        "decode --mcap": ["decode", str(CLEAN), "--out", f + "-arch", "--mcap", f + "/x.mcap"],
+        "simulate --out": ["simulate", "--out", f, "--orbits", "0"],
+        "demo --out": ["demo", "--out", f, "--orbits", "0"],
+        "cards decode --out": ["cards", "decode", str(DECKS / "table_x_constants.deck"), "--out", f + "/t.parquet"],
+        "compress analyze --out": ["compress", "analyze", str(SAMPLES), "--out", f + "/r.json"],
+    }
+
+
+@pytest.mark.parametrize("command", list(_outputs("/x")))
+def test_an_output_under_a_file_is_one_clear_error(command, tmp_path):
+    """Issue 12, "No tracebacks": an output that cannot be written (here: under a regular file,
+    which no user, root included, can write through) is one clear line and exit 1, never a traceback."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder\n")
+    r = run(*_outputs(str(blocker / "out"))[command])
+    assert_clean_failure(r, EXIT_ERROR)
+    assert blocker.read_text() == "not a folder\n"
 
 
 USAGE = [
