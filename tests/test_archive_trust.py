@@ -363,18 +363,27 @@ def test_reconstructed_samples_are_at_their_tick_time_with_receipt_null_or_later
 
 # 5. every received word per pass; quarantine -------------------------------------------------------
 
-def test_every_word_a_pass_received_is_in_its_received_file(passes, tmp_path):
-    root, _ = passes
+def test_every_word_a_pass_received_is_in_its_samples_or_duplicates_file(passes, tmp_path):
+    """A pass's received words are its samples/ file and its duplicates/ file (the copies of words
+    samples/ keeps from another pass): nothing the station recorded is lost to the duplicate rule."""
+    root, sent = passes
     out = tmp_path / "arch"
     m = build_archive([root], out)
     by = {p["station"]: p for p in m["passes"]}
     for st, p in by.items():
-        f = out / "received" / "mission=SA-203" / f"station={st}" / f"{p['pass_id']}.parquet"
-        r = pd.read_parquet(f)
-        assert len(r) == p["samples"] + p["words_dropped_duplicate_received"]
-        assert int(r.duplicate.sum()) == p["words_dropped_duplicate_received"]
         samples = pd.read_parquet(out / "samples" / "mission=SA-203" / f"station={st}" / f"{p['pass_id']}.parquet")
         assert len(samples) == p["samples"]
+        f = out / "duplicates" / "mission=SA-203" / f"station={st}" / f"{p['pass_id']}.parquet"
+        dups = pd.read_parquet(f) if f.exists() else samples.iloc[:0]
+        assert len(dups) == p["words_dropped_duplicate_received"]
+        assert len(samples) + len(dups) == p["received_words"]
+        assert not set(dups.byte_offset) & set(samples.byte_offset)  # the same pass never has both copies
+    # each duplicate copy stands beside the other pass's sample of the same word
+    cyi = pd.read_parquet(out / "duplicates" / "mission=SA-203" / "station=CYI")
+    kept = pd.read_parquet(out / "samples", filters=[("station", "!=", "CYI")])
+    pairs = cyi.merge(kept, on=["id_octal", "raw"], suffixes=("_dup", "_kept"))
+    close = (pairs.t_grr_s_dup - pairs.t_grr_s_kept).abs() <= 3 * 4.166667e-3
+    assert pairs[close].drop_duplicates(["byte_offset_dup"]).shape[0] == len(cyi)
     assert by["CYI"]["words_dropped_duplicate_received"] > 0
     assert m["totals"]["received_words"] == sum(p["samples"] + p["words_dropped_duplicate_received"]
                                                 for p in m["passes"])
@@ -449,9 +458,9 @@ def test_the_new_tables_read_in_duckdb_and_polars(passes, tmp_path):
     out = tmp_path / "arch"
     m = build_archive([root], out)
     con = duckdb.connect()
-    n, dup = con.execute(f"select count(*), count(*) filter (where duplicate) from read_parquet("
-                         f"'{out}/received/**/*.parquet', hive_partitioning=true)").fetchall()[0]
-    assert n == m["totals"]["received_words"] and dup == m["totals"]["words_dropped_duplicate_received"]
+    (dup,) = con.execute(f"select count(*) from read_parquet('{out}/duplicates/**/*.parquet', "
+                         "hive_partitioning=true)").fetchall()[0]
+    assert dup == m["totals"]["words_dropped_duplicate_received"]
     xs, typ = con.execute(f"select count(XS), any_value(typeof(XS_time)) from read_parquet("
                           f"'{out}/groups/navigation/**/*.parquet', hive_partitioning=true)").fetchall()[0]
     assert xs == m["samples_per_quantity"]["XS"] and typ in ("TIMESTAMPTZ_NS", "TIMESTAMP WITH TIME ZONE")

@@ -3,7 +3,7 @@
 Decoding is :class:`lvdc.decoders.pipeline.DecodeSession`'s, end to end (survey, overlaps, per-pass
 batches, events, dumps, coverage, issue rows). This module keeps the archive's side: the output
 folder's safety, and the writers it calls. :func:`build_archive` hands each pass a sink of Parquet
-writers (samples, received words, quarantine, wide group tables), then writes the compressed dump
+writers (samples, duplicate copies, quarantine, wide group tables), then writes the compressed dump
 samples, the events and issues tables, ``_dictionary.json`` and a manifest whose counts reconcile,
 and the MCAP file (``lvdc.archive.mcap_export``).
 
@@ -60,8 +60,9 @@ _TMP = ".lvdc-tmp."  # temporary folders lvdc makes (staging)
 _OLD = ".lvdc-old."  # the replaced archive's entries, between the swap and their removal
 _WRITER = ".lvdc-writer"  # inside each temporary folder: the process that owns it
 # the top-level entries lvdc writes into an archive: only these are replaced (a user's own files stay)
-_OURS = (MARKER, "manifest.json", "_dictionary.json", "samples", "received", "quarantine", "groups", "events",
-         "issues")
+# ("received" was the name of duplicates/ while it held every word of a pass, in session 3 only)
+_OURS = (MARKER, "manifest.json", "_dictionary.json", "samples", "duplicates", "received", "quarantine", "groups",
+         "events", "issues")
 
 
 def _owner() -> dict:
@@ -350,21 +351,23 @@ class _PassWriters:
         info, d, mission, station, pass_id = target.info, target.dictionary, target.mission, target.station, \
             target.pass_id
         self.samples = SamplesWriter(root, mission, info, d, station=station, pass_id=pass_id)
-        self.received = SamplesWriter(root, mission, info, d, station=station, pass_id=pass_id, received=True)
+        self.duplicates = SamplesWriter(root, mission, info, d, station=station, pass_id=pass_id, duplicates=True)
         self.quarantine = QuarantineWriter(root, mission, station, pass_id, info.file, d)
         self.wide = WideWriter(root, mission, info, d, station=station, pass_id=pass_id)
 
     def write(self, batch: SampleBatch, samples: SampleBatch) -> None:
-        self.received.write(batch, duplicate=batch.duplicate)
+        if batch.duplicate.any():
+            self.duplicates.write(batch.losers())
         self.quarantine.write(batch.quarantine)
         if len(samples):
             self.samples.write(samples)
             self.wide.add(samples)
 
     def close(self) -> tuple[list[str], np.ndarray, dict]:
-        written = [self.samples.close(), self.received.close(), self.quarantine.close()] + self.wide.close()
+        written = [self.samples.close(), self.duplicates.close(), self.quarantine.close()] + self.wide.close()
         files = [str(q.relative_to(self.root)) for q in written if q]
-        return files, self.samples.counts, {"received_words": self.received.rows,
+        # a pass's received words: its samples/ file and its duplicates/ file together
+        return files, self.samples.counts, {"received_words": self.samples.rows + self.duplicates.rows,
                                             "words_quarantined": self.quarantine.rows}
 
 
@@ -508,7 +511,7 @@ def _manifest(infos, d, grr_ns, mission, counts, issue_rows, unreadable, cover, 
             "words_dropped_duplicate_received": i.duplicates_dropped,
             "words_in_duplicate_frames": i.words_in_duplicate_frames,
             "words_kept_also_received": i.duplicates_kept,
-            # every word in the pass's received/ file, and those in its quarantine/ file
+            # the pass's received words (its samples/ and duplicates/ files), and its quarantine/ file
             "received_words": pass_extra[i.index]["received_words"],
             "words_quarantined": pass_extra[i.index]["words_quarantined"],
             "issues": pass_extra[i.index]["issues"],

@@ -8,7 +8,7 @@ Layout (docs/archive.md)::
       _dictionary.json                                the dictionary the values were decoded with
       samples/mission=M/station=S/<pass_id>.parquet   long table, one row per sample, sorted by time
       samples/mission=M/station=S/compressed.parquet  samples reconstructed from the compression dumps
-      received/mission=M/station=S/<pass_id>.parquet  every word the pass received (duplicate copies flagged)
+      duplicates/mission=M/station=S/<pass_id>.parquet  the pass's copies of words samples/ keeps from another pass
       quarantine/mission=M/station=S/<pass_id>.parquet  words that are not samples, with their bytes and reason
       groups/<group>/mission=M/station=S/<pass_id>.parquet  wide table per measurement group, each value at its time
       events/mission=M/events.parquet                 discretes, interrupts, switch selector, commands, stations
@@ -69,10 +69,6 @@ SAMPLE_SCHEMA = pa.schema([
     _field("frame", pa.int64(), "", "frame counter of the station recording"),
     _field("byte_offset", pa.int64(), "bytes", "offset of the word in its recording file"),
 ])
-# received/: every word a pass received, the losing copies of words another pass also received included
-RECEIVED_SCHEMA = SAMPLE_SCHEMA.append(
-    _field("duplicate", pa.bool_(), "", "True for the losing copy of a word another pass also received (that "
-           "copy is not in samples/)"))
 QUARANTINE_SCHEMA = pa.schema([
     _field("receipt_time", _TS, "ns UTC", "ground receipt time of the word's frame, corrected to the reference "
            "clock (null if unknown)"),
@@ -167,21 +163,21 @@ def _columns_meta(schema: pa.Schema) -> dict:
 class SamplesWriter:
     """Stream one pass's samples to ``samples/mission=M/station=S/<pass_id>.parquet``.
 
-    With ``received=True`` the file is ``received/...`` instead, in :data:`RECEIVED_SCHEMA`: every
-    word the pass received, with a ``duplicate`` column. Batches arrive in file order, which is
+    With ``duplicates=True`` the file is ``duplicates/...`` instead: the pass's losing copies of
+    words another pass also received (samples/ keeps the other copy), so that a pass's received
+    words are its samples/ file and its duplicates/ file together. Batches arrive in file order, which is
     time order except where frames arrived out of order; each row group is sorted by time, and the
     file is rewritten sorted if batches overlap.
     """
 
     def __init__(self, root: Path, mission: str, info, dictionary: Dictionary, row_group_rows: int = 1 << 20,
                  stem: str | None = None, *, station: str | None = None, pass_id: str | None = None,
-                 received: bool = False):
+                 duplicates: bool = False):
         # mission, station and pass id are checked names (lvdc.telemetry.names) by the time they get here
         station = station or info.station
         self.pass_id = pass_id or info.pass_id
-        base = SAMPLE_SCHEMA if not received else RECEIVED_SCHEMA
-        self.received = received
-        self.dir = root / ("received" if received else "samples") / f"mission={mission}" / f"station={station}"
+        base = SAMPLE_SCHEMA
+        self.dir = root / ("duplicates" if duplicates else "samples") / f"mission={mission}" / f"station={station}"
         self.dir.mkdir(parents=True, exist_ok=True)
         stem = stem or self.pass_id
         self.path = self.dir / f"{stem}.parquet"
@@ -211,7 +207,7 @@ class SamplesWriter:
         self.counts = np.zeros(4096, np.int64)
 
     def write(self, s: SampleBatch, source: str = "realtime", *, receipt_ns: np.ndarray | None = None,
-              receipt_known: np.ndarray | None = None, duplicate: np.ndarray | None = None) -> None:
+              receipt_known: np.ndarray | None = None) -> None:
         """``receipt_ns`` defaults to the batch's own (the decoder's ``receipt_ns``, else its
         ``time_ns``: a real-time word is received as it is taken); ``receipt_known`` masks the
         receipts that are unknown (null)."""
@@ -249,8 +245,6 @@ class SamplesWriter:
             pa.array(o(s.frame)),
             pa.array(o(s.byte_offset)),
         ]
-        if self.received:
-            cols.append(pa.array(np.zeros(n, bool) if duplicate is None else o(np.asarray(duplicate, bool))))
         self._w.write_table(pa.Table.from_arrays(cols, schema=self.schema), row_group_size=self.row_group_rows)
         self.rows += n
 

@@ -211,9 +211,13 @@ class SampleBatch:
 
     def winners(self) -> "SampleBatch":
         """The rows that are samples of the archive (not flagged ``duplicate``); the same batch if all are."""
-        if not self.duplicate.any():
-            return self
-        k = ~self.duplicate
+        return self if not self.duplicate.any() else self._rows(~self.duplicate)
+
+    def losers(self) -> "SampleBatch":
+        """The rows flagged ``duplicate``: this pass's copies of words another pass's copy stands for."""
+        return self._rows(self.duplicate)
+
+    def _rows(self, k: np.ndarray) -> "SampleBatch":
         return SampleBatch(info=self.info, time_ns=self.time_ns[k], t_grr_s=self.t_grr_s[k], id_code=self.id_code[k],
                            data_bits=self.data_bits[k], value=self.value[k], quality=self.quality[k],
                            frame=self.frame[k], byte_offset=self.byte_offset[k], receipt_ns=self.receipt_ns[k],

@@ -427,7 +427,7 @@ class Decoded:
     """Recordings decoded in memory (:func:`decode`): what the archive would hold, as arrays.
 
     ``samples`` maps each of :data:`SAMPLE_COLUMNS` to one array over every received sample of
-    every pass (``duplicate`` marks the losing copies the archive keeps in ``received/`` only);
+    every pass (``duplicate`` marks the losing copies the archive keeps in ``duplicates/`` only);
     ``quarantine`` maps :data:`QUARANTINE_COLUMNS` to the quarantined words; ``events`` maps the
     events table's columns (``time_ns``, ``t_grr_s``, ``t_event_grr_s``, ``kind``, ``name``,
     ``code``, ``station``, ``pass_id``) to arrays in the order paired; ``issues`` holds every issue
