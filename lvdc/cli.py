@@ -476,12 +476,19 @@ def info_cmd(ctx: click.Context, recordings: tuple[str, ...], dict_path: str | N
 
 # ---- simulator commands (simulate) ---------------------------------------------------------
 
+#: lvdc.simulator.run.MAX_ORBITS, not imported (that loads the whole simulator for every command);
+#: tests/test_time_tag.py asserts they agree.
+MAX_ORBITS = 48.0
+ORBITS_HELP = (f"Orbits of coast after S-IVB cutoff, at most {MAX_ORBITS:g}: the mission stays within "
+               "3 days (more is refused before anything runs, exit 2; a scenario whose orbit is so long "
+               "that the orbits end past 3 days is refused at cutoff, exit 1).")
+
 
 @cli.command("simulate")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
               help="Run directory for truth.parquet, telemetry_requests.parquet, summary.json.")
-@click.option("--orbits", default=4.0, show_default=True, type=click.FloatRange(min=0.0),
-              help="Orbits of coast after S-IVB cutoff.")
+@click.option("--orbits", default=4.0, show_default=True, type=click.FloatRange(min=0.0, max=MAX_ORBITS),
+              help=ORBITS_HELP)
 @click.option("--seed", default=0, show_default=True, type=int, help="Sensor-noise seed.")
 @click.option("--scenario", "scenario_path", type=click.Path(), default=None,
               help="Scenario TOML overriding the packaged SA-203 defaults.")
@@ -552,7 +559,8 @@ def simulate_cmd(ctx: click.Context, out_dir: str, orbits: float, seed: int,
 @cli.command("demo")
 @click.option("--out", "out_dir", default="lvdc-demo", show_default=True, type=click.Path(file_okay=False),
               help="Directory for the run, the recordings, the archive and the MCAP file.")
-@click.option("--orbits", default=4.0, show_default=True, type=click.FloatRange(min=0.0))
+@click.option("--orbits", default=4.0, show_default=True, type=click.FloatRange(min=0.0, max=MAX_ORBITS),
+              help=ORBITS_HELP)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.pass_context
 def demo_cmd(ctx: click.Context, out_dir: str, orbits: float, as_json: bool) -> None:

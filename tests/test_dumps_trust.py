@@ -31,6 +31,8 @@ from lvdc.telemetry.dictionary import default_dictionary
 
 D = default_dictionary()
 WORD_PERIOD_S = 0.5  # one dump word every other 1-s slot, roughly what the downlink gives a dump
+# the dump starts after the last sample of _blocks() (a block is dumped after its samples were taken)
+T_DUMP_S = 10_000.0
 
 
 def _signal(rng, n, kind):
@@ -66,7 +68,7 @@ def _stream(blocks):
 
 
 def _run(names, words, station="BDA"):
-    t = np.arange(words.size) * WORD_PERIOD_S
+    t = T_DUMP_S + np.arange(words.size) * WORD_PERIOD_S
     return reassemble_dumps(t, np.asarray(names, dtype=object), np.asarray(words, dtype=np.uint32),
                             np.full(words.size, station, dtype=object), D)
 
@@ -201,7 +203,7 @@ def test_every_sample_carries_the_receipt_time_of_its_blocks_last_word():
     blocks = _blocks()
     names, words, origin = _stream(blocks)
     r = _run(names, words)
-    t = np.arange(words.size) * WORD_PERIOD_S
+    t = T_DUMP_S + np.arange(words.size) * WORD_PERIOD_S
     last = {k: t[np.flatnonzero(origin == k)[-1]] for k in range(len(blocks))}
     assert r.receipt_t_grr_s.dtype == np.float64 and r.receipt_t_grr_s.shape == r.t_grr_s.shape
     for b in r.blocks:
@@ -286,7 +288,7 @@ def run_campaign(n_mutants: int, seed: int = 12) -> dict:
         n2, w2, o2, touched = _mutate(rng, names, words, origin, blocks)
         r = _run(n2, w2)
         got = _by_block(r)
-        t = np.arange(w2.size) * WORD_PERIOD_S
+        t = T_DUMP_S + np.arange(w2.size) * WORD_PERIOD_S
         stats["issue_rows"] += len(r.issues)
         for key, arrays in got.items():  # nothing emitted that is not an original block, unchanged
             if key not in clean or not _same(arrays, clean[key]):

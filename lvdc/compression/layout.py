@@ -23,7 +23,8 @@ Block = 6 header words, then data words (the last of them the check word)::
                                                           flags: bit 0 syllable units, bits 1-2
                                                           predictor (hold, linear, quadratic),
                                                           bit 3 coded, bit 5 checked
-    H2  t_first:26                 mission time of tick 0, B15 seconds (LSB 2**-10 s, like TASEC)
+    H2  t_first:26                 mission time of tick 0 modulo 65,536 s, B15 seconds (LSB 2**-10
+                                   s, like TASEC); the reader adds the epoch (resolve_t_first)
     H3  period:26                  tick period, LSB 2**-20 s (max 64 s)
     H4  n_samples:26               original samples (ticks) covered by the block
     H5  n_data_words:26            data words that follow, check word included (to skip the block)
@@ -85,6 +86,9 @@ __all__ = [
     "MAX_BLOCK_SAMPLES",
     "CODEC_CODES",
     "T_FIRST_LSB_S",
+    "T_FIRST_EPOCH_S",
+    "MAX_DUMP_DELAY_S",
+    "resolve_t_first",
     "PERIOD_LSB_S",
     "Field",
     "BlockHeader",
@@ -109,6 +113,17 @@ DATA_FIELD_BITS = 26
 LINK_WORD_BITS = 40
 #: Time LSB of the header's first-sample time: B15 seconds, the scale of TASEC (AS-206RAM list).
 T_FIRST_LSB_S = 2.0**-10
+#: Span of the header's first-sample time: the 26-bit H2 field at B15 (2**26 LSB of 2**-10 s, 65,536 s,
+#: 18 h 12 min) rolls over after it. H2 carries the mission time of tick 0 *modulo* this epoch; a
+#: reader puts the epoch back from the time the block was received (:func:`resolve_t_first`). A
+#: mission shorter than one epoch (the default four-orbit run ends near 21,500 s) writes and reads
+#: exactly the absolute time, as before the rollover existed.
+T_FIRST_EPOCH_S = 2.0**26 * T_FIRST_LSB_S
+#: The longest a writer may let pass between a block's first sample and the dump of its first
+#: word (the compression buffer refuses an older block, ``lvdc.simulator.compression_buffer``).
+#: Any delay under one epoch resolves; the 2.2 h margin (7,936 s) to the epoch covers a receipt
+#: time that a station's clock puts late.
+MAX_DUMP_DELAY_S = 57_600.0  # 16 h
 #: Time LSB of the header's tick period.
 PERIOD_LSB_S = 2.0**-20
 #: 3-bit codec code in H1. ``dpcm`` is the modern codec (payload layout in ``modern.py``).
@@ -151,6 +166,48 @@ MAX_SAMPLES_PER_WORD = 1024
 MAX_BLOCK_SAMPLES = MAX_SAMPLES_PER_WORD * (len(HEADER_WORDS) + 1 + CHECK_WORDS)
 _VMIN = -(1 << (DATA_FIELD_BITS - 1))
 _VMAX = (1 << (DATA_FIELD_BITS - 1)) - 1
+_T_FIRST_TICKS = 1 << DATA_FIELD_BITS  # H2 counts modulo this many LSB
+
+
+def resolve_t_first(t_mod_s: float, receipt_s: float) -> float:
+    """The absolute mission time of a block's tick 0 from its header's H2 and its receipt time.
+
+    H2 holds the time modulo :data:`T_FIRST_EPOCH_S` (65,536 s). A block is dumped after its
+    samples were taken, less than one epoch after (:data:`MAX_DUMP_DELAY_S`), so its tick 0 is the
+    latest time ``t_mod_s + k * T_FIRST_EPOCH_S`` (k = 0, 1, ...) at or before the receipt.
+
+    Parameters
+    ----------
+    t_mod_s : float
+        H2 as read (:attr:`BlockHeader.t_first_s`), s, in [0, 65,536).
+    receipt_s : float
+        Mission time (s from GRR) at which the block's first word was received.
+
+    Returns
+    -------
+    float
+        Mission time of tick 0, s from GRR.
+
+    Raises
+    ------
+    CompressionError
+        If the receipt comes before the block's first sample in every epoch (receipt earlier than
+        ``t_mod_s`` itself): the header or the receipt time is damaged.
+
+    >>> resolve_t_first(100.0, 300.0)
+    100.0
+    >>> resolve_t_first(100.0, 65_536.0 + 300.0)   # received in the second epoch: 65,636 s
+    65636.0
+    >>> resolve_t_first(65_000.0, 65_536.0 + 300.0)  # taken late in the first epoch, dumped after it
+    65000.0
+    """
+    k = np.floor((float(receipt_s) - float(t_mod_s)) / T_FIRST_EPOCH_S)
+    if k < 0:
+        raise CompressionError(
+            f"block's first sample at {t_mod_s:.3f} s (modulo {T_FIRST_EPOCH_S:.0f} s) comes after its receipt "
+            f"at {receipt_s:.3f} s: a block is dumped after its samples were taken (damage)"
+        )
+    return float(t_mod_s) + float(k) * T_FIRST_EPOCH_S
 
 
 def _pack_fields(fields: tuple[Field, ...], values: dict[str, int]) -> int:
@@ -196,12 +253,18 @@ class BlockHeader:
         return bool(self.flags & _FLAG_CHECKED)
 
     def pack(self) -> np.ndarray:
-        """The header as ``N_HEADER_WORDS`` uint32 words (26 data bits each)."""
+        """The header as ``N_HEADER_WORDS`` uint32 words (26 data bits each).
+
+        ``t_first_s`` is written modulo :data:`T_FIRST_EPOCH_S` (H2); a negative time is refused.
+        """
+        t_first = int(round(self.t_first_s / T_FIRST_LSB_S))
+        if t_first < 0:
+            raise CompressionError(f"header field t_first={self.t_first_s} s is before GRR; mission times are >= 0")
         values = {
             "id_code": self.id_code,
             "codec": CODEC_CODES[self.codec],
             "value_bits": self.value_bits,
-            "t_first": int(round(self.t_first_s / T_FIRST_LSB_S)),
+            "t_first": t_first % _T_FIRST_TICKS,
             "period": int(round(self.period_s / PERIOD_LSB_S)),
             "n_samples": self.n_samples,
             "n_data_words": self.n_data_words,
@@ -212,7 +275,11 @@ class BlockHeader:
 
     @classmethod
     def unpack(cls, words) -> "BlockHeader":
-        """Read a header from its first ``N_HEADER_WORDS`` words."""
+        """Read a header from its first ``N_HEADER_WORDS`` words.
+
+        ``t_first_s`` is H2 as stored, modulo :data:`T_FIRST_EPOCH_S`; :func:`resolve_t_first`
+        gives the mission time from the block's receipt time.
+        """
         if len(words) < N_HEADER_WORDS:
             raise CompressionError(f"a block header needs {N_HEADER_WORDS} words, found {len(words)}")
         v: dict[str, int] = {}

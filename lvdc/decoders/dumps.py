@@ -22,6 +22,11 @@ Trust (issue 12, docs/dev/trust.md):
   block at all is read in the older layout, its blocks reported ``verified = False``.
 * **Repeated blocks** (the same block received twice: two stations, a repeated dump) are kept
   once, the first received; ``blocks[k]["copies"]`` counts them.
+* **Time tags roll over.** H2 holds tick 0 modulo 65,536 s (``layout.T_FIRST_EPOCH_S``); the
+  epoch is the latest one that puts tick 0 at or before the receipt of the block's first word
+  (``layout.resolve_t_first``; writers dump a block within ``layout.MAX_DUMP_DELAY_S`` of its first
+  sample). A block received before its first sample in every epoch is damage: an issue row
+  (``dump_time``), the block not used.
 * Every word that ends up in no block is covered by an issue row (``t_grr_s`` .. ``t_last_s``).
 """
 
@@ -32,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lvdc.compression.codecs import reconstruct
-from lvdc.compression.layout import N_HEADER_WORDS, BlockHeader, TupleCoding, unpack_block
+from lvdc.compression.layout import N_HEADER_WORDS, BlockHeader, TupleCoding, resolve_t_first, unpack_block
 from lvdc.errors import CompressionError
 from lvdc.telemetry.dictionary import Dictionary
 from lvdc.telemetry.recording import Issue
@@ -77,7 +82,7 @@ def _segment(t, w, is_h, require_check: bool):
     h_run = _run_ahead(is_h)
     d_run = _run_ahead(~is_h)
     cand = np.flatnonzero(is_h & (h_run >= N_HEADER_WORDS))
-    accepted: list[tuple] = []  # (start, end, header, series, lsb values)
+    accepted: list[tuple] = []  # (start, end, header, series, lsb values, t_first_s resolved)
     failed: list[dict] = []
     pos = 0
     for p in cand.tolist():
@@ -117,7 +122,12 @@ def _segment(t, w, is_h, require_check: bool):
         except CompressionError as exc:
             fail("dump_damaged", str(exc), end - 1)
             continue
-        accepted.append((p, end, hdr, series, lsb_values))
+        try:
+            t_first_s = resolve_t_first(series.t_first_s, float(t[p]))
+        except CompressionError as exc:
+            fail("dump_time", f"{where}: {exc}", end - 1)
+            continue
+        accepted.append((p, end, hdr, series, lsb_values, t_first_s))
         pos = end
     return accepted, failed
 
@@ -168,7 +178,7 @@ def reassemble_dumps(t_grr_s: np.ndarray, names: np.ndarray, bits: np.ndarray, s
     out_t, out_id, out_v, out_raw, out_st, out_b, out_rt = [], [], [], [], [], [], []
     blocks: list[dict] = []
     seen: dict[bytes, int] = {}
-    for p, end, hdr, series, lsb_values in accepted:
+    for p, end, hdr, series, lsb_values, t_first_s in accepted:
         key = w[p:end].tobytes()
         if key in seen:  # the same block received again: kept once, the first received
             blocks[seen[key]]["copies"] += 1
@@ -180,10 +190,10 @@ def reassemble_dumps(t_grr_s: np.ndarray, names: np.ndarray, bits: np.ndarray, s
             continue
         k = len(blocks)
         seen[key] = k
-        ticks = series.t_first_s + np.arange(series.n_samples) * series.period_s
+        ticks = t_first_s + np.arange(series.n_samples) * series.period_s
         blocks.append({"block": k, "name": m.name, "id_octal": m.id_octal, "codec": hdr.codec,
                        "coding": TupleCoding.from_header(hdr.value_bits, hdr.flags).label,
-                       "n_samples": series.n_samples, "n_tuples": series.n_sent, "t_first_s": series.t_first_s,
+                       "n_samples": series.n_samples, "n_tuples": series.n_sent, "t_first_s": t_first_s,
                        "period_s": series.period_s, "station": str(st[p]), "words": int(end - p),
                        "verified": hdr.checked, "copies": 1, "receipt_t_grr_s": float(t[end - 1])})
         rounded = np.rint(lsb_values).astype(np.int64)

@@ -6,7 +6,10 @@ sampled at its source rate and reduced with its dictionary codec and aperture in
 Tolerance control (Medlin): before the buffer would overflow, the apertures of the interval are
 doubled until the interval's blocks fit what is free, and the aperture used is recorded per block.
 Blocks are dumped, whole, over the next passes; a block is started only if the pass has room for
-all of it (the LVDC knows its station table). The slot scheduler (``downlink.py``) asks
+all of it (the LVDC knows its station table). A block whose first sample is more than
+``layout.MAX_DUMP_DELAY_S`` (16 h) old when its dump would start is refused, counted lost: the
+receiver dates a block from its receipt, its header's time tag being modulo 65,536 s
+(``layout.resolve_t_first``), and could not date it right. The slot scheduler (``downlink.py``) asks
 :meth:`CompressionBuffer.next_word` for a word in the slots it gives the dump.
 """
 
@@ -16,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from lvdc.compression.codecs import encode
-from lvdc.compression.layout import MAX_BLOCK_SAMPLES, N_HEADER_WORDS, best_coding, pack_block
+from lvdc.compression.layout import MAX_BLOCK_SAMPLES, MAX_DUMP_DELAY_S, N_HEADER_WORDS, best_coding, pack_block
 from lvdc.telemetry.dictionary import Dictionary
 
 __all__ = ["CompressionBuffer", "III_M_QUANTITIES", "out_of_view_intervals"]
@@ -25,6 +28,8 @@ III_M_QUANTITIES = ("XDM", "YDM", "ZDM", "THETX", "THETY", "THETZ", "CHIX", "CHI
                     "XS", "YS", "ZS", "GX", "GY", "GZ", "ERRP", "ERRY", "ERRR", "APSP", "APSY", "APSR")
 _MISSION_ENDED = "mission ended before the buffer was dumped"
 _BUFFER_FULL = "buffer full even at the widest aperture"
+_TOO_OLD = (f"first sample more than {MAX_DUMP_DELAY_S:.0f} s old when its dump came "
+            "(the time tag rolls over every 65,536 s)")
 
 
 def out_of_view_intervals(views: list[tuple[float, float]], coast_start_s: float,
@@ -127,6 +132,7 @@ class CompressionBuffer:
         self._ready: list[int] = []  # ids of the blocks waiting to be dumped, in order
         self._dumping: tuple[int, int, int] | None = None  # (block id, word index, n words)
         self._overflow: list[dict] = []
+        self._too_old: list[dict] = []
 
     def _series(self, interval: tuple[float, float]):
         return _source_series(self.truth, self.dictionary, interval[0], interval[1])
@@ -157,6 +163,14 @@ class CompressionBuffer:
         block was ready, CMPH or CMPD, the word's bits). None when the next block would not fit in
         what is left of the pass at the dump rate (every other slot of ``slot_ns``)."""
         if self._dumping is None:
+            while self._ready and t_s - self.blocks[self._ready[0]]["t_first_s"] > MAX_DUMP_DELAY_S:
+                old = self.blocks[self._ready.pop(0)]  # the receiver could not date it (module docstring)
+                self._too_old.append(old)
+                self.words -= len(old["words"])
+                self.fill_t.append(t_s)
+                self.fill_w.append(self.words)
+            if not self._ready:
+                return None
             b = self.blocks[self._ready[0]]
             need_s = 2 * len(b["words"]) * slot_ns / 1e9
             if t_s + need_s > view_end_s:  # the whole block must fit in this pass
@@ -184,10 +198,12 @@ class CompressionBuffer:
             lost_now, _ = _compress(self._series(interval), 1 << 30, interval[1])
             never_buffered += lost_now
         self._next = len(self.intervals)
-        self.dumped = [b for b in self.blocks if b["id"] not in pending]
+        too_old = {b["id"] for b in self._too_old}
+        self.dumped = [b for b in self.blocks if b["id"] not in pending and b["id"] not in too_old]
         waiting = [b for b in self.blocks if b["id"] in pending]
-        self.lost = waiting + never_buffered + self._overflow
-        self.lost_reasons = [(_MISSION_ENDED, waiting + never_buffered), (_BUFFER_FULL, self._overflow)]
+        self.lost = waiting + never_buffered + self._overflow + self._too_old
+        self.lost_reasons = [(_MISSION_ENDED, waiting + never_buffered), (_BUFFER_FULL, self._overflow),
+                             (_TOO_OLD, self._too_old)]
 
     def stats(self) -> dict:
         """The buffer's figures for the downlink summary (after :meth:`close`)."""

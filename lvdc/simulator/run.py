@@ -34,9 +34,16 @@ from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.simulator.vehicle import Vehicle
 
 __all__ = ["SimulationResult", "simulate", "write_run", "orbit_elements", "FP_UNITS",
-           "TRUTH_UNITS", "EVENT_UNITS"]
+           "TRUTH_UNITS", "EVENT_UNITS", "MAX_MISSION_S", "MAX_ORBITS"]
 
 PI = math.pi
+#: The longest mission flown: 3 days from GRR to the end of coast. Beyond it nothing is validated
+#: (stations, buffer, the dump time tags' rollover, docs/FORMAT.md section 4.1).
+MAX_MISSION_S = 3 * 86_400.0
+#: Orbits accepted before flying: the SA-203 orbit (cutoff at GRR + 445 s, period 5,276 s) ends
+#: 48 orbits at GRR + 253,690 s, inside MAX_MISSION_S with 1.5 h to spare for another scenario's
+#: orbit; the mission's exact end (cutoff + orbits x period) is checked again at cutoff.
+MAX_ORBITS = 48.0
 
 # Flight-program columns (telemetry-dictionary mnemonics) and their units.
 FP_UNITS: dict[str, str] = {
@@ -165,11 +172,13 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     Raises
     ------
     SimulationError
-        The vehicle crashes, the guidance diverges, or cutoff never comes.
+        ``orbits`` is outside [0, :data:`MAX_ORBITS`] (before flying), the mission would end after
+        :data:`MAX_MISSION_S` (3 days, checked at cutoff), the vehicle crashes, the guidance
+        diverges, or cutoff never comes.
     """
     sc = scenario if scenario is not None else default_scenario()
-    if orbits < 0:
-        raise SimulationError(f"orbits must be >= 0, got {orbits}")
+    if not 0 <= orbits <= MAX_ORBITS:
+        raise SimulationError(f"orbits must be in [0, {MAX_ORBITS:g}] (a mission of at most 3 days), got {orbits}")
     rng = np.random.default_rng(seed)
     m, e, nav_cfg, seq_cfg = sc.mission, sc.earth, sc.navigation, sc.sequence
     k_north = earth.north_axis(m.launch_latitude_deg, m.firing_azimuth_deg)
@@ -373,6 +382,12 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     coast_rate = sc.minor_loop.rate_coast_hz
     dtc = 1.0 / coast_rate
     t_end = fp.cutoff_t + orbits * ins["period_s"]
+    if t_end > MAX_MISSION_S:
+        raise SimulationError(
+            f"{orbits:g} orbits of {ins['period_s']:.0f} s after cutoff at GRR + {fp.cutoff_t:.0f} s end at "
+            f"GRR + {t_end:.0f} s, beyond the {MAX_MISSION_S:.0f} s (3-day) mission limit; "
+            f"at most {math.floor((MAX_MISSION_S - fp.cutoff_t) / ins['period_s'] * 100) / 100:g} orbits fit"
+        )
     n_coast = max(0, int(math.floor((t_end - coast_start_t) / dtc)))
     coast = _coast(sc, fp, seq, s, att, coast_start_t, dtc, n_coast, p, cdm, cdv, k_north,
                    sensed + phase, bias, noise, rng, pulse, phase)
