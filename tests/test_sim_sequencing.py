@@ -456,7 +456,7 @@ def test_a_light_upper_stage_does_not_start_tb2_before_its_sensor():
 
 
 def test_scenario_times_and_the_table_agree_and_the_scenario_wins():
-    from lvdc.simulator.run import _sequence_table
+    from lvdc.simulator.sequencing import sequence_table as _sequence_table
 
     cfg = default_scenario().sequence
     def timed(table):

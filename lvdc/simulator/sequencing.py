@@ -8,8 +8,10 @@ that recognize each interrupt of table 1 and each discrete input of table 2 (``d
 through the command receiver interrupt; and the times of all of it in the telemetry (III.J item 6).
 
 :class:`Sequencer` keeps the time bases and the queue of pending outputs and actions, and records
-every event; ``run.py`` decides when a signal reaches the LVDC and what an output does to the
-vehicle. The event words and their bit layouts are in docs/sequencing.md.
+every event. :class:`FlightEvents` holds the flight program's sequencing routines: it decides
+whether a signal that reaches the LVDC is acted on and what an output does to the vehicle.
+:func:`sequence_table` is the table with the scenario's times. The event words and their bit
+layouts are in docs/sequencing.md.
 """
 
 from __future__ import annotations
@@ -18,12 +20,19 @@ import csv
 import dataclasses
 import heapq
 import io
+import math
 from importlib import resources
+from typing import TYPE_CHECKING, Callable
 
+import numpy as np
 import pyarrow as pa
 
-__all__ = ["Event", "Sequencer", "SwitchSelectorOutput", "InterruptLine", "DiscreteLine",
-           "switch_selector_table", "interrupt_table", "discrete_table", "SWITCH_SELECTOR_CHANNELS",
+if TYPE_CHECKING:
+    from lvdc.simulator.flight_program import FlightProgram
+    from lvdc.simulator.vehicle import Vehicle
+
+__all__ = ["Event", "Sequencer", "FlightEvents", "SwitchSelectorOutput", "InterruptLine", "DiscreteLine",
+           "sequence_table", "cutoff_cause", "switch_selector_table", "interrupt_table", "discrete_table", "SWITCH_SELECTOR_CHANNELS",
            "STAGE_CODES", "ssw_word", "gcvw_word", "emr_word", "EVENT_WORDS", "EVENTS_SCHEMA"]
 
 STAGE_CODES = {"IU": 0, "S-IB": 1, "S-IVB": 3}  # NASSP's stage numbering (facts section 2) [N]
@@ -378,3 +387,302 @@ class Sequencer:
 
 def _name_of(p) -> str:
     return p[3].function if p[2] == "ss" else p[3][0]
+
+
+def sequence_table(cfg):
+    """The switch-selector table with the scenario's [sequence] times for the outputs that fly the
+    vehicle (their defaults equal the table's; a scenario may move them)."""
+    offsets = {"IECO": cfg.ieco_after_tb2_s, "OECO_BACKUP": cfg.oeco_backup_after_tb2_s,
+               "ULLAGE_IGNITION": cfg.ullage_ignition_after_tb3_s,
+               "SEPARATION": cfg.separation_after_tb3_s, "J2_START": cfg.j2_start_after_tb3_s,
+               "ULLAGE_JETTISON": cfg.j2_start_after_tb3_s + cfg.jettison_after_ignition_s}
+    return tuple(dataclasses.replace(r, offset_s=float(offsets[r.function]))
+                 if r.function in offsets else r for r in switch_selector_table())
+
+def cutoff_cause(seq: Sequencer) -> str:
+    """What ended the S-IVB burn, from the flight's events (the summary's ``cutoff_cause``)."""
+    tb4 = next((e_ for e_ in seq.events if e_.kind == "time_base" and e_.value == 4), None)
+    if any(e_.name == "S-IVB PROPELLANT DEPLETION" for e_ in seq.events):
+        return "S-IVB propellant depletion"
+    if tb4 is not None and "engine" in tb4.status:
+        return "S-IVB engine out"
+    return "velocity (IGM)"
+
+class FlightEvents:
+    """The flight program's sequencing routines (docs/sequencing.md), and what outputs do.
+
+    Interrupt and discrete routines decide whether a signal is acted on (its line applies to SA-203
+    and the flight is in the signal's window); the backups run in the major loop; every output is
+    issued through the sequencer's switch-selector routine and executed here on the truth vehicle.
+    """
+
+    def __init__(self, sc, seq: Sequencer, veh: Vehicle, fp: FlightProgram, s, faults):
+        self.sc, self.seq, self.veh, self.fp, self.s = sc, seq, veh, fp, s
+        self.cfg = sc.sequence
+        # (t) -> (station in view or None, next AOS or None); set for the orbit once its
+        # trajectory is known (None: commands are taken at their times)
+        self.contact: Callable[[float], tuple[str | None, float | None]] | None = None
+        self.ground_log: list[dict] = []  # the ground's side: commands held for AOS or never sent
+        self.faults = faults
+        self.insertion_state = None
+        self.level_sensed = False
+        self.oeco_signalled = False
+        self._low_thrust_cycles = 0
+        self.tv = {"reference_s": self.cfg.tv_time_reference_s,
+                   "interval_s": self.cfg.tv_station_interval_s, "updates": 0}
+        f = sc.faults
+        for it in f.spurious_interrupts:
+            seq.schedule_action(float(it["t_grr_s"]), "INTERRUPT", int(it["number"]), "spurious")
+        for it in f.memory_errors:
+            seq.schedule_action(float(it["t_grr_s"]), "TLC", int(it["module"]))
+        if f.sivb_engine_out_t_grr_s >= 0.0:
+            seq.schedule_action(float(f.sivb_engine_out_t_grr_s), "J2_FAILURE")
+        bad = set(f.corrupted_ground_commands)
+        for i, c in enumerate(sc.ground.commands):
+            seq.schedule_action(float(c["t_grr_s"]), "GROUND_COMMAND", dict(c), i in bad)
+        src = self.cfg.lh2_ullage_stop_source
+        if src == "discrete":
+            seq.schedule_action(self.cfg.lh2_ullage_stop_t_grr_s, "DIN", 17)
+        elif src == "ground":
+            seq.schedule_action(self.cfg.lh2_ullage_stop_t_grr_s, "GROUND_COMMAND",
+                                {"command": "lh2_ullage_stop"}, False)
+
+    # ---- prelaunch and the primary signals -------------------------------------------------
+    def grr(self, t: float) -> None:
+        """Prepare-for-GRR discrete, the GRR interrupt, TB0, the RCA 110A interrupt, the EMR."""
+        seq = self.seq
+        seq.discrete_in(t, 16, True, True, "GRR expected")
+        seq.interrupt(t, 7, True, "guidance reference release")
+        seq.start_time_base(0, t)
+        seq.discrete_out(t, 2, True, "GRR taken (to the RCA 110A)")
+        seq.error_monitor(t, 0, "clear at GRR")
+
+    def liftoff_discrete(self, t: float) -> None:
+        in_tb0 = self.fp.liftoff_t is None
+        self.seq.discrete_in(t, 24, True, in_tb0, "liftoff: TB1" if in_tb0 else "already in TB1")
+        if in_tb0:
+            self._tb1(t, "primary: liftoff discrete (DIN 24)")
+
+    def _tb1(self, t: float, status: str) -> None:
+        self.fp.liftoff(t)
+        self.seq.start_time_base(1, t, status)
+
+    def _tb2(self, t: float, status: str) -> None:
+        self.fp.tb2_t = t
+        self.seq.start_time_base(2, t, status)
+
+    def _tb3(self, t: float, status: str) -> None:
+        self.fp.oeco(t)
+        self.seq.cancel("OECO_BACKUP")
+        self.seq.start_time_base(3, t, status)
+        self.fp.note_transient(t, 20.0)
+
+    def _tb4(self, t: float, status: str) -> None:
+        fp, veh = self.fp, self.veh
+        if fp.cutoff_t is not None:
+            return
+        veh.j2_cutoff_s = min(veh.j2_cutoff_s, t)
+        fp.cutoff_t = t
+        self.seq.start_time_base(4, t, status)
+        fp.note_transient(t, 5.0)
+        self.insertion_state = (self.s.copy(), t, fp.cutoff_velocity_check(t))
+        # the TV coverage start sequence is armed in orbit (section III.I)
+        self._schedule_tv(t)
+
+    def on_interrupt(self, t: float, number: int, spurious: bool = False) -> None:
+        """The interrupt routine for LVDA line ``number``: act if applicable and in its window."""
+        fp, seq, veh = self.fp, self.seq, self.veh
+        line = seq.interrupts[number]
+        if not line.applicable:
+            seq.interrupt(t, number, False)
+            return
+        t1 = fp.liftoff_t
+        if number == 2:  # S-IB low level sense: TB2
+            v = math.sqrt(float(fp.v @ fp.v))
+            if fp.tb2_t is None and t1 is not None and t - t1 > self.cfg.tb2_min_tb1_s \
+                    and v > self.cfg.tb2_min_velocity_m_s:
+                seq.interrupt(t, 2, True, "TB2")
+                self._tb2(t, "primary: low-level-sense interrupt")
+            elif fp.tb2_t is not None:
+                seq.interrupt(t, 2, False, "TB2 already started")
+            else:
+                seq.interrupt(t, 2, False, "outside its window (TB1 + 132 s, V > 500 m/s)")
+        elif number == 5:  # S-I propellant depletion / outboard cutoff: TB3
+            if fp.tb3_t is None and t1 is not None and t - t1 > self.cfg.tb2_min_tb1_s:
+                seq.interrupt(t, 5, True, "TB3")
+                seq.discrete_in(t, 14, True, True, "outboard engines out confirmed")
+                if fp.tb2_t is None:
+                    self._tb2(t, "backup: outboard cutoff seen before TB2")
+                self._tb3(t, "primary: outboard-cutoff interrupt")
+            else:
+                seq.interrupt(t, 5, False, "TB3 already started" if fp.tb3_t is not None
+                              else "outside its window (TB1 + 132 s)")
+        elif number == 4:  # S-IVB engine out: TB4
+            if veh.j2_start_s <= t and fp.cutoff_t is None:
+                seq.interrupt(t, 4, True, "TB4")
+                self._tb4(t, "primary: S-IVB engine-out interrupt")
+            else:
+                seq.interrupt(t, 4, False, "no S-IVB burn in progress")
+        elif number == 7:
+            seq.interrupt(t, 7, False, "GRR already taken")
+        elif number == 8:
+            seq.interrupt(t, 8, False, "no command word in the receiver")
+        elif number == 9:
+            self._tlc(t, 1)
+        elif number == 3:
+            seq.interrupt(t, 3, False, "program re-cycle is honoured only before GRR")
+        elif number == 11:
+            seq.interrupt(t, 11, False, "no switch-selector output in progress")
+        else:  # 12: the minor loop runs on its own timer; a stray one is recorded only
+            seq.interrupt(t, number, False, "minor loop already timed")
+
+    def _tlc(self, t: float, module: int) -> None:
+        """TLC-simultaneous memory error: read the error monitor register, use the duplex copy."""
+        self.seq.interrupt(t, 9, True, f"memory error in module {module}: duplex copy used")
+        self.seq.error_monitor(t, emr_word(True, module, 0, True),
+                               f"TLC simultaneous error, module {module}, recovered")
+
+    def major_loop_backups(self, t: float, sensed_rate_m_s2: np.ndarray) -> None:
+        """Backups evaluated each computation cycle (docs/sequencing.md section 3)."""
+        fp, veh, cfg = self.fp, self.veh, self.cfg
+        if fp.liftoff_t is None:
+            if t >= cfg.liftoff_backup_after_grr_s - 1e-9 \
+                    and sensed_rate_m_s2[1] > cfg.liftoff_backup_accel_m_s2:
+                self._tb1(t, f"backup: vertical acceleration {sensed_rate_m_s2[1]:.2f} m/s^2 > "
+                             f"{cfg.liftoff_backup_accel_m_s2} m/s^2")
+            return
+        if fp.tb2_t is None and fp.tb3_t is None:
+            v = math.sqrt(float(fp.v @ fp.v))
+            if t - fp.liftoff_t >= cfg.tb2_backup_min_tb1_s and v > cfg.tb2_min_velocity_m_s \
+                    and fp.fm >= cfg.tb2_backup_fm_m_s2:
+                self._tb2(t, f"backup: F/M {fp.fm:.2f} m/s^2 >= {cfg.tb2_backup_fm_m_s2} m/s^2")
+        # the raw accelerometer rate, before the reasonableness test (which would reject the very
+        # thrust loss it has to see), below the limit for two cycles in a row
+        fm_raw = float(np.linalg.norm(sensed_rate_m_s2))
+        armed = veh.j2_start_s + cfg.sivb_engine_out_armed_after_j2_start_s <= t
+        low = armed and fp.cutoff_t is None and fm_raw < cfg.sivb_engine_out_fm_m_s2
+        if low and self._low_thrust_cycles >= 1:
+            self._tb4(t, f"backup: measured F/M {fm_raw:.2f} m/s^2 < "
+                         f"{cfg.sivb_engine_out_fm_m_s2} m/s^2 for two cycles (S-IVB engine out)")
+        self._low_thrust_cycles = self._low_thrust_cycles + 1 if low else 0
+
+    def sivb_engine_out(self, t: float) -> None:
+        """The J-2 stopped (depletion or failure): its interrupt, unless that has failed."""
+        if not self.faults["sivb_engine_out_interrupt_failed"]:
+            self.on_interrupt(t, 4)
+
+    # ---- TV coverage and ground commands ---------------------------------------------------
+    def _tv_starts(self) -> list[float]:
+        ref, dt = self.tv["reference_s"], self.tv["interval_s"]
+        return [ref + k * dt for k in range(self.cfg.tv_transmissions)]
+
+    def _schedule_tv(self, t: float) -> None:
+        for ts in self._tv_starts():
+            if ts >= t:
+                self.seq.schedule(ts, "TV_START")
+                self.seq.schedule(ts + self.cfg.tv_on_s, "TV_STOP")
+
+    def _ground_command(self, t: float, cmd: dict, corrupted: bool) -> None:
+        seq, fp = self.seq, self.fp
+        kind = cmd["command"]
+        if self.contact is not None:
+            station, next_aos = self.contact(t)
+            if station is None:  # no station can uplink: the ground holds the command for the next AOS
+                entry = {"t_grr_s": float(cmd["t_grr_s"]), "command": kind, "held_at_t_grr_s": t}
+                if next_aos is None:
+                    self.ground_log.append(entry | {"status": "not sent: no station in view before the end of the run"})
+                else:
+                    self.ground_log.append(entry | {"status": "held for the next AOS", "sent_t_grr_s": next_aos})
+                    seq.schedule_action(next_aos, "GROUND_COMMAND", cmd, corrupted)
+                return
+        seq.discrete_in(t, 2, True, True, "command word in the receiver")
+        seq.interrupt(t, 8, True, f"ground command {kind}")
+        seq.discrete_in(t, 2, False, True, "command word read")
+        n = self.tv["updates"]
+        if corrupted:
+            seq.ground_command(t, kind, "refused: command word failed its check", n)
+        elif fp.cutoff_t is None:
+            seq.ground_command(t, kind, "refused: not in orbit", n)
+        elif kind == "lh2_ullage_stop":
+            seq.ground_command(t, kind, "applied", n)
+            seq.schedule(t, "LH2_ULLAGE_STOP")
+        elif n >= self.cfg.tv_update_limit:
+            seq.ground_command(t, kind, "refused: update limit reached", n)
+        else:
+            # a transmission already started runs to its stop; later starts are replaced
+            running = [x for x in seq.pending("TV_STOP") if x - self.cfg.tv_on_s <= t]
+            seq.cancel("TV_START", after_s=t)
+            seq.cancel("TV_STOP", after_s=t)
+            for x in running:
+                seq.schedule(x, "TV_STOP")
+            self.tv.update(reference_s=float(cmd["time_reference_s"]),
+                           interval_s=float(cmd["station_interval_s"]), updates=n + 1)
+            self._schedule_tv(t)
+            # verification: read the stored start sequence back and compare with the command
+            stored = self._tv_starts()
+            sent = [float(cmd["time_reference_s"]) + k * float(cmd["station_interval_s"])
+                    for k in range(self.cfg.tv_transmissions)]
+            status = "applied, verified" if stored == sent else "refused: command word failed its check"
+            checksum = int(round(sum(stored))) & 0xFFF
+            seq.ground_command(t, kind, status, n + 1, checksum)
+
+    # ---- issuing ---------------------------------------------------------------------------
+    def issue_due(self, t: float) -> None:
+        """Issue every output and run every action due at or before ``t``, in time order."""
+        while (p := self.seq.pop_next(t)) is not None:
+            tc, kind, name, item = p
+            if kind == "ss":
+                if name is not None:
+                    self._execute(name, tc)
+            else:
+                self._action(tc, item)
+
+    def _action(self, tc: float, item: tuple) -> None:
+        name = item[0]
+        if name == "TB4_START":
+            self._tb4(tc, f"primary: {item[1]}")
+        elif name == "INTERRUPT":
+            self.on_interrupt(tc, item[1], spurious=True)
+        elif name == "TLC":
+            self._tlc(tc, item[1])
+        elif name == "J2_FAILURE":
+            if self.veh.j2_start_s <= tc < self.veh.j2_cutoff_s:
+                self.veh.j2_cutoff_s = tc
+                self.seq.note(tc, "S-IVB ENGINE FAILURE (TRUTH)")
+                self.sivb_engine_out(tc)
+        elif name == "GROUND_COMMAND":
+            self._ground_command(tc, item[1], item[2])
+        elif name == "DIN":
+            in_orbit = self.fp.cutoff_t is not None
+            self.seq.discrete_in(tc, item[1], True, in_orbit,
+                                 "LH2 ullaging stop" if in_orbit else "not in orbit")
+            if in_orbit:
+                self.seq.schedule(tc, "LH2_ULLAGE_STOP")
+
+    def _execute(self, name: str, tc: float) -> None:
+        """What a switch-selector output does to the truth vehicle and the flight program."""
+        veh, fp, s = self.veh, self.fp, self.s
+        if name == "IECO":
+            if veh.sib_engines > 4:
+                veh.sib_engines = 4
+                self.seq.discrete_in(tc, 15, True, True, "inboard engines out confirmed")
+            fp.note_transient(tc)
+        elif name == "OECO_BACKUP":
+            veh.sib_engines = 0
+            if fp.tb3_t is None:
+                self._tb3(tc, f"backup: timed, T2 + {self.cfg.oeco_backup_after_tb2_s} s")
+        elif name == "ULLAGE_IGNITION":
+            veh.ullage_start_s = tc
+        elif name == "SEPARATION":
+            s[6] -= veh.separate()
+            fp.note_transient(tc)
+            self.seq.discrete_in(tc, 12, True, True, "S-IB/S-IVB separation confirmed")
+        elif name == "J2_START":
+            veh.j2_start_s = tc
+            self.seq.note(tc, "S-IVB IGNITION", "truth")
+            fp.note_transient(tc, veh.j2_ramp_s + 3.0)
+        elif name == "ULLAGE_JETTISON":
+            s[6] -= veh.jettison()
+        elif name == "MR_SHIFT":
+            veh.mr_shift_start_s = tc
+            fp.note_transient(tc, veh.mr_shift_s + 2.0)
