@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from lvdc.errors import ArchiveError, ScenarioError, SimulationError
+from lvdc.errors import ArchiveError, SimulationError
 from lvdc.simulator import earth, truth
 from lvdc.simulator.flight_program import (
     FlightProgram,
@@ -28,15 +28,8 @@ from lvdc.simulator.flight_program import (
     orbital_navigation,
     wrap_rad,
 )
-from lvdc.simulator.scenario import Scenario, default_scenario
-from lvdc.simulator.sequencing import (
-    FlightEvents,
-    Sequencer,
-    cutoff_cause,
-    interrupt_table,
-    sequence_table,
-    switch_selector_table,
-)
+from lvdc.simulator.scenario import Scenario, check_faults, default_scenario
+from lvdc.simulator.sequencing import FlightEvents, Sequencer, cutoff_cause, sequence_table
 from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.simulator.vehicle import Vehicle
 
@@ -182,7 +175,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     k_north = earth.north_axis(m.launch_latitude_deg, m.firing_azimuth_deg)
     omega = e.rotation_rate_rad_s
     veh = Vehicle(sc)
-    faults = _check_faults(sc)
+    faults = check_faults(sc)
     seq = Sequencer(sequence_table(seq_cfg),
                     readback={r["function"]: r["result"] for r in sc.faults.switch_selector_readback})
     fp = FlightProgram(sc, k_north)
@@ -413,63 +406,6 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
         progress(1.0)
     return SimulationResult(table=table, telemetry_requests=requests, summary=summary, scenario=sc,
                             events=seq.events_table(), passes=passes)
-
-
-_FAULT_KEYS = {"spurious_interrupts": {"t_grr_s", "number"}, "memory_errors": {"t_grr_s", "module"},
-               "switch_selector_readback": {"function", "result"}}
-
-
-def _check_faults(sc) -> dict:
-    """Validate the [faults], [ground] and sequencing settings once (ScenarioError names the key)."""
-    f = sc.faults
-    problems = []
-    for key, fields in _FAULT_KEYS.items():
-        for i, item in enumerate(getattr(f, key)):
-            if not isinstance(item, dict) or set(item) != fields:
-                problems.append(f"faults.{key}[{i}] must be a table with keys {sorted(fields)}")
-    ints = interrupt_table()
-    for i, item in enumerate(f.spurious_interrupts):
-        if isinstance(item, dict) and item.get("number") not in ints:
-            problems.append(f"faults.spurious_interrupts[{i}].number must be an LVDA line 1-12, "
-                            f"found {item.get('number')!r}")
-    for i, item in enumerate(f.memory_errors):
-        if isinstance(item, dict) and item.get("module") not in range(1, 7):
-            problems.append(f"faults.memory_errors[{i}].module must be 1-6, found {item.get('module')!r}")
-    functions = {r.function for r in switch_selector_table()}
-    for i, item in enumerate(f.switch_selector_readback):
-        if isinstance(item, dict) and (item.get("function") not in functions
-                                       or item.get("result") not in ("retry", "fail")):
-            problems.append(f"faults.switch_selector_readback[{i}] must name a function of the "
-                            "sequence table and result = \"retry\" | \"fail\", found "
-                            f"{dict(item)!r}")
-    cmds = sc.ground.commands
-    for i, c in enumerate(cmds):
-        ok = isinstance(c, dict) and c.get("command") in ("tv_update", "lh2_ullage_stop") \
-            and isinstance(c.get("t_grr_s"), (int, float))
-        if ok and c["command"] == "tv_update":
-            ok = set(c) == {"t_grr_s", "command", "time_reference_s", "station_interval_s"} \
-                and c["station_interval_s"] > 0
-        elif ok:
-            ok = set(c) == {"t_grr_s", "command"}
-        if not ok:
-            problems.append(f"ground.commands[{i}] must be {{t_grr_s, command = \"tv_update\", "
-                            "time_reference_s, station_interval_s > 0}} or {t_grr_s, command = "
-                            f"\"lh2_ullage_stop\"}}, found {c!r}")
-    if not isinstance(sc.ground.require_station_in_view, bool):
-        problems.append("ground.require_station_in_view must be true or false, found "
-                        f"{sc.ground.require_station_in_view!r}")
-    for i, k in enumerate(f.corrupted_ground_commands):
-        if not isinstance(k, int) or not 0 <= k < len(cmds):
-            problems.append(f"faults.corrupted_ground_commands[{i}] must index ground.commands "
-                            f"(0-{len(cmds) - 1}), found {k!r}")
-    if sc.sequence.lh2_ullage_stop_source not in ("discrete", "ground", "none"):
-        problems.append("sequence.lh2_ullage_stop_source must be \"discrete\", \"ground\" or "
-                        f"\"none\", found {sc.sequence.lh2_ullage_stop_source!r}")
-    if problems:
-        raise ScenarioError(f"{len(problems)} problem(s) in scenario {sc.source}:\n  "
-                            + "\n  ".join(problems))
-    return {k: getattr(f, k) for k in ("liftoff_discrete_failed", "level_sensor_failed",
-                                       "oeco_signal_failed", "sivb_engine_out_interrupt_failed")}
 
 
 def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, noise, rng, pulse,
