@@ -140,7 +140,7 @@ def test_node_measurement_matches_the_igm_target_plane():
     """summary.json's descending node is measured the way appendix A defines the preset
     (lambda_N - lambda_L east of the GRR launch meridian): a state in the [A_PR4] target plane,
     moving from Y_4 towards X_4, reads back the presets."""
-    from lvdc.simulator.run import orbit_elements
+    from lvdc.simulator.summary import orbit_elements
 
     m = a_pr4(math.radians(28.531424), math.radians(72.0), math.radians(120.43206),
               math.radians(31.952112))

@@ -17,7 +17,8 @@ from click.testing import CliRunner
 from lvdc.cli import cli
 from lvdc.simulator import earth, truth
 from lvdc.simulator.flight_program import FlightProgram
-from lvdc.simulator.run import COLUMNS, FP_UNITS, simulate, write_run
+from lvdc.simulator.columns import COLUMNS, FP_UNITS
+from lvdc.simulator.run import simulate, write_run
 from lvdc.simulator.scenario import default_scenario
 
 # done-when bounds (issue 3)

@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 
 from lvdc.errors import ArchiveError, SimulationError
 from lvdc.simulator import earth, truth
+from lvdc.simulator.columns import ANGLE_WORDS, COL, COLUMNS, FP_UNITS, TRUTH_STORED, TRUTH_UNITS
 from lvdc.simulator.flight_program import (
     FlightProgram,
     coast_commands,
@@ -29,62 +30,14 @@ from lvdc.simulator.flight_program import (
     wrap_rad,
 )
 from lvdc.simulator.scenario import Scenario, check_faults, default_scenario
-from lvdc.simulator.sequencing import FlightEvents, Sequencer, cutoff_cause, sequence_table
+from lvdc.simulator.sequencing import FlightEvents, Sequencer, sequence_table
 from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
+from lvdc.simulator.summary import flight_summary, orbit_elements
 from lvdc.simulator.vehicle import Vehicle
 
-__all__ = ["SimulationResult", "simulate", "write_run", "orbit_elements", "FP_UNITS",
-           "TRUTH_UNITS", "EVENT_UNITS"]
+__all__ = ["SimulationResult", "simulate", "write_run"]
 
 PI = math.pi
-
-# Flight-program columns (telemetry-dictionary mnemonics) and their units.
-FP_UNITS: dict[str, str] = {
-    "TASEC": "s", "TB": "s", "TBN": "1",
-    "CHIX": "pirad", "CHIY": "pirad", "CHIZ": "pirad",
-    "MLCHIX": "pirad", "MLCHIY": "pirad", "MLCHIZ": "pirad",
-    "DCHIX": "pirad", "DCHIY": "pirad", "DCHIZ": "pirad",
-    "THETX": "pirad", "THETY": "pirad", "THETZ": "pirad",
-    "FINEX": "pirad", "FINEY": "pirad", "FINEZ": "pirad",
-    "ERRP": "pirad", "ERRY": "pirad", "ERRR": "pirad",
-    "APSP": "pirad", "APSY": "pirad", "APSR": "pirad",
-    "LAD1": "pirad", "LAD2": "pirad", "LAD3": "pirad", "LAD4": "pirad", "LAD5": "pirad",
-    "ACCX": "pulse_0.05m/s", "ACCY": "pulse_0.05m/s", "ACCZ": "pulse_0.05m/s", "ACCT": "s",
-    "XS": "m", "YS": "m", "ZS": "m", "XDS": "m/s", "YDS": "m/s", "ZDS": "m/s", "V": "m/s",
-    "1/R": "1/m", "GX": "m/s^2", "GY": "m/s^2", "GZ": "m/s^2",
-    "XDM": "m/s", "YDM": "m/s", "ZDM": "m/s", "XDDM": "m/s^2", "YDDM": "m/s^2", "ZDDM": "m/s^2",
-    "F/M": "m/s^2", "(M/F)I": "s^2/m", "(M/F)S": "s^2/m", "IGX": "m/s", "IGY": "m/s", "IGZ": "m/s",
-    "ALT": "m",
-    "T1I": "s", "T2I": "s", "TT": "s", "TAU1": "s", "TAU2": "s", "PSI(T)": "pirad",
-    "XV": "m", "YV": "m", "XDV": "m/s", "YDV": "m/s", "ZDV": "m/s",
-    "DXDV": "m/s", "DYDV": "m/s", "DZDV": "m/s", "CHITY": "pirad", "CHITZ": "pirad",
-    "CHIYP": "pirad", "CHIZP": "pirad", "N1": "pirad", "N2": "pirad/s", "N3": "pirad",
-    "N4": "pirad/s", "SMCY": "pirad", "SMCZ": "pirad", "X4": "m", "Y4": "m", "Z4": "m",
-    "TCO": "s", "DRAGX": "m/s^2", "DRAGY": "m/s^2", "DRAGZ": "m/s^2",
-}
-_ANGLE_WORDS = {k for k, u in FP_UNITS.items() if u.startswith("pirad")}
-_FP_COLUMNS = list(FP_UNITS)
-# Event words (telemetry requests only, not truth-table columns): time word and identity word of
-# each event pair, and the error monitor register (docs/sequencing.md section 4)
-EVENT_UNITS: dict[str, str] = {
-    "T(I)": "s", "INTT": "s", "INTW": "1", "DINT": "s", "DINW": "1", "DOUTT": "s", "DOUTW": "1",
-    "SST": "s", "SSW": "1", "GCVT": "s", "GCVW": "1", "EMR": "1",
-}
-FP_UNITS.update(EVENT_UNITS)
-
-TRUTH_UNITS: dict[str, str] = {
-    "truth_x_eci_m": "m", "truth_y_eci_m": "m", "truth_z_eci_m": "m",
-    "truth_vx_eci_m_s": "m/s", "truth_vy_eci_m_s": "m/s", "truth_vz_eci_m_s": "m/s",
-    "truth_mass_kg": "kg", "truth_thrust_vac_n": "N",
-    "truth_pitch_rad": "rad", "truth_yaw_rad": "rad", "truth_roll_rad": "rad",
-    "truth_sensed_dvx_m_s": "m/s", "truth_sensed_dvy_m_s": "m/s", "truth_sensed_dvz_m_s": "m/s",
-    "truth_altitude_m": "m", "truth_radius_m": "m", "truth_velocity_m_s": "m/s",
-    "truth_flight_path_angle_deg": "deg",
-}
-_TRUTH_STORED = list(TRUTH_UNITS)[:14]
-COLUMNS = ["t_grr_s"] + list(TRUTH_UNITS) + _FP_COLUMNS
-_COL = {name: i for i, name in enumerate(COLUMNS)}
-
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class SimulationResult:
@@ -108,42 +61,6 @@ class SimulationResult:
     scenario: Scenario
     events: pa.Table | None = None
     passes: tuple[Pass, ...] | None = None
-
-
-def orbit_elements(r, v, mu, north, launch_up=(0.0, 1.0, 0.0), equatorial_radius_m=6378166.0):
-    """Insertion quantities from a state vector (truth), with the node as section III.B uses it.
-
-    The descending node is measured in the equatorial plane from the launch meridian at GRR (the
-    meridian plane through +Y of the space-fixed system) eastward to the descending node, i.e. the
-    preset (lambda_N - lambda_L) of appendix A.
-    """
-    r = np.asarray(r, float)
-    v = np.asarray(v, float)
-    k = np.asarray(north, float)
-    rm = float(np.linalg.norm(r))
-    vm = float(np.linalg.norm(v))
-    h = np.cross(r, v)
-    hm = float(np.linalg.norm(h))
-    incl = math.degrees(math.acos(max(-1.0, min(1.0, float(h @ k) / hm))))
-    n_asc = np.cross(k, h)
-    n_desc = -n_asc / np.linalg.norm(n_asc)
-    up = np.asarray(launch_up, float)
-    m = up - (up @ k) * k
-    m /= np.linalg.norm(m)
-    node = math.degrees(math.atan2(float(np.cross(m, n_desc) @ k), float(m @ n_desc))) % 360.0
-    fpa = math.degrees(math.asin(max(-1.0, min(1.0, float(r @ v) / (rm * vm)))))
-    ev = np.cross(v, h) / mu - r / rm
-    e = float(np.linalg.norm(ev))
-    energy = vm * vm / 2.0 - mu / rm
-    a = -mu / (2.0 * energy)
-    rp, ra = a * (1.0 - e), a * (1.0 + e)
-    return {
-        "velocity_m_s": vm, "radius_m": rm, "flight_path_angle_deg": fpa, "inclination_deg": incl,
-        "descending_node_deg": node, "eccentricity": e, "semi_major_axis_m": a,
-        "perigee_radius_m": rp, "apogee_radius_m": ra,
-        "perigee_altitude_m": rp - equatorial_radius_m, "apogee_altitude_m": ra - equatorial_radius_m,
-        "period_s": 2.0 * PI * math.sqrt(a**3 / mu),
-    }
 
 
 def _quantize(a: float, res: float) -> float:
@@ -215,11 +132,11 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     insertion_state = None
     max_steps = int(1200.0 / dt)
     rows = np.full((max_steps, len(COLUMNS)), np.nan)
-    truth_idx = [_COL[c] for c in _TRUTH_STORED]
+    truth_idx = [COL[c] for c in TRUTH_STORED]
     ml_names = ["TASEC", "TB", "TBN", "MLCHIX", "MLCHIY", "MLCHIZ", "DCHIX", "DCHIY", "DCHIZ",
                 "THETX", "THETY", "THETZ", "FINEX", "FINEY", "FINEZ", "ERRP", "ERRY", "ERRR",
                 "LAD1", "LAD2", "LAD3", "LAD4", "LAD5", "APSP", "APSY", "APSR"]
-    ml_idx = [_COL[c] for c in ml_names]
+    ml_idx = [COL[c] for c in ml_names]
     fl = FlightEvents(sc, seq, veh, fp, s, faults)
     fl.grr(0.0)
     prev_counts = np.zeros(3)
@@ -287,9 +204,9 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
                        (gim[1] % fine_span) / PI, ep / PI, ey / PI, er / PI,
                        ep / PI, ey / PI, er / PI, 0.0, 0.0, 0.0, 0.0, 0.0)
         for name, val in rec.items():
-            j = _COL.get(name)
+            j = COL.get(name)
             if j is not None:
-                row[j] = val / PI if name in _ANGLE_WORDS else val
+                row[j] = val / PI if name in ANGLE_WORDS else val
         # ---- end of powered flight?
         if fp.cutoff_t is not None and t >= fp.cutoff_t + seq_cfg.orbit_nav_after_tb4_s - 1e-9:
             coast_start_t = t
@@ -357,7 +274,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
                 fl.sivb_engine_out(t_next)
             t_a = t_next
         fl.issue_due(t_b - 1e-9)
-        rows[i, _COL["truth_thrust_vac_n"]] = thrust_rec
+        rows[i, COL["truth_thrust_vac_n"]] = thrust_rec
         att = new_att
         if math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2) < earth.FISCHER_A_M - 30000.0:
             raise SimulationError(f"vehicle below the surface at t_grr = {t:.2f} s")
@@ -386,18 +303,18 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     if progress is not None:
         progress(0.9)
     # derived truth columns
-    st = table_rows[:, [_COL["truth_x_eci_m"], _COL["truth_y_eci_m"], _COL["truth_z_eci_m"]]]
-    vt = table_rows[:, [_COL["truth_vx_eci_m_s"], _COL["truth_vy_eci_m_s"], _COL["truth_vz_eci_m_s"]]]
-    table_rows[:, _COL["truth_altitude_m"]] = truth.altitudes(np.ascontiguousarray(st), k_north[0],
+    st = table_rows[:, [COL["truth_x_eci_m"], COL["truth_y_eci_m"], COL["truth_z_eci_m"]]]
+    vt = table_rows[:, [COL["truth_vx_eci_m_s"], COL["truth_vy_eci_m_s"], COL["truth_vz_eci_m_s"]]]
+    table_rows[:, COL["truth_altitude_m"]] = truth.altitudes(np.ascontiguousarray(st), k_north[0],
                                                               k_north[1], k_north[2],
                                                               e.equatorial_radius_m, e.flattening)
     rn = np.linalg.norm(st, axis=1)
     vn = np.linalg.norm(vt, axis=1)
-    table_rows[:, _COL["truth_radius_m"]] = rn
-    table_rows[:, _COL["truth_velocity_m_s"]] = vn
-    table_rows[:, _COL["truth_flight_path_angle_deg"]] = np.degrees(
+    table_rows[:, COL["truth_radius_m"]] = rn
+    table_rows[:, COL["truth_velocity_m_s"]] = vn
+    table_rows[:, COL["truth_flight_path_angle_deg"]] = np.degrees(
         np.arcsin(np.clip(np.einsum("ij,ij->i", st, vt) / (rn * vn), -1.0, 1.0)))
-    summary = _summary(sc, fp, seq, ins, insertion_state, table_rows, powered, coast, k_north,
+    summary = flight_summary(sc, fp, seq, ins, insertion_state, table_rows, powered, coast, k_north,
                        orbits, seed)
     summary["sequencing"]["ground_commands_held_or_not_sent"] = fl.ground_log
     table = _to_table(table_rows)
@@ -448,7 +365,7 @@ def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, 
                             math.radians(ml.error_limit_deg), ctl.gain_coast_per_s,
                             math.radians(ctl.rate_limit_coast_deg_s), res_gim)
     fine = math.radians(sc.sensors.fine_resolver_span_deg)
-    c = _COL
+    c = COL
     rows[:, 0] = t_ml
     rows[:, c["TASEC"]] = t_ml
     rows[:, c["TB"]] = t_ml - seq.time_base_starts[4]
@@ -515,15 +432,10 @@ def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, 
     return {"rows": rows, "nav": (ts, rs, vs), "t_ml": t_ml, "traj": traj}
 
 
-# switch-selector functions the simulator executes on the vehicle (summary events keep their times)
-_EXECUTED = {"IECO", "OECO_BACKUP", "ULLAGE_IGNITION", "SEPARATION", "J2_START", "ULLAGE_JETTISON",
-             "MR_SHIFT", "SIVB_CUTOFF"}
-
-
 def _station_passes(sc, rows: np.ndarray) -> tuple[Pass, ...]:
     """The MSFN station passes of the trajectory: the same stations, pad frame and elevation mask
     as the downlink (lvdc.simulator.stations, [downlink] section)."""
-    r = rows[:, [_COL["truth_x_eci_m"], _COL["truth_y_eci_m"], _COL["truth_z_eci_m"]]]
+    r = rows[:, [COL["truth_x_eci_m"], COL["truth_y_eci_m"], COL["truth_z_eci_m"]]]
     mask_deg = float(sc.downlink.elevation_mask_deg)
     return tuple(find_passes(PadFrame(), load_stations(), rows[:, 0], r, mask_deg))
 
@@ -539,89 +451,6 @@ def _station_contact(passes: tuple[Pass, ...]) -> Callable[[float], tuple[str | 
         return None, (min(later) if later else None)
 
     return contact
-
-
-def _summary(sc, fp, seq, ins, insertion_state, rows, powered, coast, k_north, orbits, seed):
-    c = _COL
-    ev = {}
-    for e_ in seq.events:
-        if e_.kind == "time_base":
-            ev.setdefault(f"TB{int(e_.value)}", e_.t_grr_s)
-        elif e_.kind == "truth" or (e_.kind == "switch_selector" and e_.name in _EXECUTED):
-            ev.setdefault(e_.name, e_.t_grr_s)
-    t_lo = seq.time_base_starts.get(1)
-    events = {k: {"t_grr_s": v, "t_liftoff_s": (v - t_lo) if t_lo is not None else None}
-              for k, v in ev.items()}
-    ig = sc.igm
-    # navigation error at the first computation cycle at or after cutoff
-    tco = fp.cutoff_t
-    tp = powered[:, 0]
-    major = ~np.isnan(powered[:, c["XS"]])
-    j = np.where(major & (tp >= tco - 1e-9))[0]
-    nav_err = {}
-    if len(j):
-        r_ = powered[j[0]]
-        dr = np.array([r_[c["XS"]] - r_[c["truth_x_eci_m"]], r_[c["YS"]] - r_[c["truth_y_eci_m"]],
-                       r_[c["ZS"]] - r_[c["truth_z_eci_m"]]])
-        dv = np.array([r_[c["XDS"]] - r_[c["truth_vx_eci_m_s"]],
-                       r_[c["YDS"]] - r_[c["truth_vy_eci_m_s"]],
-                       r_[c["ZDS"]] - r_[c["truth_vz_eci_m_s"]]])
-        nav_err["at_cutoff"] = {"t_grr_s": float(r_[0]), "position_m": float(np.linalg.norm(dr)),
-                                "velocity_m_s": float(np.linalg.norm(dv))}
-    if coast["nav"] is not None:
-        cr = coast["rows"]
-        mj = np.where(~np.isnan(cr[:, c["XS"]]))[0]
-        if len(mj):
-            r_ = cr[mj[-1]]
-            dr = np.array([r_[c["XS"]] - r_[c["truth_x_eci_m"]], r_[c["YS"]] - r_[c["truth_y_eci_m"]],
-                           r_[c["ZS"]] - r_[c["truth_z_eci_m"]]])
-            dv = np.array([r_[c["XDS"]] - r_[c["truth_vx_eci_m_s"]],
-                           r_[c["YDS"]] - r_[c["truth_vy_eci_m_s"]],
-                           r_[c["ZDS"]] - r_[c["truth_vz_eci_m_s"]]])
-            nav_err["end_of_orbital_navigation"] = {
-                "t_grr_s": float(r_[0]), "orbits": orbits, "position_m": float(np.linalg.norm(dr)),
-                "velocity_m_s": float(np.linalg.norm(dv))}
-    s_ins, t_ins, vcheck = insertion_state
-    summary = {
-        "mission": sc.mission.name,
-        "scenario": sc.source,
-        "seed": seed,
-        "insertion": {
-            "t_grr_s": t_ins, "t_liftoff_s": t_ins - t_lo,
-            **{k: float(v) for k, v in ins.items()},
-            "altitude_m": float(earth.geodetic_altitude(s_ins[0], s_ins[1], s_ins[2], k_north[0],
-                                                        k_north[1], k_north[2],
-                                                        sc.earth.equatorial_radius_m,
-                                                        sc.earth.flattening)[0]),
-            "velocity_error_m_s": ins["velocity_m_s"] - ig.terminal_velocity_m_s,
-            "radius_error_m": ins["radius_m"] - ig.terminal_radius_m,
-            "inclination_error_deg": ins["inclination_deg"] - ig.inclination_deg,
-            "descending_node_error_deg": ins["descending_node_deg"] - ig.descending_node_deg,
-            "lvdc_velocity_check_m_s": vcheck,
-            "cutoff_cause": cutoff_cause(seq),
-            "node_definition": "east of the GRR launch meridian, in the equatorial plane (III.B)",
-        },
-        "events": events,
-        "sequencing": {
-            "time_bases": {f"TB{int(e_.value)}": {"t_grr_s": e_.t_grr_s, "how": e_.status}
-                           for e_ in seq.events if e_.kind == "time_base"},
-            "counts": {k: sum(1 for e_ in seq.events if e_.kind == k)
-                       for k in ("switch_selector", "interrupt", "discrete_in", "discrete_out",
-                                 "ground_command", "error_monitor")},
-            "switch_selector_failures": [{"t_grr_s": e_.t_grr_s, "function": e_.name,
-                                          "status": e_.status} for e_ in seq.events
-                                         if e_.kind == "switch_selector" and e_.status != "verified"],
-            "ground_commands": [{"t_grr_s": e_.t_grr_s, "command": e_.name, "status": e_.status}
-                                for e_ in seq.events if e_.kind == "ground_command"],
-        },
-        "navigation_error": nav_err,
-        "accelerometer_rejections": [{"t_grr_s": t, "axis": "xyz"[k], "reading_m_s": float(v)}
-                                     for t, k, v in fp.rejections],
-        "rows": int(rows.shape[0]),
-        "minor_loop_hz": {"powered": sc.minor_loop.rate_powered_hz,
-                          "coast": sc.minor_loop.rate_coast_hz},
-    }
-    return summary
 
 
 def _to_table(rows: np.ndarray) -> pa.Table:
@@ -653,7 +482,7 @@ def _telemetry_requests(rows: np.ndarray, seq: Sequencer, n_powered: int) -> pa.
     Words of one group are spaced 0.1 ms apart after their cycle time so the order within a
     computation cycle is kept (BTC first, ETC last); the issue-4 scheduler assigns real slots.
     """
-    c = _COL
+    c = COL
     t = rows[:, 0]
     tb = rows[:, c["TBN"]]
     phase_of = np.where(tb <= 0, "prelaunch",
