@@ -90,29 +90,16 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     rng = np.random.default_rng(seed)
     m, e, nav_cfg, seq_cfg = sc.mission, sc.earth, sc.navigation, sc.sequence
     k_north = earth.north_axis(m.launch_latitude_deg, m.firing_azimuth_deg)
-    omega = e.rotation_rate_rad_s
     veh = Vehicle(sc)
     faults = check_faults(sc)
     seq = Sequencer(sequence_table(seq_cfg),
                     readback={r["function"]: r["result"] for r in sc.faults.switch_selector_readback})
     fp = FlightProgram(sc, k_north)
-    # truth parameters
-    p = np.zeros(truth.P_SIZE)
-    p[truth.P_MU], p[truth.P_A] = e.mu_m3_s2, e.equatorial_radius_m
-    p[truth.P_J2], p[truth.P_J3], p[truth.P_J4] = e.j2, e.j3, e.j4
-    p[truth.P_KX:truth.P_KZ + 1] = k_north
-    p[truth.P_OMEGA], p[truth.P_F] = omega, e.flattening
-    cdm = np.asarray(sc.sib.cd_mach, float)
-    cdv = np.asarray(sc.sib.cd_value, float)
-    ctl = sc.control
-    mis_p = math.radians(ctl.thrust_misalignment_pitch_deg)
-    mis_y = math.radians(ctl.thrust_misalignment_yaw_deg)
     dt = 1.0 / sc.minor_loop.rate_powered_hz
+    tr = truth.PoweredTruth(sc, veh, k_north, dt)
     n_major = fp.minors_per_major
     res_gim = math.radians(sc.sensors.gimbal_resolution_deg)
     fine_span = math.radians(sc.sensors.fine_resolver_span_deg)
-    k_ctl = (1.0 - math.exp(-ctl.gain_powered_per_s * dt)) / dt
-    w_max = math.radians(ctl.rate_limit_powered_deg_s)
     bias = np.asarray(sc.sensors.accel_bias_m_s2, float)
     noise = sc.sensors.accel_noise_m_s
     pulse = nav_cfg.accel_pulse_m_s
@@ -120,15 +107,6 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     phase = np.where(phase < 0.0, rng.uniform(0.0, 1.0, 3), phase) * pulse
     bad = sorted((b["t_grr_s"], "xyz".index(b["axis"]), b["counts"]) for b in sc.sensors.bad_readings)
 
-    s = np.array([m.x_s0_m, m.y_s0_m, m.z_s0_m, m.xd_s0_m_s, m.yd_s0_m_s, m.zd_s0_m_s,
-                  veh.liftoff_mass_kg], dtype=float)
-    att = np.array([0.0, 0.0, math.radians(sc.sib_guidance.roll_initial_deg)])
-    sensed = np.zeros(3)
-    out = np.empty(10)
-    t_ign = m.t_grr_to_sib_ignition_s
-    t_lo = m.t_grr_to_launch_commit_s + m.t_launch_commit_to_liftoff_s
-    held = True
-    oeco_truth_t = None
     insertion_state = None
     max_steps = int(1200.0 / dt)
     rows = np.full((max_steps, len(COLUMNS)), np.nan)
@@ -137,7 +115,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
                 "THETX", "THETY", "THETZ", "FINEX", "FINEY", "FINEZ", "ERRP", "ERRY", "ERRR",
                 "LAD1", "LAD2", "LAD3", "LAD4", "LAD5", "APSP", "APSY", "APSR"]
     ml_idx = [COL[c] for c in ml_names]
-    fl = FlightEvents(sc, seq, veh, fp, s, faults)
+    fl = FlightEvents(sc, seq, veh, fp, tr.s, faults)
     fl.grr(0.0)
     prev_counts = np.zeros(3)
     coast_start_t = None
@@ -147,8 +125,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
         if i >= max_steps:
             raise SimulationError(f"no S-IVB cutoff by t_grr = {t:.1f} s (guidance failed)")
         # ---- signals seen by the LVDC at this minor loop (interrupts and polled discretes)
-        if held and t >= t_lo - 1e-9:
-            held = False  # the hold-down arms release (truth)
+        if tr.release(t):  # the hold-down arms release (truth)
             seq.note(t, "LIFTOFF (TRUTH)")
             if not faults["liftoff_discrete_failed"]:
                 fl.liftoff_discrete(t)
@@ -157,14 +134,14 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
             seq.note(t, "S-IB LEVEL SENSORS DRY (TRUTH)")
             if not faults["level_sensor_failed"]:
                 fl.on_interrupt(t, 2)
-        if oeco_truth_t is not None and not fl.oeco_signalled:
+        if tr.oeco_t is not None and not fl.oeco_signalled:
             fl.oeco_signalled = True
             if not faults["oeco_signal_failed"]:
                 fl.on_interrupt(t, 5)
         # ---- major loop (computation cycle) at its accelerometer sample time
         rec = {}
         if i % n_major == 0:
-            cum = sensed + bias * t
+            cum = tr.sensed + bias * t
             if noise > 0.0:
                 cum = cum + rng.normal(0.0, noise, 3)
             counts = np.floor((cum + phase) / pulse)
@@ -189,13 +166,13 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
                 fp.cutoff_scheduled = True
                 seq.schedule_action(t, "TB4_START", "velocity cutoff |V - V_T| <= delta")
         # ---- minor loop: gimbal sampling, attitude error
+        att = tr.att
         gim = (_quantize(att[0], res_gim), _quantize(att[1], res_gim), _quantize(att[2], res_gim))
         ep, ey, er = fp.minor_loop(gim)
         tb = seq.time_base
         row = rows[i]
         row[0] = t
-        row[truth_idx] = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], 0.0, att[0], att[1], att[2],
-                          sensed[0], sensed[1], sensed[2])
+        row[truth_idx] = tr.stored()
         ml = fp.mlchi
         dc = fp.dchi
         row[ml_idx] = (t, t - seq.time_base_start_s, tb, ml[0] / PI, ml[2] / PI, ml[1] / PI,
@@ -213,69 +190,9 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
             n_powered = i + 1
             break
         # ---- truth: control response, then propagate to the next minor loop
-        wp = max(-w_max, min(w_max, ep * k_ctl))
-        wy = max(-w_max, min(w_max, ey * k_ctl))
-        wr = max(-w_max, min(w_max, er * k_ctl))
-        sy, cy = math.sin(att[1]), math.cos(att[1])
-        sr, cr = math.sin(att[2]), math.cos(att[2])
-        pd = (cr * wp - sr * wy) / cy
-        new_att = np.array([wrap_rad(att[0] + pd * dt), att[1] + (sr * wp + cr * wy) * dt,
-                            wrap_rad(att[2] + (wr - sy * pd) * dt)])
-        pm = att[0] + 0.5 * wrap_rad(new_att[0] - att[0])
-        ym = 0.5 * (att[1] + new_att[1])
-        t_a = t
-        t_b = t + dt
-        thrust_rec = 0.0
-        while t_a < t_b - 1e-12:
-            fl.issue_due(t_a)
-            t_next = min(t_b, seq.next_time())
-            if t_next <= t_a + 1e-12:
-                t_next = t_b
-            if t_ign - 1e-9 <= t_next and veh.sib_ignition_s == float("inf") and t_a < t_ign + 1e-9:
-                if t_a >= t_ign - 1e-9:
-                    veh.ignite_sib(t_ign)
-                    seq.note(t_ign, "S-IB IGNITION", "truth")
-                else:
-                    t_next = min(t_next, t_ign)
-            prop = veh.propulsion(0.5 * (t_a + t_next))
-            dep = veh.time_to_sib_depletion_s(prop)
-            depleting = t_a + dep < t_next
-            if depleting:
-                t_next = t_a + dep
-            dep4 = veh.time_to_sivb_depletion_s(prop)
-            depleting4 = t_a + dep4 < t_next
-            if depleting4:
-                t_next = t_a + dep4
-                depleting = False
-            h = t_next - t_a
-            sp, spp = (mis_p, mis_y) if prop.sivb else (0.0, 0.0)
-            cpp, spn = math.cos(pm + sp), math.sin(pm + sp)
-            cyy, syy = math.cos(ym + spp), math.sin(ym + spp)
-            p[truth.P_FVAC] = prop.thrust_vac_n
-            p[truth.P_AE] = prop.exit_area_m2
-            p[truth.P_MDOT] = prop.mdot_kg_s
-            p[truth.P_UX], p[truth.P_UY], p[truth.P_UZ] = -spn * cyy, cpp * cyy, syy
-            p[truth.P_AREA] = veh.reference_area_m2
-            p[truth.P_HELD] = 1.0 if held and t_a < t_lo - 1e-9 else 0.0
-            if h > 0.0:
-                truth.rk4_step(s, h, p, cdm, cdv, out)
-                s[:7] = out[:7]
-                sensed += out[7:10]
-                veh.consume(prop, h)
-            thrust_rec = max(thrust_rec, prop.thrust_vac_n)
-            if depleting:
-                veh.sib_prop_kg = 0.0
-                veh.sib_engines = 0
-                oeco_truth_t = t_next
-                seq.note(t_next, "S-IB PROPELLANT DEPLETION (OECO)", "truth")
-            if depleting4:
-                veh.sivb_prop_kg = 0.0
-                seq.note(t_next, "S-IVB PROPELLANT DEPLETION", "truth")
-                fl.sivb_engine_out(t_next)
-            t_a = t_next
-        fl.issue_due(t_b - 1e-9)
+        thrust_rec = tr.step(t, ep, ey, er, seq, fl)
         rows[i, COL["truth_thrust_vac_n"]] = thrust_rec
-        att = new_att
+        s = tr.s
         if math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2) < earth.FISCHER_A_M - 30000.0:
             raise SimulationError(f"vehicle below the surface at t_grr = {t:.2f} s")
         if progress is not None and i % 2500 == 0:
@@ -291,8 +208,8 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     dtc = 1.0 / coast_rate
     t_end = fp.cutoff_t + orbits * ins["period_s"]
     n_coast = max(0, int(math.floor((t_end - coast_start_t) / dtc)))
-    coast = _coast(sc, fp, seq, s, att, coast_start_t, dtc, n_coast, p, cdm, cdv, k_north,
-                   sensed + phase, bias, noise, rng, pulse, phase)
+    coast = _coast(sc, fp, seq, tr.s, tr.att, coast_start_t, dtc, n_coast, tr.p, tr.cdm, tr.cdv,
+                   k_north, tr.sensed + phase, bias, noise, rng, pulse, phase)
     # the flight program's orbital events (time-base 4 outputs, TV sequence, ground commands, ...)
     t_last = coast["t_ml"][-1] if n_coast > 0 else coast_start_t
     table_rows = np.vstack([powered, coast["rows"]]) if n_coast > 0 else powered
@@ -302,18 +219,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     fl.issue_due(float(t_last))
     if progress is not None:
         progress(0.9)
-    # derived truth columns
-    st = table_rows[:, [COL["truth_x_eci_m"], COL["truth_y_eci_m"], COL["truth_z_eci_m"]]]
-    vt = table_rows[:, [COL["truth_vx_eci_m_s"], COL["truth_vy_eci_m_s"], COL["truth_vz_eci_m_s"]]]
-    table_rows[:, COL["truth_altitude_m"]] = truth.altitudes(np.ascontiguousarray(st), k_north[0],
-                                                              k_north[1], k_north[2],
-                                                              e.equatorial_radius_m, e.flattening)
-    rn = np.linalg.norm(st, axis=1)
-    vn = np.linalg.norm(vt, axis=1)
-    table_rows[:, COL["truth_radius_m"]] = rn
-    table_rows[:, COL["truth_velocity_m_s"]] = vn
-    table_rows[:, COL["truth_flight_path_angle_deg"]] = np.degrees(
-        np.arcsin(np.clip(np.einsum("ij,ij->i", st, vt) / (rn * vn), -1.0, 1.0)))
+    truth.derive_columns(table_rows, k_north, e.equatorial_radius_m, e.flattening)
     summary = flight_summary(sc, fp, seq, ins, insertion_state, table_rows, powered, coast, k_north,
                        orbits, seed)
     summary["sequencing"]["ground_commands_held_or_not_sent"] = fl.ground_log

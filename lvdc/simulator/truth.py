@@ -7,6 +7,9 @@ Before liftoff the hold-down arms keep the vehicle turning with the Earth.
 
 The integrator is a fixed-step RK4, numba-compiled. It also returns the specific force integrated
 over the step (what the ST-124M-III accelerometers see) by the same quadrature.
+
+:class:`PoweredTruth` is the truth side of the powered minor loop (attitude response, propulsion
+events, propagation); :func:`derive_columns` fills the derived truth columns of a run's table.
 """
 
 from __future__ import annotations
@@ -16,9 +19,12 @@ import math
 import numpy as np
 from numba import njit
 
+from lvdc.simulator.columns import COL
 from lvdc.simulator.earth import atmosphere, geodetic_altitude, gravity_zonal
+from lvdc.simulator.flight_program import wrap_rad
 
-__all__ = ["P_SIZE", "rk4_step", "propagate_coast", "specific_force", "altitudes"]
+__all__ = ["P_SIZE", "rk4_step", "propagate_coast", "specific_force", "altitudes", "PoweredTruth",
+           "derive_columns"]
 
 # Parameter vector layout (all floats)
 P_MU, P_A, P_J2, P_J3, P_J4, P_KX, P_KY, P_KZ, P_OMEGA, P_F = range(10)
@@ -155,3 +161,136 @@ def altitudes(states, kx, ky, kz, a, f):
     for i in range(n):
         out[i] = geodetic_altitude(states[i, 0], states[i, 1], states[i, 2], kx, ky, kz, a, f)[0]
     return out
+
+
+class PoweredTruth:
+    """The truth vehicle in powered flight, from GRR to the end of boost navigation.
+
+    Holds the state ``s`` (shared with the sequencing routines, which change its mass), the
+    attitude (pitch, yaw, roll, rad) and the specific force integrated since GRR; :meth:`step`
+    carries them from one minor loop to the next: the attitude control's response to the minor
+    loop's errors, then RK4 pieces cut at every output, ignition and depletion in the minor loop.
+    """
+
+    def __init__(self, sc, veh, k_north, dt: float):
+        m, e, ctl = sc.mission, sc.earth, sc.control
+        self.veh, self.dt = veh, dt
+        p = np.zeros(P_SIZE)
+        p[P_MU], p[P_A] = e.mu_m3_s2, e.equatorial_radius_m
+        p[P_J2], p[P_J3], p[P_J4] = e.j2, e.j3, e.j4
+        p[P_KX:P_KZ + 1] = k_north
+        p[P_OMEGA], p[P_F] = e.rotation_rate_rad_s, e.flattening
+        self.p = p
+        self.cdm = np.asarray(sc.sib.cd_mach, float)
+        self.cdv = np.asarray(sc.sib.cd_value, float)
+        self.mis_p = math.radians(ctl.thrust_misalignment_pitch_deg)
+        self.mis_y = math.radians(ctl.thrust_misalignment_yaw_deg)
+        self.k_ctl = (1.0 - math.exp(-ctl.gain_powered_per_s * dt)) / dt
+        self.w_max = math.radians(ctl.rate_limit_powered_deg_s)
+        self.s = np.array([m.x_s0_m, m.y_s0_m, m.z_s0_m, m.xd_s0_m_s, m.yd_s0_m_s, m.zd_s0_m_s,
+                           veh.liftoff_mass_kg], dtype=float)
+        self.att = np.array([0.0, 0.0, math.radians(sc.sib_guidance.roll_initial_deg)])
+        self.sensed = np.zeros(3)
+        self.out = np.empty(10)
+        self.t_ign = m.t_grr_to_sib_ignition_s
+        self.t_lo = m.t_grr_to_launch_commit_s + m.t_launch_commit_to_liftoff_s
+        self.held = True
+        self.oeco_t: float | None = None  # S-IB propellant depletion (outboard cutoff), truth
+
+    def release(self, t: float) -> bool:
+        """Whether the hold-down arms release at this minor loop (once, at liftoff)."""
+        if self.held and t >= self.t_lo - 1e-9:
+            self.held = False
+            return True
+        return False
+
+    def stored(self) -> tuple:
+        """The stored truth columns (columns.TRUTH_STORED) at this minor loop."""
+        s, att, sensed = self.s, self.att, self.sensed
+        return (s[0], s[1], s[2], s[3], s[4], s[5], s[6], 0.0, att[0], att[1], att[2],
+                sensed[0], sensed[1], sensed[2])
+
+    def step(self, t: float, ep: float, ey: float, er: float, seq, fl) -> float:
+        """Control response to the body errors (rad), then propagate to ``t + dt``, issuing the
+        sequencer's outputs (``fl.issue_due``) at their times. Returns the largest vacuum thrust
+        of the step (N)."""
+        veh, dt, att, s, p = self.veh, self.dt, self.att, self.s, self.p
+        w_max, k_ctl, t_ign, t_lo = self.w_max, self.k_ctl, self.t_ign, self.t_lo
+        wp = max(-w_max, min(w_max, ep * k_ctl))
+        wy = max(-w_max, min(w_max, ey * k_ctl))
+        wr = max(-w_max, min(w_max, er * k_ctl))
+        sy, cy = math.sin(att[1]), math.cos(att[1])
+        sr, cr = math.sin(att[2]), math.cos(att[2])
+        pd = (cr * wp - sr * wy) / cy
+        new_att = np.array([wrap_rad(att[0] + pd * dt), att[1] + (sr * wp + cr * wy) * dt,
+                            wrap_rad(att[2] + (wr - sy * pd) * dt)])
+        pm = att[0] + 0.5 * wrap_rad(new_att[0] - att[0])
+        ym = 0.5 * (att[1] + new_att[1])
+        t_a = t
+        t_b = t + dt
+        thrust_rec = 0.0
+        while t_a < t_b - 1e-12:
+            fl.issue_due(t_a)
+            t_next = min(t_b, seq.next_time())
+            if t_next <= t_a + 1e-12:
+                t_next = t_b
+            if t_ign - 1e-9 <= t_next and veh.sib_ignition_s == float("inf") and t_a < t_ign + 1e-9:
+                if t_a >= t_ign - 1e-9:
+                    veh.ignite_sib(t_ign)
+                    seq.note(t_ign, "S-IB IGNITION", "truth")
+                else:
+                    t_next = min(t_next, t_ign)
+            prop = veh.propulsion(0.5 * (t_a + t_next))
+            dep = veh.time_to_sib_depletion_s(prop)
+            depleting = t_a + dep < t_next
+            if depleting:
+                t_next = t_a + dep
+            dep4 = veh.time_to_sivb_depletion_s(prop)
+            depleting4 = t_a + dep4 < t_next
+            if depleting4:
+                t_next = t_a + dep4
+                depleting = False
+            h = t_next - t_a
+            sp, spp = (self.mis_p, self.mis_y) if prop.sivb else (0.0, 0.0)
+            cpp, spn = math.cos(pm + sp), math.sin(pm + sp)
+            cyy, syy = math.cos(ym + spp), math.sin(ym + spp)
+            p[P_FVAC] = prop.thrust_vac_n
+            p[P_AE] = prop.exit_area_m2
+            p[P_MDOT] = prop.mdot_kg_s
+            p[P_UX], p[P_UY], p[P_UZ] = -spn * cyy, cpp * cyy, syy
+            p[P_AREA] = veh.reference_area_m2
+            p[P_HELD] = 1.0 if self.held and t_a < t_lo - 1e-9 else 0.0
+            if h > 0.0:
+                rk4_step(s, h, p, self.cdm, self.cdv, self.out)
+                s[:7] = self.out[:7]
+                self.sensed += self.out[7:10]
+                veh.consume(prop, h)
+            thrust_rec = max(thrust_rec, prop.thrust_vac_n)
+            if depleting:
+                veh.sib_prop_kg = 0.0
+                veh.sib_engines = 0
+                self.oeco_t = t_next
+                seq.note(t_next, "S-IB PROPELLANT DEPLETION (OECO)", "truth")
+            if depleting4:
+                veh.sivb_prop_kg = 0.0
+                seq.note(t_next, "S-IVB PROPELLANT DEPLETION", "truth")
+                fl.sivb_engine_out(t_next)
+            t_a = t_next
+        fl.issue_due(t_b - 1e-9)
+        self.att = new_att
+        return thrust_rec
+
+
+def derive_columns(rows: np.ndarray, k_north, equatorial_radius_m: float, flattening: float) -> None:
+    """Fill the derived truth columns of a run's table (altitude, radius, speed, flight-path angle)
+    from its stored state columns, in place."""
+    st = rows[:, [COL["truth_x_eci_m"], COL["truth_y_eci_m"], COL["truth_z_eci_m"]]]
+    vt = rows[:, [COL["truth_vx_eci_m_s"], COL["truth_vy_eci_m_s"], COL["truth_vz_eci_m_s"]]]
+    rows[:, COL["truth_altitude_m"]] = altitudes(np.ascontiguousarray(st), k_north[0], k_north[1],
+                                                 k_north[2], equatorial_radius_m, flattening)
+    rn = np.linalg.norm(st, axis=1)
+    vn = np.linalg.norm(vt, axis=1)
+    rows[:, COL["truth_radius_m"]] = rn
+    rows[:, COL["truth_velocity_m_s"]] = vn
+    rows[:, COL["truth_flight_path_angle_deg"]] = np.degrees(
+        np.arcsin(np.clip(np.einsum("ij,ij->i", st, vt) / (rn * vn), -1.0, 1.0)))
