@@ -19,8 +19,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from lvdc.errors import ArchiveError, ScenarioError, SimulationError
+from lvdc.errors import ArchiveError, SimulationError
 from lvdc.simulator import earth, truth
+from lvdc.simulator.columns import ANGLE_WORDS, COL, COLUMNS, FP_UNITS, TRUTH_STORED, TRUTH_UNITS
 from lvdc.simulator.flight_program import (
     FlightProgram,
     coast_commands,
@@ -28,13 +29,13 @@ from lvdc.simulator.flight_program import (
     orbital_navigation,
     wrap_rad,
 )
-from lvdc.simulator.scenario import Scenario, default_scenario
-from lvdc.simulator.sequencing import Sequencer, emr_word, interrupt_table, switch_selector_table
+from lvdc.simulator.scenario import Scenario, check_faults, default_scenario
+from lvdc.simulator.sequencing import FlightEvents, Sequencer, sequence_table
 from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
+from lvdc.simulator.summary import flight_summary, orbit_elements
 from lvdc.simulator.vehicle import Vehicle
 
-__all__ = ["SimulationResult", "simulate", "write_run", "orbit_elements", "FP_UNITS",
-           "TRUTH_UNITS", "EVENT_UNITS", "MAX_MISSION_S", "MAX_ORBITS"]
+__all__ = ["SimulationResult", "simulate", "write_run", "MAX_MISSION_S", "MAX_ORBITS"]
 
 PI = math.pi
 #: The longest mission flown: 3 days from GRR to the end of coast. Beyond it nothing is validated
@@ -44,54 +45,6 @@ MAX_MISSION_S = 3 * 86_400.0
 #: 48 orbits at GRR + 253,690 s, inside MAX_MISSION_S with 1.5 h to spare for another scenario's
 #: orbit; the mission's exact end (cutoff + orbits x period) is checked again at cutoff.
 MAX_ORBITS = 48.0
-
-# Flight-program columns (telemetry-dictionary mnemonics) and their units.
-FP_UNITS: dict[str, str] = {
-    "TASEC": "s", "TB": "s", "TBN": "1",
-    "CHIX": "pirad", "CHIY": "pirad", "CHIZ": "pirad",
-    "MLCHIX": "pirad", "MLCHIY": "pirad", "MLCHIZ": "pirad",
-    "DCHIX": "pirad", "DCHIY": "pirad", "DCHIZ": "pirad",
-    "THETX": "pirad", "THETY": "pirad", "THETZ": "pirad",
-    "FINEX": "pirad", "FINEY": "pirad", "FINEZ": "pirad",
-    "ERRP": "pirad", "ERRY": "pirad", "ERRR": "pirad",
-    "APSP": "pirad", "APSY": "pirad", "APSR": "pirad",
-    "LAD1": "pirad", "LAD2": "pirad", "LAD3": "pirad", "LAD4": "pirad", "LAD5": "pirad",
-    "ACCX": "pulse_0.05m/s", "ACCY": "pulse_0.05m/s", "ACCZ": "pulse_0.05m/s", "ACCT": "s",
-    "XS": "m", "YS": "m", "ZS": "m", "XDS": "m/s", "YDS": "m/s", "ZDS": "m/s", "V": "m/s",
-    "1/R": "1/m", "GX": "m/s^2", "GY": "m/s^2", "GZ": "m/s^2",
-    "XDM": "m/s", "YDM": "m/s", "ZDM": "m/s", "XDDM": "m/s^2", "YDDM": "m/s^2", "ZDDM": "m/s^2",
-    "F/M": "m/s^2", "(M/F)I": "s^2/m", "(M/F)S": "s^2/m", "IGX": "m/s", "IGY": "m/s", "IGZ": "m/s",
-    "ALT": "m",
-    "T1I": "s", "T2I": "s", "TT": "s", "TAU1": "s", "TAU2": "s", "PSI(T)": "pirad",
-    "XV": "m", "YV": "m", "XDV": "m/s", "YDV": "m/s", "ZDV": "m/s",
-    "DXDV": "m/s", "DYDV": "m/s", "DZDV": "m/s", "CHITY": "pirad", "CHITZ": "pirad",
-    "CHIYP": "pirad", "CHIZP": "pirad", "N1": "pirad", "N2": "pirad/s", "N3": "pirad",
-    "N4": "pirad/s", "SMCY": "pirad", "SMCZ": "pirad", "X4": "m", "Y4": "m", "Z4": "m",
-    "TCO": "s", "DRAGX": "m/s^2", "DRAGY": "m/s^2", "DRAGZ": "m/s^2",
-}
-_ANGLE_WORDS = {k for k, u in FP_UNITS.items() if u.startswith("pirad")}
-_FP_COLUMNS = list(FP_UNITS)
-# Event words (telemetry requests only, not truth-table columns): time word and identity word of
-# each event pair, and the error monitor register (docs/sequencing.md section 4)
-EVENT_UNITS: dict[str, str] = {
-    "T(I)": "s", "INTT": "s", "INTW": "1", "DINT": "s", "DINW": "1", "DOUTT": "s", "DOUTW": "1",
-    "SST": "s", "SSW": "1", "GCVT": "s", "GCVW": "1", "EMR": "1",
-}
-FP_UNITS.update(EVENT_UNITS)
-
-TRUTH_UNITS: dict[str, str] = {
-    "truth_x_eci_m": "m", "truth_y_eci_m": "m", "truth_z_eci_m": "m",
-    "truth_vx_eci_m_s": "m/s", "truth_vy_eci_m_s": "m/s", "truth_vz_eci_m_s": "m/s",
-    "truth_mass_kg": "kg", "truth_thrust_vac_n": "N",
-    "truth_pitch_rad": "rad", "truth_yaw_rad": "rad", "truth_roll_rad": "rad",
-    "truth_sensed_dvx_m_s": "m/s", "truth_sensed_dvy_m_s": "m/s", "truth_sensed_dvz_m_s": "m/s",
-    "truth_altitude_m": "m", "truth_radius_m": "m", "truth_velocity_m_s": "m/s",
-    "truth_flight_path_angle_deg": "deg",
-}
-_TRUTH_STORED = list(TRUTH_UNITS)[:14]
-COLUMNS = ["t_grr_s"] + list(TRUTH_UNITS) + _FP_COLUMNS
-_COL = {name: i for i, name in enumerate(COLUMNS)}
-
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class SimulationResult:
@@ -115,42 +68,6 @@ class SimulationResult:
     scenario: Scenario
     events: pa.Table | None = None
     passes: tuple[Pass, ...] | None = None
-
-
-def orbit_elements(r, v, mu, north, launch_up=(0.0, 1.0, 0.0), equatorial_radius_m=6378166.0):
-    """Insertion quantities from a state vector (truth), with the node as section III.B uses it.
-
-    The descending node is measured in the equatorial plane from the launch meridian at GRR (the
-    meridian plane through +Y of the space-fixed system) eastward to the descending node, i.e. the
-    preset (lambda_N - lambda_L) of appendix A.
-    """
-    r = np.asarray(r, float)
-    v = np.asarray(v, float)
-    k = np.asarray(north, float)
-    rm = float(np.linalg.norm(r))
-    vm = float(np.linalg.norm(v))
-    h = np.cross(r, v)
-    hm = float(np.linalg.norm(h))
-    incl = math.degrees(math.acos(max(-1.0, min(1.0, float(h @ k) / hm))))
-    n_asc = np.cross(k, h)
-    n_desc = -n_asc / np.linalg.norm(n_asc)
-    up = np.asarray(launch_up, float)
-    m = up - (up @ k) * k
-    m /= np.linalg.norm(m)
-    node = math.degrees(math.atan2(float(np.cross(m, n_desc) @ k), float(m @ n_desc))) % 360.0
-    fpa = math.degrees(math.asin(max(-1.0, min(1.0, float(r @ v) / (rm * vm)))))
-    ev = np.cross(v, h) / mu - r / rm
-    e = float(np.linalg.norm(ev))
-    energy = vm * vm / 2.0 - mu / rm
-    a = -mu / (2.0 * energy)
-    rp, ra = a * (1.0 - e), a * (1.0 + e)
-    return {
-        "velocity_m_s": vm, "radius_m": rm, "flight_path_angle_deg": fpa, "inclination_deg": incl,
-        "descending_node_deg": node, "eccentricity": e, "semi_major_axis_m": a,
-        "perigee_radius_m": rp, "apogee_radius_m": ra,
-        "perigee_altitude_m": rp - equatorial_radius_m, "apogee_altitude_m": ra - equatorial_radius_m,
-        "period_s": 2.0 * PI * math.sqrt(a**3 / mu),
-    }
 
 
 def _quantize(a: float, res: float) -> float:
@@ -182,29 +99,16 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     rng = np.random.default_rng(seed)
     m, e, nav_cfg, seq_cfg = sc.mission, sc.earth, sc.navigation, sc.sequence
     k_north = earth.north_axis(m.launch_latitude_deg, m.firing_azimuth_deg)
-    omega = e.rotation_rate_rad_s
     veh = Vehicle(sc)
-    faults = _check_faults(sc)
-    seq = Sequencer(_sequence_table(seq_cfg),
+    faults = check_faults(sc)
+    seq = Sequencer(sequence_table(seq_cfg),
                     readback={r["function"]: r["result"] for r in sc.faults.switch_selector_readback})
     fp = FlightProgram(sc, k_north)
-    # truth parameters
-    p = np.zeros(truth.P_SIZE)
-    p[truth.P_MU], p[truth.P_A] = e.mu_m3_s2, e.equatorial_radius_m
-    p[truth.P_J2], p[truth.P_J3], p[truth.P_J4] = e.j2, e.j3, e.j4
-    p[truth.P_KX:truth.P_KZ + 1] = k_north
-    p[truth.P_OMEGA], p[truth.P_F] = omega, e.flattening
-    cdm = np.asarray(sc.sib.cd_mach, float)
-    cdv = np.asarray(sc.sib.cd_value, float)
-    ctl = sc.control
-    mis_p = math.radians(ctl.thrust_misalignment_pitch_deg)
-    mis_y = math.radians(ctl.thrust_misalignment_yaw_deg)
     dt = 1.0 / sc.minor_loop.rate_powered_hz
+    tr = truth.PoweredTruth(sc, veh, k_north, dt)
     n_major = fp.minors_per_major
     res_gim = math.radians(sc.sensors.gimbal_resolution_deg)
     fine_span = math.radians(sc.sensors.fine_resolver_span_deg)
-    k_ctl = (1.0 - math.exp(-ctl.gain_powered_per_s * dt)) / dt
-    w_max = math.radians(ctl.rate_limit_powered_deg_s)
     bias = np.asarray(sc.sensors.accel_bias_m_s2, float)
     noise = sc.sensors.accel_noise_m_s
     pulse = nav_cfg.accel_pulse_m_s
@@ -212,24 +116,15 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     phase = np.where(phase < 0.0, rng.uniform(0.0, 1.0, 3), phase) * pulse
     bad = sorted((b["t_grr_s"], "xyz".index(b["axis"]), b["counts"]) for b in sc.sensors.bad_readings)
 
-    s = np.array([m.x_s0_m, m.y_s0_m, m.z_s0_m, m.xd_s0_m_s, m.yd_s0_m_s, m.zd_s0_m_s,
-                  veh.liftoff_mass_kg], dtype=float)
-    att = np.array([0.0, 0.0, math.radians(sc.sib_guidance.roll_initial_deg)])
-    sensed = np.zeros(3)
-    out = np.empty(10)
-    t_ign = m.t_grr_to_sib_ignition_s
-    t_lo = m.t_grr_to_launch_commit_s + m.t_launch_commit_to_liftoff_s
-    held = True
-    oeco_truth_t = None
     insertion_state = None
     max_steps = int(1200.0 / dt)
     rows = np.full((max_steps, len(COLUMNS)), np.nan)
-    truth_idx = [_COL[c] for c in _TRUTH_STORED]
+    truth_idx = [COL[c] for c in TRUTH_STORED]
     ml_names = ["TASEC", "TB", "TBN", "MLCHIX", "MLCHIY", "MLCHIZ", "DCHIX", "DCHIY", "DCHIZ",
                 "THETX", "THETY", "THETZ", "FINEX", "FINEY", "FINEZ", "ERRP", "ERRY", "ERRR",
                 "LAD1", "LAD2", "LAD3", "LAD4", "LAD5", "APSP", "APSY", "APSR"]
-    ml_idx = [_COL[c] for c in ml_names]
-    fl = _FlightEvents(sc, seq, veh, fp, s, faults)
+    ml_idx = [COL[c] for c in ml_names]
+    fl = FlightEvents(sc, seq, veh, fp, tr.s, faults)
     fl.grr(0.0)
     prev_counts = np.zeros(3)
     coast_start_t = None
@@ -239,8 +134,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
         if i >= max_steps:
             raise SimulationError(f"no S-IVB cutoff by t_grr = {t:.1f} s (guidance failed)")
         # ---- signals seen by the LVDC at this minor loop (interrupts and polled discretes)
-        if held and t >= t_lo - 1e-9:
-            held = False  # the hold-down arms release (truth)
+        if tr.release(t):  # the hold-down arms release (truth)
             seq.note(t, "LIFTOFF (TRUTH)")
             if not faults["liftoff_discrete_failed"]:
                 fl.liftoff_discrete(t)
@@ -249,14 +143,14 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
             seq.note(t, "S-IB LEVEL SENSORS DRY (TRUTH)")
             if not faults["level_sensor_failed"]:
                 fl.on_interrupt(t, 2)
-        if oeco_truth_t is not None and not fl.oeco_signalled:
+        if tr.oeco_t is not None and not fl.oeco_signalled:
             fl.oeco_signalled = True
             if not faults["oeco_signal_failed"]:
                 fl.on_interrupt(t, 5)
         # ---- major loop (computation cycle) at its accelerometer sample time
         rec = {}
         if i % n_major == 0:
-            cum = sensed + bias * t
+            cum = tr.sensed + bias * t
             if noise > 0.0:
                 cum = cum + rng.normal(0.0, noise, 3)
             counts = np.floor((cum + phase) / pulse)
@@ -281,13 +175,13 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
                 fp.cutoff_scheduled = True
                 seq.schedule_action(t, "TB4_START", "velocity cutoff |V - V_T| <= delta")
         # ---- minor loop: gimbal sampling, attitude error
+        att = tr.att
         gim = (_quantize(att[0], res_gim), _quantize(att[1], res_gim), _quantize(att[2], res_gim))
         ep, ey, er = fp.minor_loop(gim)
         tb = seq.time_base
         row = rows[i]
         row[0] = t
-        row[truth_idx] = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], 0.0, att[0], att[1], att[2],
-                          sensed[0], sensed[1], sensed[2])
+        row[truth_idx] = tr.stored()
         ml = fp.mlchi
         dc = fp.dchi
         row[ml_idx] = (t, t - seq.time_base_start_s, tb, ml[0] / PI, ml[2] / PI, ml[1] / PI,
@@ -296,78 +190,18 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
                        (gim[1] % fine_span) / PI, ep / PI, ey / PI, er / PI,
                        ep / PI, ey / PI, er / PI, 0.0, 0.0, 0.0, 0.0, 0.0)
         for name, val in rec.items():
-            j = _COL.get(name)
+            j = COL.get(name)
             if j is not None:
-                row[j] = val / PI if name in _ANGLE_WORDS else val
+                row[j] = val / PI if name in ANGLE_WORDS else val
         # ---- end of powered flight?
         if fp.cutoff_t is not None and t >= fp.cutoff_t + seq_cfg.orbit_nav_after_tb4_s - 1e-9:
             coast_start_t = t
             n_powered = i + 1
             break
         # ---- truth: control response, then propagate to the next minor loop
-        wp = max(-w_max, min(w_max, ep * k_ctl))
-        wy = max(-w_max, min(w_max, ey * k_ctl))
-        wr = max(-w_max, min(w_max, er * k_ctl))
-        sy, cy = math.sin(att[1]), math.cos(att[1])
-        sr, cr = math.sin(att[2]), math.cos(att[2])
-        pd = (cr * wp - sr * wy) / cy
-        new_att = np.array([wrap_rad(att[0] + pd * dt), att[1] + (sr * wp + cr * wy) * dt,
-                            wrap_rad(att[2] + (wr - sy * pd) * dt)])
-        pm = att[0] + 0.5 * wrap_rad(new_att[0] - att[0])
-        ym = 0.5 * (att[1] + new_att[1])
-        t_a = t
-        t_b = t + dt
-        thrust_rec = 0.0
-        while t_a < t_b - 1e-12:
-            fl.issue_due(t_a)
-            t_next = min(t_b, seq.next_time())
-            if t_next <= t_a + 1e-12:
-                t_next = t_b
-            if t_ign - 1e-9 <= t_next and veh.sib_ignition_s == float("inf") and t_a < t_ign + 1e-9:
-                if t_a >= t_ign - 1e-9:
-                    veh.ignite_sib(t_ign)
-                    seq.note(t_ign, "S-IB IGNITION", "truth")
-                else:
-                    t_next = min(t_next, t_ign)
-            prop = veh.propulsion(0.5 * (t_a + t_next))
-            dep = veh.time_to_sib_depletion_s(prop)
-            depleting = t_a + dep < t_next
-            if depleting:
-                t_next = t_a + dep
-            dep4 = veh.time_to_sivb_depletion_s(prop)
-            depleting4 = t_a + dep4 < t_next
-            if depleting4:
-                t_next = t_a + dep4
-                depleting = False
-            h = t_next - t_a
-            sp, spp = (mis_p, mis_y) if prop.sivb else (0.0, 0.0)
-            cpp, spn = math.cos(pm + sp), math.sin(pm + sp)
-            cyy, syy = math.cos(ym + spp), math.sin(ym + spp)
-            p[truth.P_FVAC] = prop.thrust_vac_n
-            p[truth.P_AE] = prop.exit_area_m2
-            p[truth.P_MDOT] = prop.mdot_kg_s
-            p[truth.P_UX], p[truth.P_UY], p[truth.P_UZ] = -spn * cyy, cpp * cyy, syy
-            p[truth.P_AREA] = veh.reference_area_m2
-            p[truth.P_HELD] = 1.0 if held and t_a < t_lo - 1e-9 else 0.0
-            if h > 0.0:
-                truth.rk4_step(s, h, p, cdm, cdv, out)
-                s[:7] = out[:7]
-                sensed += out[7:10]
-                veh.consume(prop, h)
-            thrust_rec = max(thrust_rec, prop.thrust_vac_n)
-            if depleting:
-                veh.sib_prop_kg = 0.0
-                veh.sib_engines = 0
-                oeco_truth_t = t_next
-                seq.note(t_next, "S-IB PROPELLANT DEPLETION (OECO)", "truth")
-            if depleting4:
-                veh.sivb_prop_kg = 0.0
-                seq.note(t_next, "S-IVB PROPELLANT DEPLETION", "truth")
-                fl.sivb_engine_out(t_next)
-            t_a = t_next
-        fl.issue_due(t_b - 1e-9)
-        rows[i, _COL["truth_thrust_vac_n"]] = thrust_rec
-        att = new_att
+        thrust_rec = tr.step(t, ep, ey, er, seq, fl)
+        rows[i, COL["truth_thrust_vac_n"]] = thrust_rec
+        s = tr.s
         if math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2) < earth.FISCHER_A_M - 30000.0:
             raise SimulationError(f"vehicle below the surface at t_grr = {t:.2f} s")
         if progress is not None and i % 2500 == 0:
@@ -389,8 +223,8 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
             f"at most {math.floor((MAX_MISSION_S - fp.cutoff_t) / ins['period_s'] * 100) / 100:g} orbits fit"
         )
     n_coast = max(0, int(math.floor((t_end - coast_start_t) / dtc)))
-    coast = _coast(sc, fp, seq, s, att, coast_start_t, dtc, n_coast, p, cdm, cdv, k_north,
-                   sensed + phase, bias, noise, rng, pulse, phase)
+    coast = _coast(sc, fp, seq, tr.s, tr.att, coast_start_t, dtc, n_coast, tr.p, tr.cdm, tr.cdv,
+                   k_north, tr.sensed + phase, bias, noise, rng, pulse, phase)
     # the flight program's orbital events (time-base 4 outputs, TV sequence, ground commands, ...)
     t_last = coast["t_ml"][-1] if n_coast > 0 else coast_start_t
     table_rows = np.vstack([powered, coast["rows"]]) if n_coast > 0 else powered
@@ -400,19 +234,8 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     fl.issue_due(float(t_last))
     if progress is not None:
         progress(0.9)
-    # derived truth columns
-    st = table_rows[:, [_COL["truth_x_eci_m"], _COL["truth_y_eci_m"], _COL["truth_z_eci_m"]]]
-    vt = table_rows[:, [_COL["truth_vx_eci_m_s"], _COL["truth_vy_eci_m_s"], _COL["truth_vz_eci_m_s"]]]
-    table_rows[:, _COL["truth_altitude_m"]] = truth.altitudes(np.ascontiguousarray(st), k_north[0],
-                                                              k_north[1], k_north[2],
-                                                              e.equatorial_radius_m, e.flattening)
-    rn = np.linalg.norm(st, axis=1)
-    vn = np.linalg.norm(vt, axis=1)
-    table_rows[:, _COL["truth_radius_m"]] = rn
-    table_rows[:, _COL["truth_velocity_m_s"]] = vn
-    table_rows[:, _COL["truth_flight_path_angle_deg"]] = np.degrees(
-        np.arcsin(np.clip(np.einsum("ij,ij->i", st, vt) / (rn * vn), -1.0, 1.0)))
-    summary = _summary(sc, fp, seq, ins, insertion_state, table_rows, powered, coast, k_north,
+    truth.derive_columns(table_rows, k_north, e.equatorial_radius_m, e.flattening)
+    summary = flight_summary(sc, fp, seq, ins, insertion_state, table_rows, powered, coast, k_north,
                        orbits, seed)
     summary["sequencing"]["ground_commands_held_or_not_sent"] = fl.ground_log
     table = _to_table(table_rows)
@@ -421,354 +244,6 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
         progress(1.0)
     return SimulationResult(table=table, telemetry_requests=requests, summary=summary, scenario=sc,
                             events=seq.events_table(), passes=passes)
-
-
-def _sequence_table(cfg):
-    """The switch-selector table with the scenario's [sequence] times for the outputs that fly the
-    vehicle (their defaults equal the table's; a scenario may move them)."""
-    offsets = {"IECO": cfg.ieco_after_tb2_s, "OECO_BACKUP": cfg.oeco_backup_after_tb2_s,
-               "ULLAGE_IGNITION": cfg.ullage_ignition_after_tb3_s,
-               "SEPARATION": cfg.separation_after_tb3_s, "J2_START": cfg.j2_start_after_tb3_s,
-               "ULLAGE_JETTISON": cfg.j2_start_after_tb3_s + cfg.jettison_after_ignition_s}
-    return tuple(dataclasses.replace(r, offset_s=float(offsets[r.function]))
-                 if r.function in offsets else r for r in switch_selector_table())
-
-
-_FAULT_KEYS = {"spurious_interrupts": {"t_grr_s", "number"}, "memory_errors": {"t_grr_s", "module"},
-               "switch_selector_readback": {"function", "result"}}
-
-
-def _check_faults(sc) -> dict:
-    """Validate the [faults], [ground] and sequencing settings once (ScenarioError names the key)."""
-    f = sc.faults
-    problems = []
-    for key, fields in _FAULT_KEYS.items():
-        for i, item in enumerate(getattr(f, key)):
-            if not isinstance(item, dict) or set(item) != fields:
-                problems.append(f"faults.{key}[{i}] must be a table with keys {sorted(fields)}")
-    ints = interrupt_table()
-    for i, item in enumerate(f.spurious_interrupts):
-        if isinstance(item, dict) and item.get("number") not in ints:
-            problems.append(f"faults.spurious_interrupts[{i}].number must be an LVDA line 1-12, "
-                            f"found {item.get('number')!r}")
-    for i, item in enumerate(f.memory_errors):
-        if isinstance(item, dict) and item.get("module") not in range(1, 7):
-            problems.append(f"faults.memory_errors[{i}].module must be 1-6, found {item.get('module')!r}")
-    functions = {r.function for r in switch_selector_table()}
-    for i, item in enumerate(f.switch_selector_readback):
-        if isinstance(item, dict) and (item.get("function") not in functions
-                                       or item.get("result") not in ("retry", "fail")):
-            problems.append(f"faults.switch_selector_readback[{i}] must name a function of the "
-                            "sequence table and result = \"retry\" | \"fail\", found "
-                            f"{dict(item)!r}")
-    cmds = sc.ground.commands
-    for i, c in enumerate(cmds):
-        ok = isinstance(c, dict) and c.get("command") in ("tv_update", "lh2_ullage_stop") \
-            and isinstance(c.get("t_grr_s"), (int, float))
-        if ok and c["command"] == "tv_update":
-            ok = set(c) == {"t_grr_s", "command", "time_reference_s", "station_interval_s"} \
-                and c["station_interval_s"] > 0
-        elif ok:
-            ok = set(c) == {"t_grr_s", "command"}
-        if not ok:
-            problems.append(f"ground.commands[{i}] must be {{t_grr_s, command = \"tv_update\", "
-                            "time_reference_s, station_interval_s > 0}} or {t_grr_s, command = "
-                            f"\"lh2_ullage_stop\"}}, found {c!r}")
-    if not isinstance(sc.ground.require_station_in_view, bool):
-        problems.append("ground.require_station_in_view must be true or false, found "
-                        f"{sc.ground.require_station_in_view!r}")
-    for i, k in enumerate(f.corrupted_ground_commands):
-        if not isinstance(k, int) or not 0 <= k < len(cmds):
-            problems.append(f"faults.corrupted_ground_commands[{i}] must index ground.commands "
-                            f"(0-{len(cmds) - 1}), found {k!r}")
-    if sc.sequence.lh2_ullage_stop_source not in ("discrete", "ground", "none"):
-        problems.append("sequence.lh2_ullage_stop_source must be \"discrete\", \"ground\" or "
-                        f"\"none\", found {sc.sequence.lh2_ullage_stop_source!r}")
-    if problems:
-        raise ScenarioError(f"{len(problems)} problem(s) in scenario {sc.source}:\n  "
-                            + "\n  ".join(problems))
-    return {k: getattr(f, k) for k in ("liftoff_discrete_failed", "level_sensor_failed",
-                                       "oeco_signal_failed", "sivb_engine_out_interrupt_failed")}
-
-
-class _FlightEvents:
-    """The flight program's sequencing routines (docs/sequencing.md), and what outputs do.
-
-    Interrupt and discrete routines decide whether a signal is acted on (its line applies to SA-203
-    and the flight is in the signal's window); the backups run in the major loop; every output is
-    issued through the sequencer's switch-selector routine and executed here on the truth vehicle.
-    """
-
-    def __init__(self, sc, seq: Sequencer, veh: Vehicle, fp: FlightProgram, s, faults):
-        self.sc, self.seq, self.veh, self.fp, self.s = sc, seq, veh, fp, s
-        self.cfg = sc.sequence
-        # (t) -> (station in view or None, next AOS or None); set for the orbit once its
-        # trajectory is known (None: commands are taken at their times)
-        self.contact: Callable[[float], tuple[str | None, float | None]] | None = None
-        self.ground_log: list[dict] = []  # the ground's side: commands held for AOS or never sent
-        self.faults = faults
-        self.insertion_state = None
-        self.level_sensed = False
-        self.oeco_signalled = False
-        self._low_thrust_cycles = 0
-        self.tv = {"reference_s": self.cfg.tv_time_reference_s,
-                   "interval_s": self.cfg.tv_station_interval_s, "updates": 0}
-        f = sc.faults
-        for it in f.spurious_interrupts:
-            seq.schedule_action(float(it["t_grr_s"]), "INTERRUPT", int(it["number"]), "spurious")
-        for it in f.memory_errors:
-            seq.schedule_action(float(it["t_grr_s"]), "TLC", int(it["module"]))
-        if f.sivb_engine_out_t_grr_s >= 0.0:
-            seq.schedule_action(float(f.sivb_engine_out_t_grr_s), "J2_FAILURE")
-        bad = set(f.corrupted_ground_commands)
-        for i, c in enumerate(sc.ground.commands):
-            seq.schedule_action(float(c["t_grr_s"]), "GROUND_COMMAND", dict(c), i in bad)
-        src = self.cfg.lh2_ullage_stop_source
-        if src == "discrete":
-            seq.schedule_action(self.cfg.lh2_ullage_stop_t_grr_s, "DIN", 17)
-        elif src == "ground":
-            seq.schedule_action(self.cfg.lh2_ullage_stop_t_grr_s, "GROUND_COMMAND",
-                                {"command": "lh2_ullage_stop"}, False)
-
-    # ---- prelaunch and the primary signals -------------------------------------------------
-    def grr(self, t: float) -> None:
-        """Prepare-for-GRR discrete, the GRR interrupt, TB0, the RCA 110A interrupt, the EMR."""
-        seq = self.seq
-        seq.discrete_in(t, 16, True, True, "GRR expected")
-        seq.interrupt(t, 7, True, "guidance reference release")
-        seq.start_time_base(0, t)
-        seq.discrete_out(t, 2, True, "GRR taken (to the RCA 110A)")
-        seq.error_monitor(t, 0, "clear at GRR")
-
-    def liftoff_discrete(self, t: float) -> None:
-        in_tb0 = self.fp.liftoff_t is None
-        self.seq.discrete_in(t, 24, True, in_tb0, "liftoff: TB1" if in_tb0 else "already in TB1")
-        if in_tb0:
-            self._tb1(t, "primary: liftoff discrete (DIN 24)")
-
-    def _tb1(self, t: float, status: str) -> None:
-        self.fp.liftoff(t)
-        self.seq.start_time_base(1, t, status)
-
-    def _tb2(self, t: float, status: str) -> None:
-        self.fp.tb2_t = t
-        self.seq.start_time_base(2, t, status)
-
-    def _tb3(self, t: float, status: str) -> None:
-        self.fp.oeco(t)
-        self.seq.cancel("OECO_BACKUP")
-        self.seq.start_time_base(3, t, status)
-        self.fp.note_transient(t, 20.0)
-
-    def _tb4(self, t: float, status: str) -> None:
-        fp, veh = self.fp, self.veh
-        if fp.cutoff_t is not None:
-            return
-        veh.j2_cutoff_s = min(veh.j2_cutoff_s, t)
-        fp.cutoff_t = t
-        self.seq.start_time_base(4, t, status)
-        fp.note_transient(t, 5.0)
-        self.insertion_state = (self.s.copy(), t, fp.cutoff_velocity_check(t))
-        # the TV coverage start sequence is armed in orbit (section III.I)
-        self._schedule_tv(t)
-
-    def on_interrupt(self, t: float, number: int, spurious: bool = False) -> None:
-        """The interrupt routine for LVDA line ``number``: act if applicable and in its window."""
-        fp, seq, veh = self.fp, self.seq, self.veh
-        line = seq.interrupts[number]
-        if not line.applicable:
-            seq.interrupt(t, number, False)
-            return
-        t1 = fp.liftoff_t
-        if number == 2:  # S-IB low level sense: TB2
-            v = math.sqrt(float(fp.v @ fp.v))
-            if fp.tb2_t is None and t1 is not None and t - t1 > self.cfg.tb2_min_tb1_s \
-                    and v > self.cfg.tb2_min_velocity_m_s:
-                seq.interrupt(t, 2, True, "TB2")
-                self._tb2(t, "primary: low-level-sense interrupt")
-            elif fp.tb2_t is not None:
-                seq.interrupt(t, 2, False, "TB2 already started")
-            else:
-                seq.interrupt(t, 2, False, "outside its window (TB1 + 132 s, V > 500 m/s)")
-        elif number == 5:  # S-I propellant depletion / outboard cutoff: TB3
-            if fp.tb3_t is None and t1 is not None and t - t1 > self.cfg.tb2_min_tb1_s:
-                seq.interrupt(t, 5, True, "TB3")
-                seq.discrete_in(t, 14, True, True, "outboard engines out confirmed")
-                if fp.tb2_t is None:
-                    self._tb2(t, "backup: outboard cutoff seen before TB2")
-                self._tb3(t, "primary: outboard-cutoff interrupt")
-            else:
-                seq.interrupt(t, 5, False, "TB3 already started" if fp.tb3_t is not None
-                              else "outside its window (TB1 + 132 s)")
-        elif number == 4:  # S-IVB engine out: TB4
-            if veh.j2_start_s <= t and fp.cutoff_t is None:
-                seq.interrupt(t, 4, True, "TB4")
-                self._tb4(t, "primary: S-IVB engine-out interrupt")
-            else:
-                seq.interrupt(t, 4, False, "no S-IVB burn in progress")
-        elif number == 7:
-            seq.interrupt(t, 7, False, "GRR already taken")
-        elif number == 8:
-            seq.interrupt(t, 8, False, "no command word in the receiver")
-        elif number == 9:
-            self._tlc(t, 1)
-        elif number == 3:
-            seq.interrupt(t, 3, False, "program re-cycle is honoured only before GRR")
-        elif number == 11:
-            seq.interrupt(t, 11, False, "no switch-selector output in progress")
-        else:  # 12: the minor loop runs on its own timer; a stray one is recorded only
-            seq.interrupt(t, number, False, "minor loop already timed")
-
-    def _tlc(self, t: float, module: int) -> None:
-        """TLC-simultaneous memory error: read the error monitor register, use the duplex copy."""
-        self.seq.interrupt(t, 9, True, f"memory error in module {module}: duplex copy used")
-        self.seq.error_monitor(t, emr_word(True, module, 0, True),
-                               f"TLC simultaneous error, module {module}, recovered")
-
-    def major_loop_backups(self, t: float, sensed_rate_m_s2: np.ndarray) -> None:
-        """Backups evaluated each computation cycle (docs/sequencing.md section 3)."""
-        fp, veh, cfg = self.fp, self.veh, self.cfg
-        if fp.liftoff_t is None:
-            if t >= cfg.liftoff_backup_after_grr_s - 1e-9 \
-                    and sensed_rate_m_s2[1] > cfg.liftoff_backup_accel_m_s2:
-                self._tb1(t, f"backup: vertical acceleration {sensed_rate_m_s2[1]:.2f} m/s^2 > "
-                             f"{cfg.liftoff_backup_accel_m_s2} m/s^2")
-            return
-        if fp.tb2_t is None and fp.tb3_t is None:
-            v = math.sqrt(float(fp.v @ fp.v))
-            if t - fp.liftoff_t >= cfg.tb2_backup_min_tb1_s and v > cfg.tb2_min_velocity_m_s \
-                    and fp.fm >= cfg.tb2_backup_fm_m_s2:
-                self._tb2(t, f"backup: F/M {fp.fm:.2f} m/s^2 >= {cfg.tb2_backup_fm_m_s2} m/s^2")
-        # the raw accelerometer rate, before the reasonableness test (which would reject the very
-        # thrust loss it has to see), below the limit for two cycles in a row
-        fm_raw = float(np.linalg.norm(sensed_rate_m_s2))
-        armed = veh.j2_start_s + cfg.sivb_engine_out_armed_after_j2_start_s <= t
-        low = armed and fp.cutoff_t is None and fm_raw < cfg.sivb_engine_out_fm_m_s2
-        if low and self._low_thrust_cycles >= 1:
-            self._tb4(t, f"backup: measured F/M {fm_raw:.2f} m/s^2 < "
-                         f"{cfg.sivb_engine_out_fm_m_s2} m/s^2 for two cycles (S-IVB engine out)")
-        self._low_thrust_cycles = self._low_thrust_cycles + 1 if low else 0
-
-    def sivb_engine_out(self, t: float) -> None:
-        """The J-2 stopped (depletion or failure): its interrupt, unless that has failed."""
-        if not self.faults["sivb_engine_out_interrupt_failed"]:
-            self.on_interrupt(t, 4)
-
-    # ---- TV coverage and ground commands ---------------------------------------------------
-    def _tv_starts(self) -> list[float]:
-        ref, dt = self.tv["reference_s"], self.tv["interval_s"]
-        return [ref + k * dt for k in range(self.cfg.tv_transmissions)]
-
-    def _schedule_tv(self, t: float) -> None:
-        for ts in self._tv_starts():
-            if ts >= t:
-                self.seq.schedule(ts, "TV_START")
-                self.seq.schedule(ts + self.cfg.tv_on_s, "TV_STOP")
-
-    def _ground_command(self, t: float, cmd: dict, corrupted: bool) -> None:
-        seq, fp = self.seq, self.fp
-        kind = cmd["command"]
-        if self.contact is not None:
-            station, next_aos = self.contact(t)
-            if station is None:  # no station can uplink: the ground holds the command for the next AOS
-                entry = {"t_grr_s": float(cmd["t_grr_s"]), "command": kind, "held_at_t_grr_s": t}
-                if next_aos is None:
-                    self.ground_log.append(entry | {"status": "not sent: no station in view before the end of the run"})
-                else:
-                    self.ground_log.append(entry | {"status": "held for the next AOS", "sent_t_grr_s": next_aos})
-                    seq.schedule_action(next_aos, "GROUND_COMMAND", cmd, corrupted)
-                return
-        seq.discrete_in(t, 2, True, True, "command word in the receiver")
-        seq.interrupt(t, 8, True, f"ground command {kind}")
-        seq.discrete_in(t, 2, False, True, "command word read")
-        n = self.tv["updates"]
-        if corrupted:
-            seq.ground_command(t, kind, "refused: command word failed its check", n)
-        elif fp.cutoff_t is None:
-            seq.ground_command(t, kind, "refused: not in orbit", n)
-        elif kind == "lh2_ullage_stop":
-            seq.ground_command(t, kind, "applied", n)
-            seq.schedule(t, "LH2_ULLAGE_STOP")
-        elif n >= self.cfg.tv_update_limit:
-            seq.ground_command(t, kind, "refused: update limit reached", n)
-        else:
-            # a transmission already started runs to its stop; later starts are replaced
-            running = [x for x in seq.pending("TV_STOP") if x - self.cfg.tv_on_s <= t]
-            seq.cancel("TV_START", after_s=t)
-            seq.cancel("TV_STOP", after_s=t)
-            for x in running:
-                seq.schedule(x, "TV_STOP")
-            self.tv.update(reference_s=float(cmd["time_reference_s"]),
-                           interval_s=float(cmd["station_interval_s"]), updates=n + 1)
-            self._schedule_tv(t)
-            # verification: read the stored start sequence back and compare with the command
-            stored = self._tv_starts()
-            sent = [float(cmd["time_reference_s"]) + k * float(cmd["station_interval_s"])
-                    for k in range(self.cfg.tv_transmissions)]
-            status = "applied, verified" if stored == sent else "refused: command word failed its check"
-            checksum = int(round(sum(stored))) & 0xFFF
-            seq.ground_command(t, kind, status, n + 1, checksum)
-
-    # ---- issuing ---------------------------------------------------------------------------
-    def issue_due(self, t: float) -> None:
-        """Issue every output and run every action due at or before ``t``, in time order."""
-        while (p := self.seq.pop_next(t)) is not None:
-            tc, kind, name, item = p
-            if kind == "ss":
-                if name is not None:
-                    self._execute(name, tc)
-            else:
-                self._action(tc, item)
-
-    def _action(self, tc: float, item: tuple) -> None:
-        name = item[0]
-        if name == "TB4_START":
-            self._tb4(tc, f"primary: {item[1]}")
-        elif name == "INTERRUPT":
-            self.on_interrupt(tc, item[1], spurious=True)
-        elif name == "TLC":
-            self._tlc(tc, item[1])
-        elif name == "J2_FAILURE":
-            if self.veh.j2_start_s <= tc < self.veh.j2_cutoff_s:
-                self.veh.j2_cutoff_s = tc
-                self.seq.note(tc, "S-IVB ENGINE FAILURE (TRUTH)")
-                self.sivb_engine_out(tc)
-        elif name == "GROUND_COMMAND":
-            self._ground_command(tc, item[1], item[2])
-        elif name == "DIN":
-            in_orbit = self.fp.cutoff_t is not None
-            self.seq.discrete_in(tc, item[1], True, in_orbit,
-                                 "LH2 ullaging stop" if in_orbit else "not in orbit")
-            if in_orbit:
-                self.seq.schedule(tc, "LH2_ULLAGE_STOP")
-
-    def _execute(self, name: str, tc: float) -> None:
-        """What a switch-selector output does to the truth vehicle and the flight program."""
-        veh, fp, s = self.veh, self.fp, self.s
-        if name == "IECO":
-            if veh.sib_engines > 4:
-                veh.sib_engines = 4
-                self.seq.discrete_in(tc, 15, True, True, "inboard engines out confirmed")
-            fp.note_transient(tc)
-        elif name == "OECO_BACKUP":
-            veh.sib_engines = 0
-            if fp.tb3_t is None:
-                self._tb3(tc, f"backup: timed, T2 + {self.cfg.oeco_backup_after_tb2_s} s")
-        elif name == "ULLAGE_IGNITION":
-            veh.ullage_start_s = tc
-        elif name == "SEPARATION":
-            s[6] -= veh.separate()
-            fp.note_transient(tc)
-            self.seq.discrete_in(tc, 12, True, True, "S-IB/S-IVB separation confirmed")
-        elif name == "J2_START":
-            veh.j2_start_s = tc
-            self.seq.note(tc, "S-IVB IGNITION", "truth")
-            fp.note_transient(tc, veh.j2_ramp_s + 3.0)
-        elif name == "ULLAGE_JETTISON":
-            s[6] -= veh.jettison()
-        elif name == "MR_SHIFT":
-            veh.mr_shift_start_s = tc
-            fp.note_transient(tc, veh.mr_shift_s + 2.0)
 
 
 def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, noise, rng, pulse,
@@ -811,7 +286,7 @@ def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, 
                             math.radians(ml.error_limit_deg), ctl.gain_coast_per_s,
                             math.radians(ctl.rate_limit_coast_deg_s), res_gim)
     fine = math.radians(sc.sensors.fine_resolver_span_deg)
-    c = _COL
+    c = COL
     rows[:, 0] = t_ml
     rows[:, c["TASEC"]] = t_ml
     rows[:, c["TB"]] = t_ml - seq.time_base_starts[4]
@@ -878,15 +353,10 @@ def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, 
     return {"rows": rows, "nav": (ts, rs, vs), "t_ml": t_ml, "traj": traj}
 
 
-# switch-selector functions the simulator executes on the vehicle (summary events keep their times)
-_EXECUTED = {"IECO", "OECO_BACKUP", "ULLAGE_IGNITION", "SEPARATION", "J2_START", "ULLAGE_JETTISON",
-             "MR_SHIFT", "SIVB_CUTOFF"}
-
-
 def _station_passes(sc, rows: np.ndarray) -> tuple[Pass, ...]:
     """The MSFN station passes of the trajectory: the same stations, pad frame and elevation mask
     as the downlink (lvdc.simulator.stations, [downlink] section)."""
-    r = rows[:, [_COL["truth_x_eci_m"], _COL["truth_y_eci_m"], _COL["truth_z_eci_m"]]]
+    r = rows[:, [COL["truth_x_eci_m"], COL["truth_y_eci_m"], COL["truth_z_eci_m"]]]
     mask_deg = float(sc.downlink.elevation_mask_deg)
     return tuple(find_passes(PadFrame(), load_stations(), rows[:, 0], r, mask_deg))
 
@@ -902,98 +372,6 @@ def _station_contact(passes: tuple[Pass, ...]) -> Callable[[float], tuple[str | 
         return None, (min(later) if later else None)
 
     return contact
-
-
-def _cutoff_cause(seq) -> str:
-    tb4 = next((e_ for e_ in seq.events if e_.kind == "time_base" and e_.value == 4), None)
-    if any(e_.name == "S-IVB PROPELLANT DEPLETION" for e_ in seq.events):
-        return "S-IVB propellant depletion"
-    if tb4 is not None and "engine" in tb4.status:
-        return "S-IVB engine out"
-    return "velocity (IGM)"
-
-
-def _summary(sc, fp, seq, ins, insertion_state, rows, powered, coast, k_north, orbits, seed):
-    c = _COL
-    ev = {}
-    for e_ in seq.events:
-        if e_.kind == "time_base":
-            ev.setdefault(f"TB{int(e_.value)}", e_.t_grr_s)
-        elif e_.kind == "truth" or (e_.kind == "switch_selector" and e_.name in _EXECUTED):
-            ev.setdefault(e_.name, e_.t_grr_s)
-    t_lo = seq.time_base_starts.get(1)
-    events = {k: {"t_grr_s": v, "t_liftoff_s": (v - t_lo) if t_lo is not None else None}
-              for k, v in ev.items()}
-    ig = sc.igm
-    # navigation error at the first computation cycle at or after cutoff
-    tco = fp.cutoff_t
-    tp = powered[:, 0]
-    major = ~np.isnan(powered[:, c["XS"]])
-    j = np.where(major & (tp >= tco - 1e-9))[0]
-    nav_err = {}
-    if len(j):
-        r_ = powered[j[0]]
-        dr = np.array([r_[c["XS"]] - r_[c["truth_x_eci_m"]], r_[c["YS"]] - r_[c["truth_y_eci_m"]],
-                       r_[c["ZS"]] - r_[c["truth_z_eci_m"]]])
-        dv = np.array([r_[c["XDS"]] - r_[c["truth_vx_eci_m_s"]],
-                       r_[c["YDS"]] - r_[c["truth_vy_eci_m_s"]],
-                       r_[c["ZDS"]] - r_[c["truth_vz_eci_m_s"]]])
-        nav_err["at_cutoff"] = {"t_grr_s": float(r_[0]), "position_m": float(np.linalg.norm(dr)),
-                                "velocity_m_s": float(np.linalg.norm(dv))}
-    if coast["nav"] is not None:
-        cr = coast["rows"]
-        mj = np.where(~np.isnan(cr[:, c["XS"]]))[0]
-        if len(mj):
-            r_ = cr[mj[-1]]
-            dr = np.array([r_[c["XS"]] - r_[c["truth_x_eci_m"]], r_[c["YS"]] - r_[c["truth_y_eci_m"]],
-                           r_[c["ZS"]] - r_[c["truth_z_eci_m"]]])
-            dv = np.array([r_[c["XDS"]] - r_[c["truth_vx_eci_m_s"]],
-                           r_[c["YDS"]] - r_[c["truth_vy_eci_m_s"]],
-                           r_[c["ZDS"]] - r_[c["truth_vz_eci_m_s"]]])
-            nav_err["end_of_orbital_navigation"] = {
-                "t_grr_s": float(r_[0]), "orbits": orbits, "position_m": float(np.linalg.norm(dr)),
-                "velocity_m_s": float(np.linalg.norm(dv))}
-    s_ins, t_ins, vcheck = insertion_state
-    summary = {
-        "mission": sc.mission.name,
-        "scenario": sc.source,
-        "seed": seed,
-        "insertion": {
-            "t_grr_s": t_ins, "t_liftoff_s": t_ins - t_lo,
-            **{k: float(v) for k, v in ins.items()},
-            "altitude_m": float(earth.geodetic_altitude(s_ins[0], s_ins[1], s_ins[2], k_north[0],
-                                                        k_north[1], k_north[2],
-                                                        sc.earth.equatorial_radius_m,
-                                                        sc.earth.flattening)[0]),
-            "velocity_error_m_s": ins["velocity_m_s"] - ig.terminal_velocity_m_s,
-            "radius_error_m": ins["radius_m"] - ig.terminal_radius_m,
-            "inclination_error_deg": ins["inclination_deg"] - ig.inclination_deg,
-            "descending_node_error_deg": ins["descending_node_deg"] - ig.descending_node_deg,
-            "lvdc_velocity_check_m_s": vcheck,
-            "cutoff_cause": _cutoff_cause(seq),
-            "node_definition": "east of the GRR launch meridian, in the equatorial plane (III.B)",
-        },
-        "events": events,
-        "sequencing": {
-            "time_bases": {f"TB{int(e_.value)}": {"t_grr_s": e_.t_grr_s, "how": e_.status}
-                           for e_ in seq.events if e_.kind == "time_base"},
-            "counts": {k: sum(1 for e_ in seq.events if e_.kind == k)
-                       for k in ("switch_selector", "interrupt", "discrete_in", "discrete_out",
-                                 "ground_command", "error_monitor")},
-            "switch_selector_failures": [{"t_grr_s": e_.t_grr_s, "function": e_.name,
-                                          "status": e_.status} for e_ in seq.events
-                                         if e_.kind == "switch_selector" and e_.status != "verified"],
-            "ground_commands": [{"t_grr_s": e_.t_grr_s, "command": e_.name, "status": e_.status}
-                                for e_ in seq.events if e_.kind == "ground_command"],
-        },
-        "navigation_error": nav_err,
-        "accelerometer_rejections": [{"t_grr_s": t, "axis": "xyz"[k], "reading_m_s": float(v)}
-                                     for t, k, v in fp.rejections],
-        "rows": int(rows.shape[0]),
-        "minor_loop_hz": {"powered": sc.minor_loop.rate_powered_hz,
-                          "coast": sc.minor_loop.rate_coast_hz},
-    }
-    return summary
 
 
 def _to_table(rows: np.ndarray) -> pa.Table:
@@ -1025,7 +403,7 @@ def _telemetry_requests(rows: np.ndarray, seq: Sequencer, n_powered: int) -> pa.
     Words of one group are spaced 0.1 ms apart after their cycle time so the order within a
     computation cycle is kept (BTC first, ETC last); the issue-4 scheduler assigns real slots.
     """
-    c = _COL
+    c = COL
     t = rows[:, 0]
     tb = rows[:, c["TBN"]]
     phase_of = np.where(tb <= 0, "prelaunch",
