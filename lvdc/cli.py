@@ -22,6 +22,7 @@ from rich.table import Table
 from rich.text import Text
 
 from lvdc import __version__
+from lvdc._files import atomic_path, atomic_write_text
 from lvdc.errors import DictionaryError, LvdcError
 
 EXIT_OK = 0
@@ -688,26 +689,6 @@ def _cards_issue_table(issues, c: Console | None = None) -> None:
             for row in issues.itertuples(index=False)], c=c)
 
 
-def _cards_write_atomic(path, write) -> None:
-    """Write ``path`` through ``write(tmp)`` and a rename; a file that cannot be written is an
-    ArchiveError naming it (one red line), and the temporary name is removed."""
-    import os
-    from pathlib import Path
-
-    from lvdc.errors import ArchiveError
-
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise ArchiveError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 @cli.group("cards", cls=LvdcGroup)
 def cards_group() -> None:
     """RTCC preflight card decks: table II (TLI/MCC), table A-II (PFP), PRESET tape, table X."""
@@ -732,7 +713,8 @@ def cards_decode(ctx: click.Context, deck: str, kind: str | None, out: str | Non
 
     result = decode_deck(Path(deck), kind=kind)
     if out:
-        _cards_write_atomic(out, lambda p: result.table.to_parquet(p, index=False))
+        with atomic_path(out) as tmp:
+            result.table.to_parquet(tmp, index=False)
     if as_json:
         click.echo(json.dumps(result.to_dict(), ensure_ascii=False, indent=1))
     elif not out:
@@ -779,7 +761,7 @@ def cards_encode(ctx: click.Context, table_path: str, out: str) -> None:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise CardDeckError(f"cannot read table {table_path}: {reason}") from exc
     deck = encode_deck(table)
-    _cards_write_atomic(out, lambda p: p.write_text(deck, encoding="utf-8", newline=""))
+    atomic_write_text(out, deck, newline="")
     result = decode_deck(deck, kind=str(table["deck"].iloc[0]))
     _say(f"wrote {out}: {len(result.cards)} cards ({result.kind})")
     if not result.valid:

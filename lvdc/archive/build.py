@@ -31,12 +31,12 @@ import numpy as np
 import pyarrow as pa
 
 from lvdc import __version__
+from lvdc._files import TEMPORARY_SUFFIX, atomic_write_text
 from lvdc.archive.mcap_export import write_mcap
 from lvdc.archive.parquet import (
     QuarantineWriter,
     SamplesWriter,
     WideWriter,
-    atomic_write_text,
     events_table,
     issues_table,
     write_table,
@@ -107,7 +107,7 @@ def _make_tmp_dir(parent: Path, label: str, prefix: str = _TMP) -> Path:
 def _remove_leftovers(folder: Path, prefixes: tuple[str, ...]) -> None:
     """Remove the temporary folders and files of dead lvdc writers in ``folder``: folders named
     with one of ``prefixes`` that carry a ``.lvdc-writer`` of a process that is gone, and files
-    ``.<name>.<pid>.<random>.lvdc-tmp`` (parquet.temporary_name) of a pid that is gone."""
+    ``.<name>.<pid>.<random>.lvdc-tmp`` (lvdc._files.temporary_name) of a pid that is gone."""
     try:
         entries = list(os.scandir(folder))
     except OSError:
@@ -117,7 +117,7 @@ def _remove_leftovers(folder: Path, prefixes: tuple[str, ...]) -> None:
             owner = _read_json(Path(e.path) / _WRITER)
             if owner is not None and not _owner_alive(owner):
                 shutil.rmtree(e.path, ignore_errors=True)
-        elif e.is_file(follow_symlinks=False) and e.name.startswith(".") and e.name.endswith(".lvdc-tmp"):
+        elif e.is_file(follow_symlinks=False) and e.name.startswith(".") and e.name.endswith(TEMPORARY_SUFFIX):
             parts = e.name.rsplit(".", 3)
             if len(parts) == 4 and parts[1].isdigit() and not _owner_alive({"pid": int(parts[1]),
                                                                                "host": socket.gethostname()}):

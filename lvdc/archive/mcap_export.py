@@ -37,7 +37,6 @@ one compiled pass over plain arrays, and chunks are compressed and written on a 
 from __future__ import annotations
 
 import json
-import os
 import re
 import struct
 import zlib
@@ -58,6 +57,7 @@ from mcap.writer import MCAP0_MAGIC
 from numba import njit
 
 from lvdc import __version__
+from lvdc._files import atomic_file
 from lvdc.decoders.decode import QUALITY_FLAGS
 from lvdc.errors import ArchiveError
 
@@ -667,51 +667,45 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
 
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
     sha = manifest["dictionary"]["sha256"]
     counters = np.zeros(len(ex.groups) + 1, np.int64)
-    try:
-        with open(tmp, "wb") as f, ThreadPoolExecutor(max_workers=1) as pool:
-            mf = _File(f)
-            f.write(MCAP0_MAGIC)
-            Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
-            schemas, channels = [], []
-            for k, g in enumerate(ex.groups):
-                rows = [r for r in dict_rows if r["group"] == g]
-                sch = Schema(id=k + 1, name=f"lvdc.{g}", encoding="jsonschema",
-                             data=json.dumps(_schema(g, rows, ex.fields, has_recv)).encode())
-                meta = {"units": json.dumps({ex.fields[r["name"]]: r["unit"] for r in rows}),
-                        "mnemonics": json.dumps({ex.fields[r["name"]]: r["name"] for r in rows}),
-                        "id_octal": json.dumps({ex.fields[r["name"]]: r.get("id_octal", "") for r in rows}),
-                        "dictionary_sha256": sha, "log_time_epoch": ex.epoch}
-                ch = Channel(id=k + 1, topic=f"/lvdc/{g}", message_encoding="json", schema_id=k + 1, metadata=meta)
-                sch.write(mf.rb)
-                ch.write(mf.rb)
-                schemas.append(sch)
-                channels.append(ch)
-            mf.flush()
-            md_start = f.tell()
-            Metadata(name="lvdc", metadata={
-                "mission": str(manifest["mission"]), "dictionary": manifest["dictionary"]["name"],
-                "dictionary_sha256": sha, "log_time_epoch": ex.epoch, "grr_utc": str(manifest.get("grr_utc", "")),
-                "grr_utc_ns": str(ex.grr_ns)}).write(mf.rb)
-            mf.metadata_indexes.append(MetadataIndex(offset=md_start, length=mf.rb.count, name="lvdc"))
-            mf.flush()
-            # build batch k+1 while the second thread compresses and writes batch k
-            pending = None
-            for x in ex.merged(streams):
-                rec = ex.records(x, counters, has_recv)
-                if pending is not None:
-                    pending.result()
-                pending = pool.submit(mf.write_chunks, *rec)
+    with atomic_file(out) as f, ThreadPoolExecutor(max_workers=1) as pool:
+        mf = _File(f)
+        f.write(MCAP0_MAGIC)
+        Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
+        schemas, channels = [], []
+        for k, g in enumerate(ex.groups):
+            rows = [r for r in dict_rows if r["group"] == g]
+            sch = Schema(id=k + 1, name=f"lvdc.{g}", encoding="jsonschema",
+                         data=json.dumps(_schema(g, rows, ex.fields, has_recv)).encode())
+            meta = {"units": json.dumps({ex.fields[r["name"]]: r["unit"] for r in rows}),
+                    "mnemonics": json.dumps({ex.fields[r["name"]]: r["name"] for r in rows}),
+                    "id_octal": json.dumps({ex.fields[r["name"]]: r.get("id_octal", "") for r in rows}),
+                    "dictionary_sha256": sha, "log_time_epoch": ex.epoch}
+            ch = Channel(id=k + 1, topic=f"/lvdc/{g}", message_encoding="json", schema_id=k + 1, metadata=meta)
+            sch.write(mf.rb)
+            ch.write(mf.rb)
+            schemas.append(sch)
+            channels.append(ch)
+        mf.flush()
+        md_start = f.tell()
+        Metadata(name="lvdc", metadata={
+            "mission": str(manifest["mission"]), "dictionary": manifest["dictionary"]["name"],
+            "dictionary_sha256": sha, "log_time_epoch": ex.epoch, "grr_utc": str(manifest.get("grr_utc", "")),
+            "grr_utc_ns": str(ex.grr_ns)}).write(mf.rb)
+        mf.metadata_indexes.append(MetadataIndex(offset=md_start, length=mf.rb.count, name="lvdc"))
+        mf.flush()
+        # build batch k+1 while the second thread compresses and writes batch k
+        pending = None
+        for x in ex.merged(streams):
+            rec = ex.records(x, counters, has_recv)
             if pending is not None:
                 pending.result()
-            counts = {k + 1: int(counters[k + 1]) for k in range(len(ex.groups))}
-            mf.finish(schemas, channels, counts, metadata_count=1)
-        os.replace(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+            pending = pool.submit(mf.write_chunks, *rec)
+        if pending is not None:
+            pending.result()
+        counts = {k + 1: int(counters[k + 1]) for k in range(len(ex.groups))}
+        mf.finish(schemas, channels, counts, metadata_count=1)
     issues = [{k: v for k, v in i.items() if not k.startswith("_")} for i in ex.issues]
     return {"file": str(out), "messages": int(counters.sum()), "channels": len(ex.groups),
             "messages_per_channel": {f"/lvdc/{g}": int(counters[k + 1]) for k, g in enumerate(ex.groups)

@@ -14,8 +14,8 @@ Layout (docs/archive.md)::
       events/mission=M/events.parquet                 discretes, interrupts, switch selector, commands, stations
       issues/mission=M/issues.parquet                 everything that could not be decoded or trusted
 
-Every file is written to a temporary name in its folder, fsynced and renamed (:func:`atomic_file`,
-:func:`commit_file`); the archive as a whole is assembled in a temporary folder and moved into
+Every file is written to a temporary name in its folder, fsynced and renamed (:mod:`lvdc._files`:
+``atomic_path``, or ``temporary_name`` and ``commit_file`` for the streaming writers); the archive as a whole is assembled in a temporary folder and moved into
 place when complete (lvdc.archive.build), so an interrupted run leaves the old archive or none.
 Times: ``time`` is ``timestamp[ns, tz=UTC]``, the sample time; ``t_grr_s`` is float64 seconds from
 guidance reference release. Units, descriptions and the dictionary's identity are in Arrow field
@@ -25,25 +25,20 @@ metadata and in the file's key-value metadata (``lvdc.columns``, ``lvdc.dictiona
 from __future__ import annotations
 
 import json
-import os
-import secrets
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numba import njit
 
+from lvdc._files import atomic_path, commit_file, temporary_name
 from lvdc.decoders.decode import QUALITY_FLAGS, SampleBatch
-from lvdc.errors import ArchiveError
 from lvdc.telemetry.dictionary import Dictionary
 from lvdc.telemetry.recording import Issue
 
 __all__ = ["SAMPLE_SCHEMA", "RECEIVED_SCHEMA", "QUARANTINE_SCHEMA", "SamplesWriter", "WideWriter", "QuarantineWriter",
-           "write_table", "atomic_file", "atomic_write_text", "commit_file", "temporary_name",
-           "events_table", "issues_table"]
+           "write_table", "events_table", "issues_table"]
 
 _TS = pa.timestamp("ns", tz="UTC")
 _STR = pa.dictionary(pa.int32(), pa.string())
@@ -80,52 +75,6 @@ QUARANTINE_SCHEMA = pa.schema([
     _field("raw", pa.binary(5), "", "the 5 bytes of the 40-bit telemetry word as recorded (bit 39 first)"),
     _field("reason", _STR, "", "why it is not a sample: parity, unknown_id or untimed_frame (docs/dev/trust.md)"),
 ])
-
-def temporary_name(path: Path) -> Path:
-    """A temporary name beside ``path`` that lvdc owns: hidden, with this process's id, unique."""
-    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.lvdc-tmp")
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def commit_file(tmp: Path, path: Path) -> Path:
-    """Make a finished temporary file ``path``: fsync (so a crash cannot leave a renamed but empty
-    file), then rename, which replaces atomically in the same folder."""
-    _fsync(tmp)
-    os.replace(tmp, path)
-    return path
-
-
-@contextmanager
-def atomic_file(path: Path) -> Iterator[Path]:
-    """The one way archive/ writes a file: yields a temporary path in the same folder to write;
-    on success it is committed to ``path`` (:func:`commit_file`), on any failure removed. An
-    :class:`OSError` or Arrow error becomes :class:`ArchiveError` naming ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temporary_name(path)
-    try:
-        yield tmp
-        commit_file(tmp, path)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, (OSError, pa.ArrowException)) and not isinstance(exc, ArchiveError):
-            raise ArchiveError(f"cannot write {path}: {exc}") from exc
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    with atomic_file(path) as tmp:
-        # os.open with 0o666: the file follows the umask, like every other file lvdc writes
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-
 
 def _kv(dictionary: Dictionary, columns: dict, extra: dict | None = None) -> dict:
     meta = {
@@ -584,6 +533,7 @@ def write_table(table: pa.Table, path: Path) -> Path:
     names = set(table.schema.names)
     props["use_dictionary"] = [c for c in props["use_dictionary"] if c in names]
     props["column_encoding"] = {k: v for k, v in props["column_encoding"].items() if k in names}
-    with atomic_file(path) as tmp:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path, errors=(pa.ArrowException,)) as tmp:
         pq.write_table(table, tmp, **props)
     return path

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from lvdc._files import atomic_write_bytes, atomic_write_text
 from lvdc.errors import ScenarioError
 from lvdc.simulator.compression_buffer import CompressionBuffer, out_of_view_intervals
 from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
@@ -382,11 +383,9 @@ def write_recordings(result: DownlinkResult, out_dir: str | Path, dictionary: Di
             for bit in flips.tolist():
                 data[bit // 8] ^= 1 << (7 - bit % 8)
         path = out / f"{p.station}-{n:02d}.lvdc"
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_bytes(h.pack() + bytes(data))
-        tmp.replace(path)
+        atomic_write_bytes(path, h.pack() + bytes(data))
         paths.append(path)
-    (out / "passes.json").write_text(json.dumps([{"station": p.station, "aos_t_grr_s": p.aos_s, "los_t_grr_s": p.los_s,
-                                                  "max_elevation_deg": p.max_elevation_deg} for p in result.passes],
-                                                indent=1) + "\n")
+    passes = [{"station": p.station, "aos_t_grr_s": p.aos_s, "los_t_grr_s": p.los_s,
+               "max_elevation_deg": p.max_elevation_deg} for p in result.passes]
+    atomic_write_text(out / "passes.json", json.dumps(passes, indent=1) + "\n")
     return paths

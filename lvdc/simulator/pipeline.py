@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import os
 from pathlib import Path
 from typing import Callable
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from lvdc._files import atomic_path, atomic_write_text
 from lvdc.simulator.downlink import SCENARIO_KEYS, DownlinkConfig, plan_downlink, write_recordings
 from lvdc.simulator.run import simulate, write_run
 from lvdc.simulator.scenario import load_scenario
@@ -41,12 +41,6 @@ def downlink_config(scenario, seed: int = 0) -> DownlinkConfig:
         grr_before_liftoff_s=float(m["t_grr_to_launch_commit_s"]) + float(m["t_launch_commit_to_liftoff_s"]),
         seed=seed,
     )
-
-
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=float) + "\n")
-    os.replace(tmp, path)
 
 
 #: The steps of :func:`run_mission`, as its ``progress`` names them, with the fraction each ends at.
@@ -88,9 +82,8 @@ def run_mission(out_dir: str | Path, *, scenario=None, orbits: float = 4, seed: 
     step("writing downlink tables")
     for name, df in (("downlink_sent", dl.sent), ("downlink_not_sent", dl.not_sent),
                      ("compression_blocks", dl.compression), ("buffer_fill", dl.buffer_fill)):
-        tmp = out / f".{name}.parquet.tmp"
-        pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp, compression="zstd")
-        os.replace(tmp, out / f"{name}.parquet")
+        with atomic_path(out / f"{name}.parquet", errors=(pa.ArrowException,)) as tmp:
+            pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp, compression="zstd")
     summary = dict(result.summary)
     summary["telemetry"] = dl.stats | {
         "recordings": [str(p.relative_to(out)) for p in paths],
@@ -98,7 +91,7 @@ def run_mission(out_dir: str | Path, *, scenario=None, orbits: float = 4, seed: 
                     "max_elevation_deg": p.max_elevation_deg} for p in dl.passes],
         "grr_utc_ns": cfg.grr_ns,
     }
-    _write_json(out / "summary.json", summary)
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float) + "\n")
     if progress:
         progress(1.0, "writing downlink tables")
     return summary

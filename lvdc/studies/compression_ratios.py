@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,6 +30,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
+from lvdc._files import atomic_file, atomic_write_bytes
 from lvdc.compression.codecs import CODECS, CompressedSeries, decode, encode, reconstruct
 from lvdc.compression.layout import DATA_FIELD_BITS, LINK_WORD_BITS, count_words
 from lvdc.compression.modern import DpcmCompressed, dpcm_encode, dpcm_reconstruct
@@ -667,23 +666,11 @@ def analyze_run(
     )
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_report(report: Report, path: str | Path) -> Path:
     """Write the report as JSON, atomically (DESIGN.md invariant 4). Returns the path."""
     p = Path(path)
-    _atomic_write(p, (json.dumps(report.to_dict(), indent=1) + "\n").encode())
+    p.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(p, (json.dumps(report.to_dict(), indent=1) + "\n").encode())
     return p
 
 
@@ -734,7 +721,8 @@ def plot_report(report: Report, out_dir: str | Path, *, aperture_lsb: int = 4, w
     axes.flat[0].legend(fontsize=6)
     fig.tight_layout()
     p = out / "ratio_vs_aperture.png"
-    fig.savefig(p, dpi=90)
+    with atomic_file(p) as fh:
+        fig.savefig(fh, dpi=90, format="png")
     plt.close(fig)
     written.append(p)
 
@@ -768,7 +756,8 @@ def plot_report(report: Report, out_dir: str | Path, *, aperture_lsb: int = 4, w
     for f, name in ((fig, "reconstruction.png"), (fig2, "error_histogram.png")):
         f.tight_layout()
         p = out / name
-        f.savefig(p, dpi=90)
+        with atomic_file(p) as fh:
+            f.savefig(fh, dpi=90, format="png")
         plt.close(f)
         written.append(p)
     fill_path = Path(report.run_dir) / "buffer_fill.parquet"
@@ -785,7 +774,8 @@ def plot_report(report: Report, out_dir: str | Path, *, aperture_lsb: int = 4, w
         ax.set_title("compression buffer fill: fills out of view, empties as passes dump it")
         fig.tight_layout()
         p = out / "buffer_fill.png"
-        fig.savefig(p, dpi=90)
+        with atomic_file(p) as fh:
+            fig.savefig(fh, dpi=90, format="png")
         plt.close(fig)
         written.append(p)
     return written

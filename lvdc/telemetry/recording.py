@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import os
 import struct
-import tempfile
 import zlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -27,6 +26,7 @@ from typing import BinaryIO, Iterator
 
 import numpy as np
 
+from lvdc._files import open_temporary
 from lvdc.errors import (
     NotARecordingError,
     RecordingError,
@@ -404,9 +404,8 @@ class RecordingWriter:
         self.path = Path(path)
         self.header = header
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        self._tmp = Path(tmp)
-        self._f = os.fdopen(fd, "wb")
+        # streaming: frames arrive batch by batch, so the file stays open (lvdc._files names it)
+        self._tmp, self._f = open_temporary(self.path)
         self._f.write(header.pack())
         self.frames_written = 0
 
