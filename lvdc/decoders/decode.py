@@ -50,6 +50,7 @@ from lvdc.errors import RecordingError
 from lvdc.telemetry.dictionary import Dictionary
 from lvdc.telemetry.names import safe_name
 from lvdc.telemetry.recording import (
+    DEFAULT_WORD_PERIOD_NS,
     FRAME_GOOD,
     Issue,
     RecordingReader,
@@ -63,6 +64,7 @@ __all__ = [
     "Q_ALSO_RECEIVED",
     "Q_CLOCK_ASSUMED",
     "QUALITY_FLAGS",
+    "MATCH_TOLERANCE_WORDS",
     "PassInfo",
     "SampleBatch",
     "survey",
@@ -85,6 +87,10 @@ QUALITY_FLAGS = {
     "crc_frame": Q_CRC_FRAME, "invalid": Q_INVALID, "unknown_id": Q_UNKNOWN_ID,
     "also_received": Q_ALSO_RECEIVED, "clock_assumed": Q_CLOCK_ASSUMED,
 }
+#: Two passes' copies of a word are the same word within this many word periods of mission time
+#: (the default ``match_tolerance_s``: 3 x DEFAULT_WORD_PERIOD_NS, 12.5 ms): room for what is left of
+#: a station clock offset after its estimate, well under the 0.3 s between the LVDC's words.
+MATCH_TOLERANCE_WORDS = 3
 
 
 def expand_paths(inputs: Iterable[str | Path]) -> list[Path]:
@@ -400,7 +406,8 @@ def find_duplicates(infos: list[PassInfo], d: Dictionary, grr_ns: int, *, match_
             hi = min(spans[a.index][1], spans[b.index][1])
             if lo > hi:
                 continue
-            tol = match_tolerance_s if match_tolerance_s is not None else 3 * 4_166_667e-9
+            tol = (match_tolerance_s if match_tolerance_s is not None
+                   else MATCH_TOLERANCE_WORDS * DEFAULT_WORD_PERIOD_NS / 1e9)
             wa = _window_words(a, d, grr_ns, lo - tol, hi + tol)
             wb = _window_words(b, d, grr_ns, lo - tol, hi + tol)
             _match(wa, wb, tol, drop[a.index] , drop[b.index], kept[a.index], kept[b.index])

@@ -47,7 +47,7 @@ from lvdc.simulator.compression_buffer import CompressionBuffer, out_of_view_int
 from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.telemetry.dictionary import Dictionary, default_dictionary
 from lvdc.telemetry.recording import DEFAULT_WORD_PERIOD_NS, RecordingHeader, frames_for_words, pack_frames
-from lvdc.telemetry.words import pack_telemetry_words
+from lvdc.telemetry.words import WORDS_PER_MINUTE, pack_telemetry_words
 
 __all__ = ["DownlinkConfig", "DownlinkResult", "plan_downlink", "write_recordings", "max_words_in_window",
            "schedule_slots", "QMS_PER_S", "IN_VIEW_ONLY", "SCENARIO_KEYS", "scenario_defaults"]
@@ -69,7 +69,7 @@ class DownlinkConfig:
     """The downlink's settings. Its defaults are the scenario's ``[downlink]`` defaults
     (:data:`SCENARIO_KEYS`; the packaged ``sa203.toml`` leaves that section to them)."""
 
-    words_per_minute: int = 200  # MDD III.J: "held to around 200 words per minute"; any 60 s window
+    words_per_minute: int = WORDS_PER_MINUTE  # MDD III.J: "held to around 200 words per minute"; any 60 s window
     elevation_mask_deg: float = 5.0  # facts file section 5: a common MSFN acquisition assumption [E]
     buffer_words: int = 2048  # compression buffer in LVDC memory (docs/downlink.md) [E]
     slots_per_frame: int = 64  # station recording frame size (docs/FORMAT.md)

@@ -19,12 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from lvdc.errors import ScenarioError
+from lvdc.simulator.earth import EARTH_RATE_RAD_S, FISCHER_A_M, FISCHER_F  # Fischer 1960, AS-206RAM OMEGA
 
 __all__ = ["Station", "Pass", "PadFrame", "load_stations", "geodetic_to_ecef", "find_passes"]
 
-FISCHER_A_M = 6_378_166.0  # Fischer 1960 (sa203-flight-facts.md section 4)
-FISCHER_F = 1.0 / 298.3
-EARTH_RATE_RAD_S = 0.72921141e-4  # AS-206RAM OMEGA
 LC37B_LAT_DEG = 28.531424  # MDD III.B(1), geodetic
 LC37B_LON_DEG = -80.5650772  # NASSP's LC-37B (sa203-flight-facts.md section 2) [N]
 

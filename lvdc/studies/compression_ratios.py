@@ -37,6 +37,7 @@ from lvdc.compression.modern import DpcmCompressed, dpcm_encode, dpcm_reconstruc
 from lvdc.errors import CompressionError
 from lvdc.studies import baselines
 from lvdc.studies.quantities import BY_MNEMONIC, COMPRESSIBLE, CompressibleQuantity
+from lvdc.telemetry.words import WORDS_PER_MINUTE
 
 __all__ = [
     "BUDGET_WORDS_PER_MIN",
@@ -55,8 +56,9 @@ __all__ = [
     "write_report",
 ]
 
-#: III.J: "telemetry from the LVDC must be held to around 200 words per minute".
-BUDGET_WORDS_PER_MIN = 200.0
+#: III.J: "telemetry from the LVDC must be held to around 200 words per minute" (the downlink's budget,
+#: :data:`lvdc.telemetry.words.WORDS_PER_MINUTE`, as a float).
+BUDGET_WORDS_PER_MIN = float(WORDS_PER_MINUTE)
 #: Error-bounded methods compared per aperture: the four classic codecs, ours, and SZ3.
 METHODS: tuple[str, ...] = (*CODECS, "dpcm", "sz3")
 _DEFAULT_APERTURES_LSB = (1, 2, 4, 8, 16)

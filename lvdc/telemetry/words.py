@@ -15,6 +15,9 @@ Two formats (``shared/reference/lvdc-telemetry.md``):
       1       validity              1 = the LVDA marked the word valid
       0       parity                odd parity over all 40 bits
 
+The LVDC sends :data:`WORDS_PER_MINUTE` of them (the downlink budget both ends share: the
+simulator's scheduler sends at most that many in any 60 s, the compression study counts against it).
+
 Encoding rounds to the nearest LSB (ties to even, ``np.rint``). A value outside the scale raises
 :class:`~lvdc.errors.WordError`, or with ``saturate=True`` is clipped and flagged: never wrapped.
 """
@@ -27,6 +30,7 @@ from lvdc.errors import WordError
 
 __all__ = [
     "DATA_BITS",
+    "WORDS_PER_MINUTE",
     "RAW_MIN",
     "RAW_MAX",
     "lsb",
@@ -46,6 +50,8 @@ __all__ = [
 DATA_BITS = 26
 RAW_MIN = -(1 << 25)
 RAW_MAX = (1 << 25) - 1
+#: The downlink budget: "telemetry from the LVDC must be held to around 200 words per minute" (SA-203 MDD III.J).
+WORDS_PER_MINUTE = 200
 _DATA_MASK = (1 << DATA_BITS) - 1
 _SIGN_BIT = 1 << 25
 
