@@ -1,12 +1,10 @@
-"""Compiled inner loops of the recording reader: frame CRCs and word values.
+"""Compiled inner loop of the recording reader: frame CRCs.
 
 CRC-32 (IEEE 802.3, as zlib.crc32) of many equal-length frame bodies in one compiled call.
 
 The reader checks one CRC per frame; a Python call per frame (zlib.crc32 on a memoryview slice)
 costs more than the CRC itself at 340-byte frames, so the loop over frames is compiled with numba
 (slicing-by-8, table-driven). ``tests/test_recording.py`` checks it against zlib.crc32.
-The value decode is one pass per word instead of six NumPy temporaries (tested against
-``Measurement.decode`` in ``tests/test_dictionary.py``).
 """
 
 from __future__ import annotations
@@ -14,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["crc32_frames", "decode_values"]
+__all__ = ["crc32_frames"]
 
 
 def _tables() -> np.ndarray:
@@ -61,20 +59,3 @@ def crc32_frames(buf: np.ndarray, start: int, frame_bytes: int, n: int, lo: int,
     if n == 0:
         return np.empty(0, np.uint32)
     return _crc_frames(buf, start, frame_bytes, n, lo, hi, _T)
-
-
-@njit(cache=True, nogil=True)
-def _decode_values(ids, bits, smask, mult):  # pragma: no cover - compiled
-    out = np.empty(bits.size, np.float64)
-    for i in range(bits.size):
-        c = ids[i]
-        b = np.int64(bits[i])
-        if (b >> 25) & 1:
-            b -= np.int64(smask[c])
-        out[i] = b * mult[c]
-    return out
-
-
-def decode_values(ids: np.ndarray, bits: np.ndarray, smask: np.ndarray, mult: np.ndarray) -> np.ndarray:
-    """value = (raw, sign-extended where smask says so) * mult, per identification code."""
-    return _decode_values(ids, bits, smask, mult)

@@ -16,10 +16,10 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from lvdc.errors import DictionaryError, WordError
 from lvdc.telemetry import words as W
-from lvdc.telemetry._crc import decode_values
 
 __all__ = [
     "Measurement",
@@ -176,7 +176,7 @@ class Dictionary:
         ids = np.ascontiguousarray(np.asarray(id_code, dtype=np.int64) & 0o7777)
         b = np.ascontiguousarray(data_bits, dtype=np.uint32)
         t = self._tables
-        return decode_values(ids, b, t["smask"], t["mult"])
+        return _decode_values(ids, b, t["smask"], t["mult"])
 
     def names_for(self, id_code: np.ndarray) -> np.ndarray:
         """Object array of names (``None`` for unknown codes)."""
@@ -194,6 +194,21 @@ class Dictionary:
             }
             for m in self.measurements
         ]
+
+
+@njit(cache=True, nogil=True)
+def _decode_values(ids, bits, smask, mult):  # pragma: no cover - compiled
+    """value = (raw, sign-extended where ``smask`` says so) * ``mult``, per identification code
+    (:func:`_tables`): one compiled pass per word instead of six NumPy temporaries (tested against
+    ``Measurement.decode`` in ``tests/test_dictionary.py``)."""
+    out = np.empty(bits.size, np.float64)
+    for i in range(bits.size):
+        c = ids[i]
+        b = np.int64(bits[i])
+        if (b >> 25) & 1:
+            b -= np.int64(smask[c])
+        out[i] = b * mult[c]
+    return out
 
 
 def _tables(measurements: tuple[Measurement, ...]) -> dict:
