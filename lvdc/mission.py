@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+from lvdc.archive.build import build_archive
 from lvdc.simulator.pipeline import run_mission
 
 __all__ = ["run_demo"]
@@ -23,8 +24,6 @@ def run_demo(out_dir: str | Path, *, orbits: float = 4, seed: int = 0,
     ``"decoding: STEP"`` with the decoder's own steps) and the fraction of the whole demo done, 0..1;
     the mission is the first 0.6 of it, the decode the rest.
     """
-    from lvdc.archive.build import build_archive
-
     out = Path(out_dir)
     run = out / "run"
 
