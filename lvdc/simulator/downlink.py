@@ -41,12 +41,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from lvdc._files import atomic_write_bytes, atomic_write_text
 from lvdc.errors import ScenarioError
 from lvdc.simulator.compression_buffer import CompressionBuffer, out_of_view_intervals
 from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.telemetry.dictionary import Dictionary, default_dictionary
 from lvdc.telemetry.recording import DEFAULT_WORD_PERIOD_NS, RecordingHeader, frames_for_words, pack_frames
-from lvdc.telemetry.words import pack_telemetry_words
+from lvdc.telemetry.words import WORDS_PER_MINUTE, pack_telemetry_words
 
 __all__ = ["DownlinkConfig", "DownlinkResult", "plan_downlink", "write_recordings", "max_words_in_window",
            "schedule_slots", "QMS_PER_S", "IN_VIEW_ONLY", "SCENARIO_KEYS", "scenario_defaults"]
@@ -68,7 +69,7 @@ class DownlinkConfig:
     """The downlink's settings. Its defaults are the scenario's ``[downlink]`` defaults
     (:data:`SCENARIO_KEYS`; the packaged ``sa203.toml`` leaves that section to them)."""
 
-    words_per_minute: int = 200  # MDD III.J: "held to around 200 words per minute"; any 60 s window
+    words_per_minute: int = WORDS_PER_MINUTE  # MDD III.J: "held to around 200 words per minute"; any 60 s window
     elevation_mask_deg: float = 5.0  # facts file section 5: a common MSFN acquisition assumption [E]
     buffer_words: int = 2048  # compression buffer in LVDC memory (docs/downlink.md) [E]
     slots_per_frame: int = 64  # station recording frame size (docs/FORMAT.md)
@@ -382,11 +383,9 @@ def write_recordings(result: DownlinkResult, out_dir: str | Path, dictionary: Di
             for bit in flips.tolist():
                 data[bit // 8] ^= 1 << (7 - bit % 8)
         path = out / f"{p.station}-{n:02d}.lvdc"
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_bytes(h.pack() + bytes(data))
-        tmp.replace(path)
+        atomic_write_bytes(path, h.pack() + bytes(data))
         paths.append(path)
-    (out / "passes.json").write_text(json.dumps([{"station": p.station, "aos_t_grr_s": p.aos_s, "los_t_grr_s": p.los_s,
-                                                  "max_elevation_deg": p.max_elevation_deg} for p in result.passes],
-                                                indent=1) + "\n")
+    passes = [{"station": p.station, "aos_t_grr_s": p.aos_s, "los_t_grr_s": p.los_s,
+               "max_elevation_deg": p.max_elevation_deg} for p in result.passes]
+    atomic_write_text(out / "passes.json", json.dumps(passes, indent=1) + "\n")
     return paths
