@@ -10,8 +10,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Callable
 
@@ -19,6 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from lvdc._files import atomic_path, atomic_write_text
 from lvdc.errors import ArchiveError, SimulationError
 from lvdc.simulator import earth, truth
 from lvdc.simulator.columns import ANGLE_WORDS, COL, COLUMNS, FP_UNITS, TRUTH_STORED, TRUTH_UNITS
@@ -465,18 +464,9 @@ def _telemetry_requests(rows: np.ndarray, seq: Sequencer, n_powered: int) -> pa.
 
 
 def _atomic_write(path: Path, writer) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    """``writer(tmp)`` then the rename, by the package's one atomic writer (lvdc._files)."""
+    with atomic_path(path, errors=(pa.ArrowException,)) as tmp:
         writer(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file ordinary permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def write_run(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
@@ -502,11 +492,9 @@ def write_run(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
             _atomic_write(paths["events"],
                           lambda p: pq.write_table(result.events, p, compression="zstd"))
 
-        def _json(p):
-            with open(p, "w") as fh:
-                json.dump(result.summary, fh, indent=2, default=float)
-                fh.write("\n")
-        _atomic_write(paths["summary"], _json)
+        atomic_write_text(paths["summary"], json.dumps(result.summary, indent=2, default=float) + "\n")
+    except ArchiveError:
+        raise
     except OSError as exc:
         raise ArchiveError(f"cannot write run to {out}: {exc}") from exc
     return paths
