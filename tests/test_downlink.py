@@ -192,3 +192,18 @@ def test_in_view_only_words_are_sent_only_in_view_in_coast(mission_run):
         view |= ((t >= p["aos_t_grr_s"]) & (t <= p["los_t_grr_s"])).to_numpy()
     diag = sent.name.isin(IN_VIEW_ONLY).to_numpy() & (t >= coast0).to_numpy()
     assert diag.any() and view[diag].all()
+
+
+def test_a_new_run_removes_only_the_recordings_lvdc_wrote(tmp_path):
+    """DESIGN.md invariant 6: `lvdc simulate` into a run folder again replaces its own recordings and
+    leaves any other file in recordings/ (here a user's .lvdc that is no lvdc recording) untouched."""
+    from lvdc.simulator.pipeline import run_mission
+
+    run_mission(tmp_path, orbits=0.0)
+    rec = tmp_path / "recordings"
+    own = sorted(p.name for p in rec.glob("*.lvdc"))
+    (rec / "mine.lvdc").write_bytes(b"a user's notes, not a recording")
+    s = run_mission(tmp_path, orbits=0.0)
+    assert (rec / "mine.lvdc").read_bytes() == b"a user's notes, not a recording"
+    assert sorted(p.name for p in rec.glob("*.lvdc")) == sorted(own + ["mine.lvdc"])
+    assert sorted(s["telemetry"]["recordings"]) == sorted(f"recordings/{n}" for n in own)

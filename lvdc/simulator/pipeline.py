@@ -20,9 +20,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from lvdc._files import atomic_path, atomic_write_text
-from lvdc.simulator.downlink import SCENARIO_KEYS, DownlinkConfig, plan_downlink, write_recordings
+from lvdc.errors import RecordingError
+from lvdc.simulator.downlink import PRODUCER, SCENARIO_KEYS, DownlinkConfig, plan_downlink, write_recordings
 from lvdc.simulator.run import simulate, write_run
 from lvdc.simulator.scenario import load_scenario
+from lvdc.telemetry.recording import RecordingReader
 
 __all__ = ["run_mission", "downlink_config", "MISSION_STEPS"]
 
@@ -75,9 +77,7 @@ def run_mission(out_dir: str | Path, *, scenario=None, orbits: float = 4, seed: 
     dl = plan_downlink(result.telemetry_requests.to_pandas(), truth, config=cfg, passes=result.passes)
     step("writing recordings")
     rec_dir = out / "recordings"
-    if rec_dir.exists():
-        for p in rec_dir.glob("*.lvdc"):
-            p.unlink()
+    _remove_own_recordings(rec_dir)
     paths = write_recordings(dl, rec_dir)
     step("writing downlink tables")
     for name, df in (("downlink_sent", dl.sent), ("downlink_not_sent", dl.not_sent),
@@ -95,3 +95,19 @@ def run_mission(out_dir: str | Path, *, scenario=None, orbits: float = 4, seed: 
     if progress:
         progress(1.0, "writing downlink tables")
     return summary
+
+
+def _remove_own_recordings(rec_dir: Path) -> None:
+    """Remove the recordings an earlier run wrote into ``rec_dir`` (their header names this
+    pipeline's producer), so a new run's passes are not mixed with old ones; lvdc deletes only what
+    it wrote (DESIGN.md, invariant 6): any other file there is left as it is."""
+    if not rec_dir.is_dir():
+        return
+    for p in sorted(rec_dir.glob("*.lvdc")):
+        try:
+            with RecordingReader(p) as r:
+                ours = r.header.metadata.get("producer") == PRODUCER
+        except RecordingError:
+            ours = False
+        if ours:
+            p.unlink()
