@@ -93,16 +93,20 @@ def test_header_round_trip_and_crc_value():
     assert zlib.crc32(b"123456789") == 0xCBF43926  # the CRC docs/FORMAT.md specifies
 
 
-def test_compiled_crc_agrees_with_zlib():
-    from lvdc.telemetry._crc import crc32_frames
+@pytest.mark.parametrize("path", ["zlib", "compiled"])
+def test_compiled_crc_agrees_with_zlib(path, monkeypatch):
+    from lvdc.telemetry import _crc
 
+    # both paths of crc32_frames: zlib per frame for small batches, the numba kernel for large ones
+    monkeypatch.setattr(_crc, "_COMPILED_MIN_FRAMES", 10**9 if path == "zlib" else 1)
     rng = np.random.default_rng(1)
     buf = rng.integers(0, 256, 10_000, dtype=np.uint8)
-    for fb_, lo, hi in ((340, 4, 336), (25, 0, 25), (1000, 3, 10), (7, 0, 0)):
-        n = 10_000 // fb_
-        got = crc32_frames(buf, 0, fb_, n, lo, hi)
+    for fb_, lo, hi, start in ((340, 4, 336, 0), (25, 0, 25, 0), (1000, 3, 10, 0), (7, 0, 0, 0), (340, 4, 336, 13)):
+        n = (10_000 - start) // fb_
+        got = _crc.crc32_frames(buf, start, fb_, n, lo, hi)
         raw = buf.tobytes()
-        assert list(got) == [zlib.crc32(raw[f * fb_ + lo:f * fb_ + hi]) for f in range(n)]
+        assert got.dtype == np.uint32
+        assert list(got) == [zlib.crc32(raw[start + f * fb_ + lo:start + f * fb_ + hi]) for f in range(n)]
 
 
 def test_frame_layout_matches_the_spec():

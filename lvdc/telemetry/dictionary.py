@@ -16,7 +16,6 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from lvdc.errors import DictionaryError, WordError
 from lvdc.telemetry import words as W
@@ -176,7 +175,9 @@ class Dictionary:
         ids = np.ascontiguousarray(np.asarray(id_code, dtype=np.int64) & 0o7777)
         b = np.ascontiguousarray(data_bits, dtype=np.uint32)
         t = self._tables
-        return _decode_values(ids, b, t["smask"], t["mult"])
+        if b.size < _COMPILED_MIN_WORDS:
+            return _decode_values_numpy(ids, b, t["smask"], t["mult"])
+        return _decode_values_kernel()(ids, b, t["smask"], t["mult"])
 
     def names_for(self, id_code: np.ndarray) -> np.ndarray:
         """Object array of names (``None`` for unknown codes)."""
@@ -196,11 +197,36 @@ class Dictionary:
         ]
 
 
-@njit(cache=True, nogil=True)
+# Start-up (issue 17): importing numba costs ~160 ms, more than decoding a small recording, so this
+# module does not import it. Batches under this many words are decoded with NumPy (a few temporaries,
+# bit-identical results); the reader's 8 MiB batches (~1.5 M words) use the compiled kernel, which
+# imports numba on first use.
+_COMPILED_MIN_WORDS = 1 << 18
+_KERNEL = None
+
+
+def _decode_values_kernel():
+    """The compiled :func:`_decode_values`, built (numba imported) on first use."""
+    global _KERNEL
+    if _KERNEL is None:
+        from numba import njit
+
+        _KERNEL = njit(cache=True, nogil=True)(_decode_values)
+    return _KERNEL
+
+
+def _decode_values_numpy(ids, bits, smask, mult):
+    """:func:`_decode_values` in NumPy, for small batches: the same int64 arithmetic, then the same
+    int64 -> float64 conversion and one float64 multiply, so the values are bit-identical."""
+    b = bits.astype(np.int64)
+    b -= ((b >> 25) & 1) * smask[ids]
+    return b * mult[ids]
+
+
 def _decode_values(ids, bits, smask, mult):  # pragma: no cover - compiled
     """value = (raw, sign-extended where ``smask`` says so) * ``mult``, per identification code
     (:func:`_tables`): one compiled pass per word instead of six NumPy temporaries (tested against
-    ``Measurement.decode`` in ``tests/test_dictionary.py``)."""
+    ``Measurement.decode`` in ``tests/test_dictionary.py``); compiled by :func:`_decode_values_kernel`."""
     out = np.empty(bits.size, np.float64)
     for i in range(bits.size):
         c = ids[i]
