@@ -184,3 +184,43 @@ def test_vectorized_decode_agrees_with_each_measurement():
     for m in D:
         sel = codes == m.id_code
         assert np.array_equal(v[sel], m.decode(bits[sel])), m.name
+
+
+def test_numpy_and_compiled_value_decoders_are_bit_identical():
+    """Small batches decode with NumPy, large ones with the numba kernel (issue 17: no numba import
+    for small files): the same float64 bits, NaN for unknown codes, whatever the data bits."""
+    from lvdc.telemetry import dictionary as dm
+
+    rng = np.random.default_rng(17)
+    n = 200_000
+    ids = rng.integers(0, 4096, n).astype(np.int64)  # mostly codes not in the dictionary
+    ids[: n // 2] = rng.choice(D.codes, n // 2)
+    bits = rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32)  # bits above 26 too
+    bits[::7] = 2**26 - 1
+    bits[::11] = 2**25
+    t = D._tables
+    a = dm._decode_values_numpy(ids, bits, t["smask"], t["mult"])
+    b = dm._decode_values_kernel()(ids, bits, t["smask"], t["mult"])
+    assert a.dtype == b.dtype == np.float64
+    assert np.array_equal(a.view(np.uint64), b.view(np.uint64))
+    unknown = ~D.known(ids)
+    assert unknown.any() and np.isnan(a[unknown]).all() and not np.isnan(a[~unknown]).any()
+    # Dictionary.decode takes either path by size and gives the same answer
+    assert np.array_equal(D.decode(ids[:1000], bits[:1000]), b[:1000], equal_nan=True)
+
+
+def test_small_recording_summary_imports_no_numba():
+    """``lvdc info`` on a small file must not pay the numba import (issue 17: start-up < 0.5 s);
+    the command imports lvdc.decoders.decode (expand_paths) and lvdc.decoders.station."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    sample = Path(__file__).resolve().parent.parent / "samples" / "sa203-bda-clean.lvdc"
+    code = (
+        "import sys, lvdc.cli, lvdc.decoders.decode, lvdc.decoders.station as s\n"
+        f"r = s.summarize_recording({str(sample)!r})\n"
+        "assert r['frames']['good'] > 0, r\n"
+        "assert 'numba' not in sys.modules, sorted(m for m in sys.modules if 'numba' in m)[:5]\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parent.parent)

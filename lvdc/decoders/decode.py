@@ -36,7 +36,6 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
-from lvdc.decoders._match import match_words
 from lvdc.decoders.station import (
     QUARANTINE_REASONS,
     WORD_DUPLICATE_FRAME,
@@ -425,6 +424,10 @@ def _match(wa, wb, tol, drop_a, drop_b, kept_a, kept_b) -> None:
         return
     key_a = (ia.astype(np.int64) << 26) | ba.astype(np.int64)
     key_b = (ib.astype(np.int64) << 26) | bb.astype(np.int64)
+    # imported here, not at module level: _match is a numba kernel, and importing numba (~160 ms)
+    # would cost every command that imports this module (``lvdc info`` uses expand_paths; issue 17)
+    from lvdc.decoders._match import match_words
+
     m, order_a = match_words(key_a, ta, key_b, tb, tol)
     j = np.flatnonzero(m >= 0)
     a_idx = order_a[m[j]]
