@@ -23,12 +23,14 @@ import numpy as np
 from numba import njit
 
 from lvdc.errors import SimulationError
+from lvdc.simulator.columns import ANGLE_WORDS, COL
 from lvdc.simulator.earth import atmosphere, geodetic_altitude
 
-__all__ = ["FlightProgram", "IterativeGuidance", "lvdc_gravity", "wrap_rad", "body_errors",
+__all__ = ["FlightProgram", "PoweredCycle", "IterativeGuidance", "lvdc_gravity", "wrap_rad", "body_errors",
            "coast_minor_loop", "orbital_navigation", "coast_commands"]
 
 TWO_PI = 2.0 * math.pi
+PI = math.pi
 
 
 def wrap_rad(a: float) -> float:
@@ -594,6 +596,93 @@ class FlightProgram:
         ep = max(-lim, min(lim, ep))
         ey = max(-lim, min(lim, ey))
         er = max(-lim, min(lim, er))
+        return ep, ey, er
+
+
+def _quantize(a: float, res: float) -> float:
+    """A gimbal angle as its resolver reads it: rounded to ``res``, wrapped to [-pi, pi)."""
+    return wrap_rad(math.floor(a / res + 0.5) * res)
+
+
+#: The minor loop's words written every powered minor loop, in :meth:`PoweredCycle.step`'s order.
+_ML_NAMES = ("TASEC", "TB", "TBN", "MLCHIX", "MLCHIY", "MLCHIZ", "DCHIX", "DCHIY", "DCHIZ",
+             "THETX", "THETY", "THETZ", "FINEX", "FINEY", "FINEZ", "ERRP", "ERRY", "ERRR",
+             "LAD1", "LAD2", "LAD3", "LAD4", "LAD5", "APSP", "APSY", "APSR")
+_ML_IDX = [COL[c] for c in _ML_NAMES]
+
+
+class PoweredCycle:
+    """The LVDC's powered minor cycle: accelerometer sampling, navigation and its backups, guidance
+    and the scheduling of its outputs, the velocity-cutoff test, gimbal sampling and the minor loop.
+
+    Holds the cycle's state (the accelerometer counters' phase, the bad readings still to come,
+    the previous counts). ``rng`` is the accelerometer noise generator; the counters' initial
+    phase is drawn from it here when the scenario leaves it unset.
+    """
+
+    def __init__(self, sc, fp: FlightProgram, seq, fl, rng: np.random.Generator):
+        self.fp, self.seq, self.fl, self.rng = fp, seq, fl, rng
+        self.n_major = fp.minors_per_major
+        self.res_gim = math.radians(sc.sensors.gimbal_resolution_deg)
+        self.fine_span = math.radians(sc.sensors.fine_resolver_span_deg)
+        self.bias = np.asarray(sc.sensors.accel_bias_m_s2, float)
+        self.noise = sc.sensors.accel_noise_m_s
+        self.pulse = sc.navigation.accel_pulse_m_s
+        phase = np.asarray(sc.sensors.accel_initial_phase_pulses, float)
+        self.phase = np.where(phase < 0.0, rng.uniform(0.0, 1.0, 3), phase) * self.pulse
+        self.bad = sorted((b["t_grr_s"], "xyz".index(b["axis"]), b["counts"])
+                          for b in sc.sensors.bad_readings)
+        self.prev_counts = np.zeros(3)
+
+    def step(self, i: int, t: float, sensed: np.ndarray, att, row: np.ndarray) -> tuple:
+        """One minor loop at ``t`` (the ``i``-th): the major loop when one is due (reading the
+        accelerometers' ``sensed`` velocity), the cutoff test, then the minor loop on the gimbal
+        angles of the truth attitude ``att``. Writes the flight program's columns of ``row``
+        (angles in pirad) and returns the attitude errors ``(ep, ey, er)``."""
+        fp, seq = self.fp, self.seq
+        rec = {}
+        if i % self.n_major == 0:
+            cum = sensed + self.bias * t
+            if self.noise > 0.0:
+                cum = cum + self.rng.normal(0.0, self.noise, 3)
+            counts = np.floor((cum + self.phase) / self.pulse)
+            bad = self.bad
+            while bad and bad[0][0] <= t + 1e-9:
+                _, axis, dc = bad.pop(0)
+                counts[axis] += dc
+            rec = fp.navigate(t, counts)
+            self.fl.major_loop_backups(t, (counts - self.prev_counts) * self.pulse / fp.dt_major)
+            self.prev_counts = counts.copy()
+            actions = fp.guidance(t, rec)
+            for name, when in actions.items():
+                if name == "SIVB_CUTOFF":
+                    seq.schedule_action(when, "TB4_START", "velocity cutoff (IGM prediction)")
+                    rec["TCO"] = when
+                else:
+                    seq.schedule(when, name)
+            if fp.cutoff_t is None and fp.igm.freeze and math.isfinite(fp.predicted_cutoff_t):
+                rec.setdefault("TCO", fp.predicted_cutoff_t)
+        # ---- minor-loop velocity test |V - V_T| <= delta (backs up the predicted cutoff time)
+        if fp.igm.freeze and fp.cutoff_t is None and not fp.cutoff_scheduled:
+            if fp.cutoff_velocity_check(t) >= -fp.delta:
+                fp.cutoff_scheduled = True
+                seq.schedule_action(t, "TB4_START", "velocity cutoff |V - V_T| <= delta")
+        # ---- minor loop: gimbal sampling, attitude error
+        res = self.res_gim
+        gim = (_quantize(att[0], res), _quantize(att[1], res), _quantize(att[2], res))
+        ep, ey, er = fp.minor_loop(gim)
+        fine_span = self.fine_span
+        ml = fp.mlchi
+        dc = fp.dchi
+        row[_ML_IDX] = (t, t - seq.time_base_start_s, seq.time_base, ml[0] / PI, ml[2] / PI,
+                        ml[1] / PI, dc[0] / PI, dc[2] / PI, dc[1] / PI, gim[2] / PI, gim[0] / PI,
+                        gim[1] / PI, (gim[2] % fine_span) / PI, (gim[0] % fine_span) / PI,
+                        (gim[1] % fine_span) / PI, ep / PI, ey / PI, er / PI,
+                        ep / PI, ey / PI, er / PI, 0.0, 0.0, 0.0, 0.0, 0.0)
+        for name, val in rec.items():
+            j = COL.get(name)
+            if j is not None:
+                row[j] = val / PI if name in ANGLE_WORDS else val
         return ep, ey, er
 
 

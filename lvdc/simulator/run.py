@@ -23,6 +23,7 @@ from lvdc.simulator import earth, truth
 from lvdc.simulator.columns import ANGLE_WORDS, COL, COLUMNS, FP_UNITS, TRUTH_STORED, TRUTH_UNITS
 from lvdc.simulator.flight_program import (
     FlightProgram,
+    PoweredCycle,
     coast_commands,
     coast_minor_loop,
     orbital_navigation,
@@ -69,10 +70,6 @@ class SimulationResult:
     passes: tuple[Pass, ...] | None = None
 
 
-def _quantize(a: float, res: float) -> float:
-    return wrap_rad(math.floor(a / res + 0.5) * res)
-
-
 def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
              progress: Callable[[float], None] | None = None) -> SimulationResult:
     """Fly SA-203: GRR, S-IB boost, S-IVB IGM burn to velocity cutoff, then ``orbits`` orbits.
@@ -105,27 +102,14 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     fp = FlightProgram(sc, k_north)
     dt = 1.0 / sc.minor_loop.rate_powered_hz
     tr = truth.PoweredTruth(sc, veh, k_north, dt)
-    n_major = fp.minors_per_major
-    res_gim = math.radians(sc.sensors.gimbal_resolution_deg)
-    fine_span = math.radians(sc.sensors.fine_resolver_span_deg)
-    bias = np.asarray(sc.sensors.accel_bias_m_s2, float)
-    noise = sc.sensors.accel_noise_m_s
-    pulse = nav_cfg.accel_pulse_m_s
-    phase = np.asarray(sc.sensors.accel_initial_phase_pulses, float)
-    phase = np.where(phase < 0.0, rng.uniform(0.0, 1.0, 3), phase) * pulse
-    bad = sorted((b["t_grr_s"], "xyz".index(b["axis"]), b["counts"]) for b in sc.sensors.bad_readings)
 
     insertion_state = None
     max_steps = int(1200.0 / dt)
     rows = np.full((max_steps, len(COLUMNS)), np.nan)
     truth_idx = [COL[c] for c in TRUTH_STORED]
-    ml_names = ["TASEC", "TB", "TBN", "MLCHIX", "MLCHIY", "MLCHIZ", "DCHIX", "DCHIY", "DCHIZ",
-                "THETX", "THETY", "THETZ", "FINEX", "FINEY", "FINEZ", "ERRP", "ERRY", "ERRR",
-                "LAD1", "LAD2", "LAD3", "LAD4", "LAD5", "APSP", "APSY", "APSR"]
-    ml_idx = [COL[c] for c in ml_names]
     fl = FlightEvents(sc, seq, veh, fp, tr.s, faults)
+    cycle = PoweredCycle(sc, fp, seq, fl, rng)
     fl.grr(0.0)
-    prev_counts = np.zeros(3)
     coast_start_t = None
     i = 0
     while True:
@@ -146,52 +130,10 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
             fl.oeco_signalled = True
             if not faults["oeco_signal_failed"]:
                 fl.on_interrupt(t, 5)
-        # ---- major loop (computation cycle) at its accelerometer sample time
-        rec = {}
-        if i % n_major == 0:
-            cum = tr.sensed + bias * t
-            if noise > 0.0:
-                cum = cum + rng.normal(0.0, noise, 3)
-            counts = np.floor((cum + phase) / pulse)
-            while bad and bad[0][0] <= t + 1e-9:
-                _, axis, dc = bad.pop(0)
-                counts[axis] += dc
-            rec = fp.navigate(t, counts)
-            fl.major_loop_backups(t, (counts - prev_counts) * pulse / fp.dt_major)
-            prev_counts = counts.copy()
-            actions = fp.guidance(t, rec)
-            for name, when in actions.items():
-                if name == "SIVB_CUTOFF":
-                    seq.schedule_action(when, "TB4_START", "velocity cutoff (IGM prediction)")
-                    rec["TCO"] = when
-                else:
-                    seq.schedule(when, name)
-            if fp.cutoff_t is None and fp.igm.freeze and math.isfinite(fp.predicted_cutoff_t):
-                rec.setdefault("TCO", fp.predicted_cutoff_t)
-        # ---- minor-loop velocity test |V - V_T| <= delta (backs up the predicted cutoff time)
-        if fp.igm.freeze and fp.cutoff_t is None and not fp.cutoff_scheduled:
-            if fp.cutoff_velocity_check(t) >= -fp.delta:
-                fp.cutoff_scheduled = True
-                seq.schedule_action(t, "TB4_START", "velocity cutoff |V - V_T| <= delta")
-        # ---- minor loop: gimbal sampling, attitude error
-        att = tr.att
-        gim = (_quantize(att[0], res_gim), _quantize(att[1], res_gim), _quantize(att[2], res_gim))
-        ep, ey, er = fp.minor_loop(gim)
-        tb = seq.time_base
-        row = rows[i]
-        row[0] = t
-        row[truth_idx] = tr.stored()
-        ml = fp.mlchi
-        dc = fp.dchi
-        row[ml_idx] = (t, t - seq.time_base_start_s, tb, ml[0] / PI, ml[2] / PI, ml[1] / PI,
-                       dc[0] / PI, dc[2] / PI, dc[1] / PI, gim[2] / PI, gim[0] / PI, gim[1] / PI,
-                       (gim[2] % fine_span) / PI, (gim[0] % fine_span) / PI,
-                       (gim[1] % fine_span) / PI, ep / PI, ey / PI, er / PI,
-                       ep / PI, ey / PI, er / PI, 0.0, 0.0, 0.0, 0.0, 0.0)
-        for name, val in rec.items():
-            j = COL.get(name)
-            if j is not None:
-                row[j] = val / PI if name in ANGLE_WORDS else val
+        # ---- the flight program's minor loop (a major loop when one is due) writes its columns
+        ep, ey, er = cycle.step(i, t, tr.sensed, tr.att, rows[i])
+        rows[i, 0] = t
+        rows[i, truth_idx] = tr.stored()
         # ---- end of powered flight?
         if fp.cutoff_t is not None and t >= fp.cutoff_t + seq_cfg.orbit_nav_after_tb4_s - 1e-9:
             coast_start_t = t
@@ -223,7 +165,8 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
         )
     n_coast = max(0, int(math.floor((t_end - coast_start_t) / dtc)))
     coast = _coast(sc, fp, seq, tr.s, tr.att, coast_start_t, dtc, n_coast, tr.p, tr.cdm, tr.cdv,
-                   k_north, tr.sensed + phase, bias, noise, rng, pulse, phase)
+                   k_north, tr.sensed + cycle.phase, cycle.bias, cycle.noise, rng, cycle.pulse,
+                   cycle.phase)
     # the flight program's orbital events (time-base 4 outputs, TV sequence, ground commands, ...)
     t_last = coast["t_ml"][-1] if n_coast > 0 else coast_start_t
     table_rows = np.vstack([powered, coast["rows"]]) if n_coast > 0 else powered
