@@ -27,6 +27,8 @@ __all__ = [
     "gravity_zonal",
     "geodetic_altitude",
     "atmosphere",
+    "altitudes",
+    "wrap_rad",
 ]
 
 # Fischer 1960 ellipsoid (issue 3; sa203-flight-facts.md section 4 [S]).
@@ -35,6 +37,12 @@ FISCHER_F = 1.0 / 298.3  # f, flattening
 MU_M3_S2 = 3.986032e14  # mu, LVDC value (facts section 3.5/4 [N/S])
 EARTH_RATE_RAD_S = 0.72921141e-4  # AS-206RAM OMEGA (facts section 4 [S])
 G0_M_S2 = 9.80665  # standard gravity, for Isp conversions only
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_rad(a: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (a + math.pi) % _TWO_PI - math.pi
 
 
 def north_axis(latitude_deg: float, azimuth_deg: float) -> np.ndarray:
@@ -184,3 +192,13 @@ def atmosphere(h_m):
     rho = _EXP_RHO[i] * math.exp(-(hk - _EXP_H[i]) / _EXP_SCALE[i])
     t = 186.946
     return rho * _GAS_R * t, rho, math.sqrt(_GAMMA * _GAS_R * t)
+
+
+@njit(cache=True)
+def altitudes(states, kx, ky, kz, a, f):
+    """Height above the ellipsoid (m) for each row of an (n, >=3) state array."""
+    n = states.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = geodetic_altitude(states[i, 0], states[i, 1], states[i, 2], kx, ky, kz, a, f)[0]
+    return out

@@ -24,18 +24,13 @@ from numba import njit
 
 from lvdc.errors import SimulationError
 from lvdc.simulator.columns import ANGLE_WORDS, COL
-from lvdc.simulator.earth import atmosphere, geodetic_altitude
+from lvdc.simulator.earth import altitudes, atmosphere, geodetic_altitude, wrap_rad
 
-__all__ = ["FlightProgram", "PoweredCycle", "IterativeGuidance", "lvdc_gravity", "wrap_rad", "body_errors",
-           "coast_minor_loop", "orbital_navigation", "coast_commands"]
+__all__ = ["FlightProgram", "PoweredCycle", "IterativeGuidance", "lvdc_gravity", "body_errors",
+           "coast_minor_loop", "orbital_navigation", "coast_commands",
+           "coast_cycle"]
 
-TWO_PI = 2.0 * math.pi
 PI = math.pi
-
-
-def wrap_rad(a: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (a + math.pi) % TWO_PI - math.pi
 
 
 def body_errors(dp: float, dy: float, dr: float, yaw: float, roll: float) -> tuple[float, float, float]:
@@ -765,6 +760,94 @@ def coast_commands(t_ml, ts_nav, rs_nav, vs_nav):
     pitch = np.arctan2(-fwd[:, 0], fwd[:, 1])
     yaw = np.arcsin(np.clip(fwd[:, 2], -1.0, 1.0))
     return np.column_stack([pitch, yaw, np.zeros_like(pitch)])
+
+
+def coast_cycle(sc, fp: FlightProgram, seq, acc: PoweredCycle, t0: float, t_ml: np.ndarray,
+                att0: np.ndarray, cum: np.ndarray, rows: np.ndarray):
+    """The flight program in coast after boost navigation ends at ``t0``: orbital navigation,
+    coast guidance commands and the coast minor loop at the minor loops ``t_ml`` (n,), the
+    accelerometers read with each navigation step. ``att0`` is the truth attitude at ``t0``;
+    ``cum`` (n, 3) the accelerometers' accumulated velocity (with the counters' phase) at each
+    minor loop; ``acc`` the powered cycle (the accelerometers' bias, noise and pulse weight).
+
+    Writes the flight program's columns of the coast ``rows`` and returns the truth attitude
+    response of the minor loop (n, 3; pitch, yaw, roll in rad) and the navigation (ts, rs, vs).
+    """
+    n = len(t_ml)
+    # orbital navigation (LVDC), initialized from the boost navigation state at t0
+    step = sc.navigation.orbital_step_s
+    n_nav = int(math.floor((t_ml[-1] - t0) / step))
+    # boost navigation's state is at the last major loop; carry it to t0 with its own gravity
+    r0, v0 = fp.r.copy(), fp.v.copy()
+    dtn = t0 - fp.t_nav
+    if dtn > 0:
+        r0 = r0 + v0 * dtn + 0.5 * fp.g * dtn * dtn
+        v0 = v0 + fp.g * dtn
+    ts, rs, vs, gs, ds = orbital_navigation(r0, v0, t0, step, n_nav, fp, sc)
+    # coast guidance commands and the minor loop
+    cmd = coast_commands(t_ml, ts, rs, vs)
+    active = t_ml >= fp.cutoff_t + sc.sequence.coast_guidance_after_tb4_s - 1e-9
+    ml = sc.minor_loop
+    ctl = sc.control
+    dtc = 1.0 / sc.minor_loop.rate_coast_hz
+    outc = coast_minor_loop(cmd, active, fp.mlchi.copy(), att0.copy(), dtc,
+                            math.radians(ml.coast_command_rate_limit_deg_s) * dtc,
+                            math.radians(ml.error_limit_deg), ctl.gain_coast_per_s,
+                            math.radians(ctl.rate_limit_coast_deg_s), acc.res_gim)
+    fine = acc.fine_span
+    c = COL
+    rows[:, c["TASEC"]] = t_ml
+    rows[:, c["TB"]] = t_ml - seq.time_base_starts[4]
+    rows[:, c["TBN"]] = 4.0
+    # commands (pitch, yaw, roll) -> CHIX (pitch), CHIZ (yaw), CHIY (roll); held where inactive
+    cmd_out = np.where(active[:, None], cmd, fp.chi[None, :])
+    rows[:, c["CHIX"]] = cmd_out[:, 0] / PI
+    rows[:, c["CHIZ"]] = cmd_out[:, 1] / PI
+    rows[:, c["CHIY"]] = cmd_out[:, 2] / PI
+    # coast minor-loop outputs (pirad), by their column in the kernel's output
+    for nm, j in (("MLCHIX", 0), ("MLCHIZ", 1), ("MLCHIY", 2), ("DCHIX", 3), ("DCHIZ", 4), ("DCHIY", 5),
+                  ("THETY", 6), ("THETZ", 7), ("THETX", 8), ("ERRP", 9), ("ERRY", 10), ("ERRR", 11),
+                  ("APSP", 9), ("APSY", 10), ("APSR", 11)):
+        rows[:, c[nm]] = outc[:, j] / PI
+    for nm, j in (("FINEY", 6), ("FINEZ", 7), ("FINEX", 8)):
+        rows[:, c[nm]] = (outc[:, j] % fine) / PI
+    for nm, j in (("LAD1", 9), ("LAD2", 10), ("LAD3", 11)):
+        rows[:, c[nm]] = outc[:, j] / PI
+    rows[:, c["LAD4"]] = 0.0
+    rows[:, c["LAD5"]] = 0.0
+    # orbital navigation outputs at their step times (each step lands on a coast minor loop)
+    nav_rows = np.searchsorted(t_ml, ts - 1e-6)
+    okn = (nav_rows < n) & (np.abs(t_ml[np.minimum(nav_rows, n - 1)] - ts) < 1e-6)
+    nr = nav_rows[okn]
+    rsn, vsn, gsn, dsn = rs[okn], vs[okn], gs[okn], ds[okn]
+    for j, nm in enumerate(("XS", "YS", "ZS")):
+        rows[nr, c[nm]] = rsn[:, j]
+    for j, nm in enumerate(("XDS", "YDS", "ZDS")):
+        rows[nr, c[nm]] = vsn[:, j]
+    for j, nm in enumerate(("GX", "GY", "GZ")):
+        rows[nr, c[nm]] = gsn[:, j]
+    for j, nm in enumerate(("DRAGX", "DRAGY", "DRAGZ")):
+        rows[nr, c[nm]] = dsn[:, j]
+    rows[nr, c["V"]] = np.linalg.norm(vsn, axis=1)
+    rows[nr, c["1/R"]] = 1.0 / np.linalg.norm(rsn, axis=1)
+    k = fp.north
+    rows[nr, c["ALT"]] = altitudes(np.ascontiguousarray(rsn), k[0], k[1], k[2], fp.a,
+                                   sc.earth.flattening)
+    # accelerometers keep counting (drag) and are read with each navigation step
+    cnt = cum[nr] + acc.bias * t_ml[nr][:, None]
+    if acc.noise > 0.0:
+        cnt = cnt + acc.rng.normal(0.0, acc.noise, cnt.shape)
+    pulse = acc.pulse
+    cnt = np.floor(cnt / pulse)
+    for j, nm in enumerate(("ACCX", "ACCY", "ACCZ")):
+        rows[nr, c[nm]] = cnt[:, j]
+    rows[nr, c["ACCT"]] = t_ml[nr]
+    # measured (thrust) velocity keeps accumulating from the counts, for telemetry only (section
+    # III.F: orbital navigation does not use it)
+    xdm = fp.vm[None, :] + (cnt - fp.last_counts[None, :]) * pulse
+    for j, nm in enumerate(("XDM", "YDM", "ZDM")):
+        rows[nr, c[nm]] = xdm[:, j]
+    return outc[:, 12:15], (ts, rs, vs)
 
 
 @njit(cache=True)

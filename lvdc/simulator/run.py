@@ -20,15 +20,8 @@ import pyarrow.parquet as pq
 from lvdc._files import atomic_path, atomic_write_text
 from lvdc.errors import ArchiveError, SimulationError
 from lvdc.simulator import earth, truth
-from lvdc.simulator.columns import ANGLE_WORDS, COL, COLUMNS, FP_UNITS, TRUTH_STORED, TRUTH_UNITS
-from lvdc.simulator.flight_program import (
-    FlightProgram,
-    PoweredCycle,
-    coast_commands,
-    coast_minor_loop,
-    orbital_navigation,
-    wrap_rad,
-)
+from lvdc.simulator.columns import COL, COLUMNS, FP_UNITS, TRUTH_STORED, TRUTH_UNITS
+from lvdc.simulator.flight_program import FlightProgram, PoweredCycle, coast_cycle
 from lvdc.simulator.scenario import Scenario, check_faults, default_scenario
 from lvdc.simulator.sequencing import FlightEvents, Sequencer, sequence_table
 from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
@@ -37,7 +30,6 @@ from lvdc.simulator.vehicle import Vehicle
 
 __all__ = ["SimulationResult", "simulate", "write_run", "MAX_MISSION_S", "MAX_ORBITS"]
 
-PI = math.pi
 #: The longest mission flown: 3 days from GRR to the end of coast. Beyond it nothing is validated
 #: (stations, buffer, the dump time tags' rollover, docs/FORMAT.md section 4.1).
 MAX_MISSION_S = 3 * 86_400.0
@@ -93,7 +85,7 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     if not 0 <= orbits <= MAX_ORBITS:
         raise SimulationError(f"orbits must be in [0, {MAX_ORBITS:g}] (a mission of at most 3 days), got {orbits}")
     rng = np.random.default_rng(seed)
-    m, e, nav_cfg, seq_cfg = sc.mission, sc.earth, sc.navigation, sc.sequence
+    m, e, seq_cfg = sc.mission, sc.earth, sc.sequence
     k_north = earth.north_axis(m.launch_latitude_deg, m.firing_azimuth_deg)
     veh = Vehicle(sc)
     faults = check_faults(sc)
@@ -103,7 +95,6 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     dt = 1.0 / sc.minor_loop.rate_powered_hz
     tr = truth.PoweredTruth(sc, veh, k_north, dt)
 
-    insertion_state = None
     max_steps = int(1200.0 / dt)
     rows = np.full((max_steps, len(COLUMNS)), np.nan)
     truth_idx = [COL[c] for c in TRUTH_STORED]
@@ -164,12 +155,20 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
             f"at most {math.floor((MAX_MISSION_S - fp.cutoff_t) / ins['period_s'] * 100) / 100:g} orbits fit"
         )
     n_coast = max(0, int(math.floor((t_end - coast_start_t) / dtc)))
-    coast = _coast(sc, fp, seq, tr.s, tr.att, coast_start_t, dtc, n_coast, tr.p, tr.cdm, tr.cdv,
-                   k_north, tr.sensed + cycle.phase, cycle.bias, cycle.noise, rng, cycle.pulse,
-                   cycle.phase)
+    coast_rows = np.full((n_coast, len(COLUMNS)), np.nan)
+    coast = {"rows": coast_rows, "nav": None}
+    t_last = coast_start_t
+    if n_coast > 0:
+        traj = truth.coast_trajectory(sc, tr, dtc, n_coast)
+        cum = tr.sensed + cycle.phase + np.cumsum(traj[:, 7:10], axis=0)  # with the counters' phase
+        t_ml = coast_start_t + dtc * np.arange(1, n_coast + 1)
+        coast_rows[:, 0] = t_ml
+        att, nav = coast_cycle(sc, fp, seq, cycle, coast_start_t, t_ml, tr.att, cum, coast_rows)
+        truth.write_coast(coast_rows, traj, cum - cycle.phase, att)
+        coast = {"rows": coast_rows, "nav": nav}
+        t_last = t_ml[-1]
     # the flight program's orbital events (time-base 4 outputs, TV sequence, ground commands, ...)
-    t_last = coast["t_ml"][-1] if n_coast > 0 else coast_start_t
-    table_rows = np.vstack([powered, coast["rows"]]) if n_coast > 0 else powered
+    table_rows = np.vstack([powered, coast_rows]) if n_coast > 0 else powered
     passes = _station_passes(sc, table_rows)
     if sc.ground.require_station_in_view:
         fl.contact = _station_contact(passes)
@@ -186,113 +185,6 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
         progress(1.0)
     return SimulationResult(table=table, telemetry_requests=requests, summary=summary, scenario=sc,
                             events=seq.events_table(), passes=passes)
-
-
-def _coast(sc, fp, seq, s, att, t0, dtc, n, p, cdm, cdv, k_north, sensed, bias, noise, rng, pulse,
-           phase):
-    """Coast after boost navigation ends: truth (compiled RK4), orbital navigation, minor loop."""
-    ncol = len(COLUMNS)
-    rows = np.full((n, ncol), np.nan)
-    if n == 0:
-        return {"rows": rows, "nav": None}
-    # truth: no thrust, constant coast drag coefficient and area
-    pc = p.copy()
-    pc[truth.P_FVAC] = 0.0
-    pc[truth.P_AE] = 0.0
-    pc[truth.P_MDOT] = 0.0
-    pc[truth.P_HELD] = 0.0
-    pc[truth.P_AREA] = sc.sivb.reference_area_m2
-    pc[truth.P_CDCONST] = sc.sivb.cd_orbit
-    sub = max(1, int(math.ceil(dtc / sc.run.coast_truth_step_s)))
-    traj = truth.propagate_coast(s[:7].copy(), dtc, n, pc, cdm, cdv, sub)
-    traj = traj[1:]  # rows after each coast step; row 0 of the table is the first coast ML
-    t_ml = t0 + dtc * np.arange(1, n + 1)
-    # orbital navigation (LVDC), initialized from the boost navigation state at t0
-    step = sc.navigation.orbital_step_s
-    n_nav = int(math.floor((t_ml[-1] - t0) / step))
-    # boost navigation's state is at the last major loop; carry it to t0 with its own gravity
-    r0, v0 = fp.r.copy(), fp.v.copy()
-    dtn = t0 - fp.t_nav
-    if dtn > 0:
-        r0 = r0 + v0 * dtn + 0.5 * fp.g * dtn * dtn
-        v0 = v0 + fp.g * dtn
-    ts, rs, vs, gs, ds = orbital_navigation(r0, v0, t0, step, n_nav, fp, sc)
-    # coast guidance commands and the minor loop
-    cmd = coast_commands(t_ml, ts, rs, vs)
-    active = t_ml >= fp.cutoff_t + sc.sequence.coast_guidance_after_tb4_s - 1e-9
-    ml = sc.minor_loop
-    ctl = sc.control
-    res_gim = math.radians(sc.sensors.gimbal_resolution_deg)
-    outc = coast_minor_loop(cmd, active, fp.mlchi.copy(), att.copy(), dtc,
-                            math.radians(ml.coast_command_rate_limit_deg_s) * dtc,
-                            math.radians(ml.error_limit_deg), ctl.gain_coast_per_s,
-                            math.radians(ctl.rate_limit_coast_deg_s), res_gim)
-    fine = math.radians(sc.sensors.fine_resolver_span_deg)
-    c = COL
-    rows[:, 0] = t_ml
-    rows[:, c["TASEC"]] = t_ml
-    rows[:, c["TB"]] = t_ml - seq.time_base_starts[4]
-    rows[:, c["TBN"]] = 4.0
-    for j, nm in enumerate(("truth_x_eci_m", "truth_y_eci_m", "truth_z_eci_m", "truth_vx_eci_m_s",
-                            "truth_vy_eci_m_s", "truth_vz_eci_m_s", "truth_mass_kg")):
-        rows[:, c[nm]] = traj[:, j]
-    rows[:, c["truth_thrust_vac_n"]] = 0.0
-    cum = sensed + np.cumsum(traj[:, 7:10], axis=0)  # sensed includes the counter phase
-    true_cum = cum - phase
-    rows[:, c["truth_sensed_dvx_m_s"]] = true_cum[:, 0]
-    rows[:, c["truth_sensed_dvy_m_s"]] = true_cum[:, 1]
-    rows[:, c["truth_sensed_dvz_m_s"]] = true_cum[:, 2]
-    rows[:, c["truth_pitch_rad"]] = outc[:, 12]
-    rows[:, c["truth_yaw_rad"]] = outc[:, 13]
-    rows[:, c["truth_roll_rad"]] = outc[:, 14]
-    # commands (pitch, yaw, roll) -> CHIX (pitch), CHIZ (yaw), CHIY (roll); held where inactive
-    cmd_out = np.where(active[:, None], cmd, fp.chi[None, :])
-    rows[:, c["CHIX"]] = cmd_out[:, 0] / PI
-    rows[:, c["CHIZ"]] = cmd_out[:, 1] / PI
-    rows[:, c["CHIY"]] = cmd_out[:, 2] / PI
-    # coast minor-loop outputs (pirad), by their column in the kernel's output
-    for nm, j in (("MLCHIX", 0), ("MLCHIZ", 1), ("MLCHIY", 2), ("DCHIX", 3), ("DCHIZ", 4), ("DCHIY", 5),
-                  ("THETY", 6), ("THETZ", 7), ("THETX", 8), ("ERRP", 9), ("ERRY", 10), ("ERRR", 11),
-                  ("APSP", 9), ("APSY", 10), ("APSR", 11)):
-        rows[:, c[nm]] = outc[:, j] / PI
-    for nm, j in (("FINEY", 6), ("FINEZ", 7), ("FINEX", 8)):
-        rows[:, c[nm]] = (outc[:, j] % fine) / PI
-    for nm, j in (("LAD1", 9), ("LAD2", 10), ("LAD3", 11)):
-        rows[:, c[nm]] = outc[:, j] / PI
-    rows[:, c["LAD4"]] = 0.0
-    rows[:, c["LAD5"]] = 0.0
-    # orbital navigation outputs at their step times (each step lands on a coast minor loop)
-    nav_rows = np.searchsorted(t_ml, ts - 1e-6)
-    okn = (nav_rows < n) & (np.abs(t_ml[np.minimum(nav_rows, n - 1)] - ts) < 1e-6)
-    nr = nav_rows[okn]
-    rsn, vsn, gsn, dsn = rs[okn], vs[okn], gs[okn], ds[okn]
-    for j, nm in enumerate(("XS", "YS", "ZS")):
-        rows[nr, c[nm]] = rsn[:, j]
-    for j, nm in enumerate(("XDS", "YDS", "ZDS")):
-        rows[nr, c[nm]] = vsn[:, j]
-    for j, nm in enumerate(("GX", "GY", "GZ")):
-        rows[nr, c[nm]] = gsn[:, j]
-    for j, nm in enumerate(("DRAGX", "DRAGY", "DRAGZ")):
-        rows[nr, c[nm]] = dsn[:, j]
-    rows[nr, c["V"]] = np.linalg.norm(vsn, axis=1)
-    rows[nr, c["1/R"]] = 1.0 / np.linalg.norm(rsn, axis=1)
-    alt = truth.altitudes(np.ascontiguousarray(rsn), k_north[0], k_north[1], k_north[2],
-                          fp.a, sc.earth.flattening)
-    rows[nr, c["ALT"]] = alt
-    # accelerometers keep counting (drag) and are read with each navigation step
-    cnt = cum[nr] + bias * t_ml[nr][:, None]
-    if noise > 0.0:
-        cnt = cnt + rng.normal(0.0, noise, cnt.shape)
-    cnt = np.floor(cnt / pulse)
-    for j, nm in enumerate(("ACCX", "ACCY", "ACCZ")):
-        rows[nr, c[nm]] = cnt[:, j]
-    rows[nr, c["ACCT"]] = t_ml[nr]
-    # measured (thrust) velocity keeps accumulating from the counts, for telemetry only (section
-    # III.F: orbital navigation does not use it)
-    xdm = fp.vm[None, :] + (cnt - fp.last_counts[None, :]) * pulse
-    for j, nm in enumerate(("XDM", "YDM", "ZDM")):
-        rows[nr, c[nm]] = xdm[:, j]
-    return {"rows": rows, "nav": (ts, rs, vs), "t_ml": t_ml, "traj": traj}
 
 
 def _station_passes(sc, rows: np.ndarray) -> tuple[Pass, ...]:

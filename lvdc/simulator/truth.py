@@ -20,11 +20,10 @@ import numpy as np
 from numba import njit
 
 from lvdc.simulator.columns import COL
-from lvdc.simulator.earth import atmosphere, geodetic_altitude, gravity_zonal
-from lvdc.simulator.flight_program import wrap_rad
+from lvdc.simulator.earth import altitudes, atmosphere, geodetic_altitude, gravity_zonal, wrap_rad
 
-__all__ = ["P_SIZE", "rk4_step", "propagate_coast", "specific_force", "altitudes", "PoweredTruth",
-           "derive_columns"]
+__all__ = ["P_SIZE", "rk4_step", "propagate_coast", "specific_force", "PoweredTruth",
+           "coast_trajectory", "write_coast", "derive_columns"]
 
 # Parameter vector layout (all floats)
 P_MU, P_A, P_J2, P_J3, P_J4, P_KX, P_KY, P_KZ, P_OMEGA, P_F = range(10)
@@ -153,16 +152,6 @@ def propagate_coast(s0, dt, n, p, cdm, cdv, substeps):
     return res
 
 
-@njit(cache=True)
-def altitudes(states, kx, ky, kz, a, f):
-    """Height above the ellipsoid (m) for each row of an (n, >=3) state array."""
-    n = states.shape[0]
-    out = np.empty(n)
-    for i in range(n):
-        out[i] = geodetic_altitude(states[i, 0], states[i, 1], states[i, 2], kx, ky, kz, a, f)[0]
-    return out
-
-
 class PoweredTruth:
     """The truth vehicle in powered flight, from GRR to the end of boost navigation.
 
@@ -279,6 +268,39 @@ class PoweredTruth:
         fl.issue_due(t_b - 1e-9)
         self.att = new_att
         return thrust_rec
+
+
+def coast_trajectory(sc, tr: PoweredTruth, dtc: float, n: int) -> np.ndarray:
+    """The coast truth after powered flight (compiled RK4): no thrust, the S-IVB's constant coast
+    drag coefficient and area, from ``tr``'s state. Returns the (n, 10) rows after each of the
+    ``n`` coast steps of ``dtc`` s: state (7) and the specific force integrated over the step (3)."""
+    pc = tr.p.copy()
+    pc[P_FVAC] = 0.0
+    pc[P_AE] = 0.0
+    pc[P_MDOT] = 0.0
+    pc[P_HELD] = 0.0
+    pc[P_AREA] = sc.sivb.reference_area_m2
+    pc[P_CDCONST] = sc.sivb.cd_orbit
+    sub = max(1, int(math.ceil(dtc / sc.run.coast_truth_step_s)))
+    traj = propagate_coast(tr.s[:7].copy(), dtc, n, pc, tr.cdm, tr.cdv, sub)
+    return traj[1:]  # rows after each coast step; row 0 of the table is the first coast ML
+
+
+def write_coast(rows: np.ndarray, traj: np.ndarray, sensed: np.ndarray, att: np.ndarray) -> None:
+    """The stored truth columns of the coast rows: the trajectory ``traj``
+    (:func:`coast_trajectory`), the sensed velocity ``sensed`` (n, 3) and the attitude ``att``
+    (n, 3; pitch, yaw, roll in rad, the response of :func:`flight_program.coast_minor_loop`)."""
+    c = COL
+    for j, nm in enumerate(("truth_x_eci_m", "truth_y_eci_m", "truth_z_eci_m", "truth_vx_eci_m_s",
+                            "truth_vy_eci_m_s", "truth_vz_eci_m_s", "truth_mass_kg")):
+        rows[:, c[nm]] = traj[:, j]
+    rows[:, c["truth_thrust_vac_n"]] = 0.0
+    rows[:, c["truth_sensed_dvx_m_s"]] = sensed[:, 0]
+    rows[:, c["truth_sensed_dvy_m_s"]] = sensed[:, 1]
+    rows[:, c["truth_sensed_dvz_m_s"]] = sensed[:, 2]
+    rows[:, c["truth_pitch_rad"]] = att[:, 0]
+    rows[:, c["truth_yaw_rad"]] = att[:, 1]
+    rows[:, c["truth_roll_rad"]] = att[:, 2]
 
 
 def derive_columns(rows: np.ndarray, k_north, equatorial_radius_m: float, flattening: float) -> None:
