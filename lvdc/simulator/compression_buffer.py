@@ -24,6 +24,9 @@ from lvdc.telemetry.dictionary import Dictionary
 
 __all__ = ["CompressionBuffer", "III_M_QUANTITIES", "out_of_view_intervals"]
 
+#: Section III.M's quantities in the document's order, which is the order of each interval's blocks
+#: in the buffer and so of the dumped words (the dictionary's order would change them). The set is
+#: the dictionary's entries with a codec (tests/test_dictionary.py; lvdc.studies.quantities).
 III_M_QUANTITIES = ("XDM", "YDM", "ZDM", "THETX", "THETY", "THETZ", "CHIX", "CHIY", "CHIZ", "XDS", "YDS", "ZDS",
                     "XS", "YS", "ZS", "GX", "GY", "GZ", "ERRP", "ERRY", "ERRR", "APSP", "APSY", "APSR")
 _MISSION_ENDED = "mission ended before the buffer was dumped"
