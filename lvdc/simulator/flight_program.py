@@ -23,17 +23,14 @@ import numpy as np
 from numba import njit
 
 from lvdc.errors import SimulationError
-from lvdc.simulator.earth import atmosphere, geodetic_altitude
+from lvdc.simulator.columns import ANGLE_WORDS, COL
+from lvdc.simulator.earth import altitudes, atmosphere, geodetic_altitude, wrap_rad
 
-__all__ = ["FlightProgram", "IterativeGuidance", "lvdc_gravity", "wrap_rad", "body_errors",
-           "coast_minor_loop", "orbital_navigation", "coast_commands"]
+__all__ = ["FlightProgram", "PoweredCycle", "IterativeGuidance", "lvdc_gravity", "body_errors",
+           "coast_minor_loop", "orbital_navigation", "coast_commands",
+           "coast_cycle"]
 
-TWO_PI = 2.0 * math.pi
-
-
-def wrap_rad(a: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (a + math.pi) % TWO_PI - math.pi
+PI = math.pi
 
 
 def body_errors(dp: float, dy: float, dr: float, yaw: float, roll: float) -> tuple[float, float, float]:
@@ -597,6 +594,93 @@ class FlightProgram:
         return ep, ey, er
 
 
+def _quantize(a: float, res: float) -> float:
+    """A gimbal angle as its resolver reads it: rounded to ``res``, wrapped to [-pi, pi)."""
+    return wrap_rad(math.floor(a / res + 0.5) * res)
+
+
+#: The minor loop's words written every powered minor loop, in :meth:`PoweredCycle.step`'s order.
+_ML_NAMES = ("TASEC", "TB", "TBN", "MLCHIX", "MLCHIY", "MLCHIZ", "DCHIX", "DCHIY", "DCHIZ",
+             "THETX", "THETY", "THETZ", "FINEX", "FINEY", "FINEZ", "ERRP", "ERRY", "ERRR",
+             "LAD1", "LAD2", "LAD3", "LAD4", "LAD5", "APSP", "APSY", "APSR")
+_ML_IDX = [COL[c] for c in _ML_NAMES]
+
+
+class PoweredCycle:
+    """The LVDC's powered minor cycle: accelerometer sampling, navigation and its backups, guidance
+    and the scheduling of its outputs, the velocity-cutoff test, gimbal sampling and the minor loop.
+
+    Holds the cycle's state (the accelerometer counters' phase, the bad readings still to come,
+    the previous counts). ``rng`` is the accelerometer noise generator; the counters' initial
+    phase is drawn from it here when the scenario leaves it unset.
+    """
+
+    def __init__(self, sc, fp: FlightProgram, seq, fl, rng: np.random.Generator):
+        self.fp, self.seq, self.fl, self.rng = fp, seq, fl, rng
+        self.n_major = fp.minors_per_major
+        self.res_gim = math.radians(sc.sensors.gimbal_resolution_deg)
+        self.fine_span = math.radians(sc.sensors.fine_resolver_span_deg)
+        self.bias = np.asarray(sc.sensors.accel_bias_m_s2, float)
+        self.noise = sc.sensors.accel_noise_m_s
+        self.pulse = sc.navigation.accel_pulse_m_s
+        phase = np.asarray(sc.sensors.accel_initial_phase_pulses, float)
+        self.phase = np.where(phase < 0.0, rng.uniform(0.0, 1.0, 3), phase) * self.pulse
+        self.bad = sorted((b["t_grr_s"], "xyz".index(b["axis"]), b["counts"])
+                          for b in sc.sensors.bad_readings)
+        self.prev_counts = np.zeros(3)
+
+    def step(self, i: int, t: float, sensed: np.ndarray, att, row: np.ndarray) -> tuple:
+        """One minor loop at ``t`` (the ``i``-th): the major loop when one is due (reading the
+        accelerometers' ``sensed`` velocity), the cutoff test, then the minor loop on the gimbal
+        angles of the truth attitude ``att``. Writes the flight program's columns of ``row``
+        (angles in pirad) and returns the attitude errors ``(ep, ey, er)``."""
+        fp, seq = self.fp, self.seq
+        rec = {}
+        if i % self.n_major == 0:
+            cum = sensed + self.bias * t
+            if self.noise > 0.0:
+                cum = cum + self.rng.normal(0.0, self.noise, 3)
+            counts = np.floor((cum + self.phase) / self.pulse)
+            bad = self.bad
+            while bad and bad[0][0] <= t + 1e-9:
+                _, axis, dc = bad.pop(0)
+                counts[axis] += dc
+            rec = fp.navigate(t, counts)
+            self.fl.major_loop_backups(t, (counts - self.prev_counts) * self.pulse / fp.dt_major)
+            self.prev_counts = counts.copy()
+            actions = fp.guidance(t, rec)
+            for name, when in actions.items():
+                if name == "SIVB_CUTOFF":
+                    seq.schedule_action(when, "TB4_START", "velocity cutoff (IGM prediction)")
+                    rec["TCO"] = when
+                else:
+                    seq.schedule(when, name)
+            if fp.cutoff_t is None and fp.igm.freeze and math.isfinite(fp.predicted_cutoff_t):
+                rec.setdefault("TCO", fp.predicted_cutoff_t)
+        # ---- minor-loop velocity test |V - V_T| <= delta (backs up the predicted cutoff time)
+        if fp.igm.freeze and fp.cutoff_t is None and not fp.cutoff_scheduled:
+            if fp.cutoff_velocity_check(t) >= -fp.delta:
+                fp.cutoff_scheduled = True
+                seq.schedule_action(t, "TB4_START", "velocity cutoff |V - V_T| <= delta")
+        # ---- minor loop: gimbal sampling, attitude error
+        res = self.res_gim
+        gim = (_quantize(att[0], res), _quantize(att[1], res), _quantize(att[2], res))
+        ep, ey, er = fp.minor_loop(gim)
+        fine_span = self.fine_span
+        ml = fp.mlchi
+        dc = fp.dchi
+        row[_ML_IDX] = (t, t - seq.time_base_start_s, seq.time_base, ml[0] / PI, ml[2] / PI,
+                        ml[1] / PI, dc[0] / PI, dc[2] / PI, dc[1] / PI, gim[2] / PI, gim[0] / PI,
+                        gim[1] / PI, (gim[2] % fine_span) / PI, (gim[0] % fine_span) / PI,
+                        (gim[1] % fine_span) / PI, ep / PI, ey / PI, er / PI,
+                        ep / PI, ey / PI, er / PI, 0.0, 0.0, 0.0, 0.0, 0.0)
+        for name, val in rec.items():
+            j = COL.get(name)
+            if j is not None:
+                row[j] = val / PI if name in ANGLE_WORDS else val
+        return ep, ey, er
+
+
 # ---- coast (vectorized / compiled) --------------------------------------------------------
 
 def orbital_navigation(r0, v0, t0: float, step_s: float, n_steps: int, fp: FlightProgram, sc):
@@ -676,6 +760,94 @@ def coast_commands(t_ml, ts_nav, rs_nav, vs_nav):
     pitch = np.arctan2(-fwd[:, 0], fwd[:, 1])
     yaw = np.arcsin(np.clip(fwd[:, 2], -1.0, 1.0))
     return np.column_stack([pitch, yaw, np.zeros_like(pitch)])
+
+
+def coast_cycle(sc, fp: FlightProgram, seq, acc: PoweredCycle, t0: float, t_ml: np.ndarray,
+                att0: np.ndarray, cum: np.ndarray, rows: np.ndarray):
+    """The flight program in coast after boost navigation ends at ``t0``: orbital navigation,
+    coast guidance commands and the coast minor loop at the minor loops ``t_ml`` (n,), the
+    accelerometers read with each navigation step. ``att0`` is the truth attitude at ``t0``;
+    ``cum`` (n, 3) the accelerometers' accumulated velocity (with the counters' phase) at each
+    minor loop; ``acc`` the powered cycle (the accelerometers' bias, noise and pulse weight).
+
+    Writes the flight program's columns of the coast ``rows`` and returns the truth attitude
+    response of the minor loop (n, 3; pitch, yaw, roll in rad) and the navigation (ts, rs, vs).
+    """
+    n = len(t_ml)
+    # orbital navigation (LVDC), initialized from the boost navigation state at t0
+    step = sc.navigation.orbital_step_s
+    n_nav = int(math.floor((t_ml[-1] - t0) / step))
+    # boost navigation's state is at the last major loop; carry it to t0 with its own gravity
+    r0, v0 = fp.r.copy(), fp.v.copy()
+    dtn = t0 - fp.t_nav
+    if dtn > 0:
+        r0 = r0 + v0 * dtn + 0.5 * fp.g * dtn * dtn
+        v0 = v0 + fp.g * dtn
+    ts, rs, vs, gs, ds = orbital_navigation(r0, v0, t0, step, n_nav, fp, sc)
+    # coast guidance commands and the minor loop
+    cmd = coast_commands(t_ml, ts, rs, vs)
+    active = t_ml >= fp.cutoff_t + sc.sequence.coast_guidance_after_tb4_s - 1e-9
+    ml = sc.minor_loop
+    ctl = sc.control
+    dtc = 1.0 / sc.minor_loop.rate_coast_hz
+    outc = coast_minor_loop(cmd, active, fp.mlchi.copy(), att0.copy(), dtc,
+                            math.radians(ml.coast_command_rate_limit_deg_s) * dtc,
+                            math.radians(ml.error_limit_deg), ctl.gain_coast_per_s,
+                            math.radians(ctl.rate_limit_coast_deg_s), acc.res_gim)
+    fine = acc.fine_span
+    c = COL
+    rows[:, c["TASEC"]] = t_ml
+    rows[:, c["TB"]] = t_ml - seq.time_base_starts[4]
+    rows[:, c["TBN"]] = 4.0
+    # commands (pitch, yaw, roll) -> CHIX (pitch), CHIZ (yaw), CHIY (roll); held where inactive
+    cmd_out = np.where(active[:, None], cmd, fp.chi[None, :])
+    rows[:, c["CHIX"]] = cmd_out[:, 0] / PI
+    rows[:, c["CHIZ"]] = cmd_out[:, 1] / PI
+    rows[:, c["CHIY"]] = cmd_out[:, 2] / PI
+    # coast minor-loop outputs (pirad), by their column in the kernel's output
+    for nm, j in (("MLCHIX", 0), ("MLCHIZ", 1), ("MLCHIY", 2), ("DCHIX", 3), ("DCHIZ", 4), ("DCHIY", 5),
+                  ("THETY", 6), ("THETZ", 7), ("THETX", 8), ("ERRP", 9), ("ERRY", 10), ("ERRR", 11),
+                  ("APSP", 9), ("APSY", 10), ("APSR", 11)):
+        rows[:, c[nm]] = outc[:, j] / PI
+    for nm, j in (("FINEY", 6), ("FINEZ", 7), ("FINEX", 8)):
+        rows[:, c[nm]] = (outc[:, j] % fine) / PI
+    for nm, j in (("LAD1", 9), ("LAD2", 10), ("LAD3", 11)):
+        rows[:, c[nm]] = outc[:, j] / PI
+    rows[:, c["LAD4"]] = 0.0
+    rows[:, c["LAD5"]] = 0.0
+    # orbital navigation outputs at their step times (each step lands on a coast minor loop)
+    nav_rows = np.searchsorted(t_ml, ts - 1e-6)
+    okn = (nav_rows < n) & (np.abs(t_ml[np.minimum(nav_rows, n - 1)] - ts) < 1e-6)
+    nr = nav_rows[okn]
+    rsn, vsn, gsn, dsn = rs[okn], vs[okn], gs[okn], ds[okn]
+    for j, nm in enumerate(("XS", "YS", "ZS")):
+        rows[nr, c[nm]] = rsn[:, j]
+    for j, nm in enumerate(("XDS", "YDS", "ZDS")):
+        rows[nr, c[nm]] = vsn[:, j]
+    for j, nm in enumerate(("GX", "GY", "GZ")):
+        rows[nr, c[nm]] = gsn[:, j]
+    for j, nm in enumerate(("DRAGX", "DRAGY", "DRAGZ")):
+        rows[nr, c[nm]] = dsn[:, j]
+    rows[nr, c["V"]] = np.linalg.norm(vsn, axis=1)
+    rows[nr, c["1/R"]] = 1.0 / np.linalg.norm(rsn, axis=1)
+    k = fp.north
+    rows[nr, c["ALT"]] = altitudes(np.ascontiguousarray(rsn), k[0], k[1], k[2], fp.a,
+                                   sc.earth.flattening)
+    # accelerometers keep counting (drag) and are read with each navigation step
+    cnt = cum[nr] + acc.bias * t_ml[nr][:, None]
+    if acc.noise > 0.0:
+        cnt = cnt + acc.rng.normal(0.0, acc.noise, cnt.shape)
+    pulse = acc.pulse
+    cnt = np.floor(cnt / pulse)
+    for j, nm in enumerate(("ACCX", "ACCY", "ACCZ")):
+        rows[nr, c[nm]] = cnt[:, j]
+    rows[nr, c["ACCT"]] = t_ml[nr]
+    # measured (thrust) velocity keeps accumulating from the counts, for telemetry only (section
+    # III.F: orbital navigation does not use it)
+    xdm = fp.vm[None, :] + (cnt - fp.last_counts[None, :]) * pulse
+    for j, nm in enumerate(("XDM", "YDM", "ZDM")):
+        rows[nr, c[nm]] = xdm[:, j]
+    return outc[:, 12:15], (ts, rs, vs)
 
 
 @njit(cache=True)
