@@ -35,7 +35,7 @@ import numpy as np
 
 from lvdc.compression import encode
 from lvdc.compression.layout import pack_block
-from lvdc.decoders.pipeline import decode as decode_recordings
+from lvdc.decoders.pipeline import decode
 from lvdc.errors import RecordingError
 from lvdc.telemetry.dictionary import default_dictionary
 from lvdc.telemetry.recording import RecordingHeader, frame_size, write_recording
@@ -248,9 +248,9 @@ def _keyed(r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def reference(base: bytes, h: RecordingHeader, tmp: Path) -> Reference:
     p = tmp / "clean.lvdc"
     p.write_bytes(base)
-    decode_recordings([p], workers=1)  # once to load what a first decode loads (dictionary, kernels)
+    decode([p], workers=1)  # once to load what a first decode loads (dictionary, kernels)
     tracemalloc.start()
-    r = decode_recordings([p], workers=1)
+    r = decode([p], workers=1)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     raw_t, ids, bits = _keyed(r)
@@ -365,7 +365,7 @@ def run_campaign(n_mutants: int, seed: int = 2026) -> CampaignResult:
             bound = int(PEAK_MARGIN * ref.peak_bytes) + PEAK_PER_FILE_BYTE * len(m.data)
             tracemalloc.start()
             try:
-                r = decode_recordings([path], workers=1)
+                r = decode([path], workers=1)
             except RecordingError as exc:
                 peak = tracemalloc.get_traced_memory()[1]
                 tracemalloc.stop()

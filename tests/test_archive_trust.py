@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import errno
 import json
+import time
 import zlib
 import os
 import stat
@@ -130,6 +131,21 @@ def test_leftovers_of_dead_writers_are_removed_and_others_kept(passes, tmp_path)
     foreign.mkdir()
     build_archive([root], tmp_path / "arch")
     assert not stale.exists() and alive.exists() and foreign.exists()
+
+
+def test_a_dead_writers_temporary_file_is_removed_only_when_idle(passes, tmp_path):
+    """A temporary file's name holds no host: a writer on another machine of a shared folder looks
+    dead here, so only a file idle for an hour is taken for a leftover."""
+    root, _ = passes
+    dead = _dead_pid()
+    old = tmp_path / f".arch.parquet.{dead}.0badf00d.lvdc-tmp"
+    fresh = tmp_path / f".arch.mcap.{dead}.0badcafe.lvdc-tmp"
+    for p in (old, fresh):
+        p.write_bytes(b"half")
+    two_hours_ago = time.time() - 7200
+    os.utime(old, (two_hours_ago, two_hours_ago))
+    build_archive([root], tmp_path / "arch")
+    assert not old.exists() and fresh.exists()
 
 
 def test_a_live_lock_refuses_and_a_stale_lock_is_taken_over(passes, tmp_path):

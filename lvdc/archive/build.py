@@ -104,6 +104,9 @@ def _make_tmp_dir(parent: Path, label: str, prefix: str = _TMP) -> Path:
     return path
 
 
+_LEFTOVER_IDLE_S = 3600.0
+
+
 def _remove_leftovers(folder: Path, prefixes: tuple[str, ...]) -> None:
     """Remove the temporary folders and files of dead lvdc writers in ``folder``: folders named
     with one of ``prefixes`` that carry a ``.lvdc-writer`` of a process that is gone, and files
@@ -118,10 +121,17 @@ def _remove_leftovers(folder: Path, prefixes: tuple[str, ...]) -> None:
             if owner is not None and not _owner_alive(owner):
                 shutil.rmtree(e.path, ignore_errors=True)
         elif e.is_file(follow_symlinks=False) and e.name.startswith(".") and e.name.endswith(TEMPORARY_SUFFIX):
+            # the name holds no host: on a folder shared between machines a live writer elsewhere
+            # looks dead here, so only a file nobody has written for an hour is taken for a leftover
             parts = e.name.rsplit(".", 3)
             if len(parts) == 4 and parts[1].isdigit() and not _owner_alive({"pid": int(parts[1]),
                                                                                "host": socket.gethostname()}):
-                Path(e.path).unlink(missing_ok=True)
+                try:
+                    idle_s = time.time() - e.stat(follow_symlinks=False).st_mtime
+                except OSError:
+                    continue
+                if idle_s > _LEFTOVER_IDLE_S:
+                    Path(e.path).unlink(missing_ok=True)
 
 
 def _is_archive(path: Path) -> bool:

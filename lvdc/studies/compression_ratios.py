@@ -721,12 +721,7 @@ def plot_report(report: Report, out_dir: str | Path, *, aperture_lsb: int = 4, w
     for ax in list(axes.flat)[len(qs):]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=6)
-    fig.tight_layout()
-    p = out / "ratio_vs_aperture.png"
-    with atomic_file(p) as fh:
-        fig.savefig(fh, dpi=90, format="png")
-    plt.close(fig)
-    written.append(p)
+    written.append(_save_png(plt, fig, out / "ratio_vs_aperture.png"))
 
     df = load_truth(report.run_dir)
     fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 2.6 * nrow), squeeze=False)
@@ -756,12 +751,7 @@ def plot_report(report: Report, out_dir: str | Path, *, aperture_lsb: int = 4, w
         for ax in list(a.flat)[len(qs):]:
             ax.axis("off")
     for f, name in ((fig, "reconstruction.png"), (fig2, "error_histogram.png")):
-        f.tight_layout()
-        p = out / name
-        with atomic_file(p) as fh:
-            f.savefig(fh, dpi=90, format="png")
-        plt.close(f)
-        written.append(p)
+        written.append(_save_png(plt, f, out / name))
     fill_path = Path(report.run_dir) / "buffer_fill.parquet"
     if fill_path.exists():  # written by the downlink (lvdc simulate): the compression buffer over the orbits
         try:
@@ -774,10 +764,14 @@ def plot_report(report: Report, out_dir: str | Path, *, aperture_lsb: int = 4, w
         ax.set_xlabel("mission time from GRR (min)")
         ax.set_ylabel("compression buffer (LVDC words)")
         ax.set_title("compression buffer fill: fills out of view, empties as passes dump it")
-        fig.tight_layout()
-        p = out / "buffer_fill.png"
-        with atomic_file(p) as fh:
-            fig.savefig(fh, dpi=90, format="png")
-        plt.close(fig)
-        written.append(p)
+        written.append(_save_png(plt, fig, out / "buffer_fill.png"))
     return written
+
+
+def _save_png(plt, fig, path: Path) -> Path:
+    """Lay out, write atomically (lvdc._files) and close one figure; returns its path."""
+    fig.tight_layout()
+    with atomic_file(path) as fh:
+        fig.savefig(fh, dpi=90, format="png")
+    plt.close(fig)
+    return path
