@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lvdc.errors import ScenarioError
-from lvdc.telemetry.geo import (FISCHER_A_M, PadFrame, Station, ecef_to_geodetic, geodetic_to_ecef, load_stations,
-                                visibility_circle)
+from lvdc.telemetry.geo import (FISCHER_A_M, FISCHER_F, MIN_POSITION_RADIUS_M, PadFrame, Station, ecef_to_geodetic,
+                                geodetic_to_ecef, load_stations, plausible_position, visibility_circle)
 
 millimetre_m = 1e-3
 micro_deg = 1e-6
@@ -69,3 +69,21 @@ def test_stations_load_and_bad_rows_are_reported(tmp_path):
     bad.write_text("code,name,lat_deg,lon_deg,height_m,kind,note\nXX,a,95,0,0,x,\nXX,b,notanumber,0,0,x,\n")
     with pytest.raises(ScenarioError, match="coordinates out of range.*data row 2"):
         load_stations(bad)
+
+
+@settings(max_examples=200, deadline=None)
+@given(lat=st.floats(-90.0, 90.0), lon=st.floats(-180.0, 180.0), h=st.floats(-500.0, 4.0e8),
+       shrink=st.floats(0.0, 0.999))
+def test_plausible_position_is_above_the_surface(lat, lon, h, shrink):
+    """Every point from 500 m below the Fischer ellipsoid up to the Moon's distance is a position; the
+    same direction scaled under MIN_POSITION_RADIUS_M (below the polar radius a(1 - f)) is not."""
+    assert FISCHER_A_M * (1 - FISCHER_F) - 500.0 > MIN_POSITION_RADIUS_M
+    r = geodetic_to_ecef(lat, lon, h)[0]
+    low = r / np.linalg.norm(r) * MIN_POSITION_RADIUS_M * shrink
+    assert plausible_position(np.array([r, low])).tolist() == [True, False]
+
+
+def test_plausible_position_refuses_non_finite_rows():
+    r = np.array([[7e6, 0, 0], [np.inf, 0, 0], [7e6, np.nan, 0], [-7e6, 0, 0]])
+    assert plausible_position(r).tolist() == [True, False, False, True]
+    assert plausible_position(np.empty((0, 3))).shape == (0,)

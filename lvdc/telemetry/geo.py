@@ -31,12 +31,17 @@ from lvdc.errors import ScenarioError
 
 __all__ = ["FISCHER_A_M", "FISCHER_F", "EARTH_RATE_RAD_S", "LC37B_LAT_DEG", "LC37B_LON_DEG",
            "Station", "PadFrame", "load_stations", "geodetic_to_ecef", "ecef_to_geodetic",
-           "visibility_circle"]
+           "visibility_circle", "MIN_POSITION_RADIUS_M", "plausible_position"]
 
 # Fischer 1960 ellipsoid (issue 3; sa203-flight-facts.md section 4 [S]).
 FISCHER_A_M = 6378166.0  # a, equatorial radius
 FISCHER_F = 1.0 / 298.3  # f, flattening
 EARTH_RATE_RAD_S = 0.72921141e-4  # AS-206RAM OMEGA (facts section 4 [S])
+
+# A decoded position nearer the centre than this is below every point of the Earth's surface (the
+# Fischer polar radius is a(1 - f) = 6,356,784 m; the deepest land is 0.4 km below the geoid): it is
+# damaged navigation, not a place. One rule for the report's map and the MCAP's ground track.
+MIN_POSITION_RADIUS_M = 6.0e6
 
 LC37B_LAT_DEG = 28.531424  # MDD III.B(1), geodetic
 LC37B_LON_DEG = -80.5650772  # NASSP's LC-37B (sa203-flight-facts.md section 2) [N]
@@ -175,3 +180,16 @@ def visibility_circle(station: Station, altitude_m: float, mask_deg: float = 5.0
     phi2 = np.arcsin(math.sin(phi1) * math.cos(lam) + math.cos(phi1) * math.sin(lam) * np.cos(az))
     l2 = l1 + np.arctan2(np.sin(az) * math.sin(lam) * math.cos(phi1), math.cos(lam) - math.sin(phi1) * np.sin(phi2))
     return np.degrees(phi2), (np.degrees(l2) + 180.0) % 360.0 - 180.0
+
+
+def plausible_position(r_m: np.ndarray) -> np.ndarray:
+    """Which rows of ``r_m`` (N x 3, metres, any Earth-centred frame) can be a vehicle's position:
+    every component finite and the distance from the centre at least :data:`MIN_POSITION_RADIUS_M`.
+
+    >>> plausible_position(np.array([[6.5e6, 0, 0], [0, 0, 0], [np.nan, 0, 7e6], [3.5e6, 3.5e6, 3.5e6]])).tolist()
+    [True, False, False, True]
+    """
+    r = np.asarray(r_m, dtype=float).reshape(-1, 3)
+    ok = np.isfinite(r).all(axis=1)
+    ok[ok] = np.einsum("ij,ij->i", r[ok], r[ok]) >= MIN_POSITION_RADIUS_M ** 2
+    return ok
