@@ -105,32 +105,38 @@ def _partition(path: Path, key: str) -> str:
 def _read_tables(root: Path, sub: str, columns: tuple[str, ...],
                  optional: tuple[str, ...] = ()) -> tuple[pd.DataFrame, int]:
     """Every Parquet file under ``root/sub`` (its hive ``station`` added), each read on its own so a
-    damaged one is named; ``columns`` must be there, ``optional`` are read when present."""
-    frames, n = [], 0
+    damaged one is named; ``columns`` must be there, ``optional`` are read when present.
+
+    The files' dictionary columns are decoded and the files joined in Arrow, then turned into one
+    DataFrame: a pandas conversion per file and a Categorical-to-str cast per column cost 0.9 s of
+    the demo's four-orbit report (45 sample files; issue 17)."""
+    tables = []
     base = root / sub
     for path in sorted(base.rglob("*.parquet")) if base.is_dir() else []:
         try:
-            names = pq.read_schema(path).names
+            f = pq.ParquetFile(path)
+            names = f.schema_arrow.names
             missing = [c for c in columns if c not in names]
             if missing:
                 raise ArchiveError(f"{path}: no column {', '.join(missing)} "
                                    f"(expected the {sub} table of docs/archive.md)")
-            t = pq.read_table(path, columns=[*columns, *(c for c in optional if c in names)])
+            t = f.read(columns=[*columns, *(c for c in optional if c in names)])
         except (OSError, pa.ArrowException) as exc:
             if isinstance(exc, ArchiveError):
                 raise
             raise ArchiveError(f"{path}: cannot read as Parquet ({exc})") from None
-        df = t.to_pandas()
-        for c in df.columns:
-            if isinstance(df[c].dtype, pd.CategoricalDtype):
-                df[c] = df[c].astype(str)
-        if "station" not in df.columns:
-            df["station"] = _partition(path, "station")
-        frames.append(df)
-        n += 1
-    if not frames:
+        for i, fl in enumerate(t.schema):
+            if pa.types.is_dictionary(fl.type):
+                t = t.set_column(i, fl.name, t.column(i).cast(fl.type.value_type))
+        if "station" not in t.column_names:
+            t = t.append_column("station", pa.array([_partition(path, "station")] * t.num_rows, pa.string()))
+        tables.append(t)
+    if not tables:
         return pd.DataFrame({c: pd.Series(dtype=object) for c in (*columns, "station")}), 0
-    return pd.concat(frames, ignore_index=True), n
+    try:
+        return pa.concat_tables(tables, promote_options="permissive").to_pandas(), len(tables)
+    except pa.ArrowException:  # files whose columns' types cannot be unified: as pandas joins them
+        return pd.concat([t.to_pandas() for t in tables], ignore_index=True), len(tables)
 
 
 def read_archive(archive_dir: str | Path) -> Archive:
