@@ -17,13 +17,12 @@ from pathlib import Path
 from typing import Callable
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
-from lvdc._files import atomic_path, atomic_write_text
+from lvdc._files import atomic_write_text
 from lvdc.errors import RecordingError
 from lvdc.simulator.compression_buffer import III_M_QUANTITIES
 from lvdc.simulator.downlink import PRODUCER, SCENARIO_KEYS, DownlinkConfig, plan_downlink, write_recordings
-from lvdc.simulator.run import simulate, write_run
+from lvdc.simulator.run import simulate, write_parquet, write_run
 from lvdc.simulator.scenario import load_scenario
 from lvdc.telemetry.recording import RecordingReader
 
@@ -84,8 +83,7 @@ def run_mission(out_dir: str | Path, *, scenario=None, orbits: float = 4, seed: 
     step("writing downlink tables")
     for name, df in (("downlink_sent", dl.sent), ("downlink_not_sent", dl.not_sent),
                      ("compression_blocks", dl.compression), ("buffer_fill", dl.buffer_fill)):
-        with atomic_path(out / f"{name}.parquet", errors=(pa.ArrowException,)) as tmp:
-            pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp, compression="zstd")
+        write_parquet(pa.Table.from_pandas(df, preserve_index=False), out / f"{name}.parquet")
     summary = dict(result.summary)
     summary["telemetry"] = dl.stats | {
         "recordings": [str(p.relative_to(out)) for p in paths],
