@@ -290,3 +290,55 @@ def test_a_coded_table_key_of_a_long_gap_round_trips():
     words = pack_block(c, 0o0044, TupleCoding(unit_bits=CODED, predictor="hold", value_bits=1))
     _, c2, _ = unpack_block(words)
     assert np.array_equal(c2.index, c.index) and np.array_equal(c2.value_lsb, c.value_lsb)
+
+
+def _first_cheapest(idx, val):
+    """best_coding's rule by brute force: every coding counted by count_words, the first of the
+    cheapest in its tie-break order (fixed units by predictor, unit, width; then the coded stream
+    by predictor and threshold)."""
+    fixed = [TupleCoding(unit_bits=u, predictor=p, value_bits=w)
+             for p in PREDICTORS for u in (DATA_FIELD_BITS, SYLLABLE_BITS) for w in range(1, u)]
+    coded = [TupleCoding(unit_bits=CODED, predictor=p, value_bits=t) for p in PREDICTORS for t in CODED_MIN_COUNTS]
+    best, best_words = None, None
+    for cd in fixed + coded:
+        try:
+            n = count_words(idx, val, cd)
+        except CompressionError:  # a table too large for its size field
+            continue
+        if best_words is None or n < best_words:
+            best, best_words = cd, n
+    return best
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=word_signals(), k=st.integers(0, 30), codec=st.sampled_from(CODECS))
+def test_best_coding_is_the_first_cheapest_of_every_coding(x, k, codec):
+    # the search is vectorized and compiled (issue 17): it must choose what counting every
+    # coding with count_words chooses, ties included
+    c = encode(x, k, codec)
+    assert best_coding(c.index, c.value_lsb) == _first_cheapest(c.index, c.value_lsb)
+
+
+@settings(max_examples=80, deadline=None)
+@given(x=word_signals(), k=st.integers(0, 30))
+def test_compiled_threshold_search_counts_the_coded_plans_bits(x, k):
+    from lvdc.compression import _coding_search
+    from lvdc.compression.layout import _COUNT_BITS, _STREAM_HEADER_BITS, _coded_plan, _pair_counts, _residuals, _tuples
+
+    c = encode(x, k, "zop")
+    idx, val, gaps = _tuples(c.index, c.value_lsb)
+    for pred in PREDICTORS:
+        resid = _residuals(idx, val, pred)
+        zz, uniq, inv, cnt = _pair_counts(gaps, resid)
+        bits = _coding_search.coded_bits_by_threshold(gaps, zz, uniq, inv.astype(np.int64), cnt.astype(np.int64),
+                                                      np.array(CODED_MIN_COUNTS), _STREAM_HEADER_BITS,
+                                                      1 << _COUNT_BITS)
+        seen = -1
+        for t, b in zip(CODED_MIN_COUNTS, bits):
+            n_tab = int(np.count_nonzero(cnt >= t)) if t > 0 else 0
+            plan = _coded_plan(gaps, resid, t)
+            if n_tab == seen:  # the same table as the threshold before: not counted again
+                assert b == -1
+            else:
+                assert b == (plan.n_bits if plan is not None else -1)
+            seen = n_tab

@@ -72,7 +72,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lvdc.compression import _bitcode, _kernels
+from lvdc.compression import _bitcode, _coding_search, _kernels
 from lvdc.compression.codecs import CODECS, CompressedSeries
 from lvdc.errors import CompressionError
 
@@ -319,6 +319,7 @@ _FLAG_KNOWN = 0b101111
 #: Table thresholds the encoder tries for the coded layout: a (gap, residual) pair seen at least
 #: this often gets its own Huffman codeword; rarer pairs escape to Rice codes. 0: no table.
 CODED_MIN_COUNTS: tuple[int, ...] = (0, 2, 3, 4, 6, 8, 12, 16, 24, 31)
+_CODED_MIN_COUNTS = np.array(CODED_MIN_COUNTS, dtype=np.int64)
 _COUNT_BITS = 16  # table size field: at most 65,535 pair codewords
 _NO_ESCAPE = 31  # escape-length field value when the table has no escape symbol
 
@@ -552,30 +553,6 @@ def _coded_plan(gaps: np.ndarray, resid: np.ndarray, min_count: int,
                       has_escape=bool(n_esc), symbol=symbol, zz=zz, gaps=gaps)
 
 
-def _coded_bits(gaps: np.ndarray, min_count: int, pairs: tuple[np.ndarray, ...]) -> int | None:
-    """Bits of the coded stream :func:`_coded_plan` would make (its ``n_bits``), or None: the same
-    sums over the distinct pairs instead of over every tuple, for :func:`best_coding`'s search."""
-    zz, uniq, inv, cnt = pairs
-    in_tab = cnt >= min_count if min_count > 0 else np.zeros(uniq.size, dtype=bool)
-    n_tab = int(np.count_nonzero(in_tab))
-    if n_tab >= 1 << _COUNT_BITS:
-        return None
-    counts = cnt[in_tab]
-    n_esc = int(zz.size - counts.sum())
-    if n_esc:
-        counts = np.append(counts, n_esc)
-    lengths = _huffman(counts)
-    table_keys = uniq[in_tab]
-    gamma_bits = 2 * _bit_length(np.diff(table_keys, prepend=-1)) - 1
-    g_bits = r_bits = 0
-    if n_esc:
-        esc = ~in_tab[inv]
-        g_bits = _best_rice(gaps[esc] - 1)[1]
-        r_bits = _best_rice(zz[esc])[1]
-    return (_STREAM_HEADER_BITS + int(gamma_bits.sum()) + 5 * n_tab + int((lengths * counts).sum())
-            + g_bits + r_bits)
-
-
 def _coded_stream(plan: _CodedPlan) -> np.ndarray:
     """The plan's bit stream as 26-bit words (int64)."""
     m = plan.symbol.size
@@ -659,48 +636,60 @@ def _read_coded(data: np.ndarray, h: "BlockHeader") -> tuple[np.ndarray, np.ndar
     return np.cumsum(gaps) - 1, _unzigzag(zz)
 
 
+#: The fixed-unit candidates of :func:`best_coding` in its tie-break order (word units before
+#: syllables, the narrower value field first): their unit, value width and skip-field width.
+_FIXED_UNITS = np.array([u for u in (DATA_FIELD_BITS, SYLLABLE_BITS) for _ in range(1, u)], dtype=np.int64)
+_FIXED_WIDTHS = np.array([w for u in (DATA_FIELD_BITS, SYLLABLE_BITS) for w in range(1, u)], dtype=np.int64)
+_FIXED_SKIP_BITS = _FIXED_UNITS - _FIXED_WIDTHS  # 1 .. DATA_FIELD_BITS - 1
+_FIXED_PER_ESCAPE = DATA_FIELD_BITS // _FIXED_UNITS  # units an escape's extension adds
+_SKIP_DIVISORS = (1 << np.arange(1, DATA_FIELD_BITS, dtype=np.int64)) - 1  # longest skip of b bits, b = 1..25
+
+
 def best_coding(index, value, *, coded: bool = True) -> TupleCoding:
     """The coding with the fewest data words for these tuples.
 
     Every predictor, both fixed units and every value width are counted (vectorized: the escapes of
-    all widths come from one histogram of residual bit lengths), then the coded stream at every
-    table threshold of :data:`CODED_MIN_COUNTS` (unless ``coded=False``). Ties go to the earlier of
-    hold, linear, quadratic; word units before syllables before the coded stream; the narrower
-    value field.
+    all widths come from one histogram of residual bit lengths, the skips of all widths from one
+    pass per skip-field width), then the coded stream at every table threshold of
+    :data:`CODED_MIN_COUNTS` (unless ``coded=False``). Ties go to the earlier of hold, linear,
+    quadratic; word units before syllables before the coded stream; the narrower value field.
     """
     idx, val, gaps = _tuples(index, value)
     if idx.size == 0:
         return TupleCoding()
     long_gaps = gaps[gaps > 1] - 1
-    # skip units depend on the unit and width only, not on the predictor
-    widths = [(unit, w) for unit in (DATA_FIELD_BITS, SYLLABLE_BITS) for w in range(1, unit)]
-    skips = {uw: int(np.sum(long_gaps // ((1 << (uw[0] - uw[1])) - 1))) if long_gaps.size else 0
-             for uw in widths}
+    # skip units depend on the skip field's width (unit - value width) only, not on the predictor
+    if long_gaps.size:
+        skip_by_bits = np.array([int(np.sum(long_gaps // d)) for d in _SKIP_DIVISORS], dtype=np.int64)
+        skips = skip_by_bits[_FIXED_SKIP_BITS - 1]
+    else:
+        skips = np.zeros(_FIXED_UNITS.size, dtype=np.int64)
     resid = {pred: _residuals(idx, val, pred) for pred in PREDICTORS}
-    candidates: list[tuple[int, int, str, int]] = []  # (words, unit, predictor, width) in tie-break order
-    for pred in PREDICTORS:
-        # escape at width w <=> |r| >= 2**(w-1) <=> bit_length(|r|) >= w
-        hist = np.bincount(_bit_length(np.abs(resid[pred])), minlength=DATA_FIELD_BITS + 2)
-        at_least = np.cumsum(hist[::-1])[::-1]  # at_least[w] = tuples with bit length >= w
-        for unit, w in widths:
-            n_units = idx.size + skips[(unit, w)] + (DATA_FIELD_BITS // unit) * int(at_least[w])
-            candidates.append((_words(n_units, unit), unit, pred, w))
+    # escape at width w <=> |r| >= 2**(w-1) <=> bit_length(|r|) >= w; at_least[p, w] = tuples of
+    # predictor p with bit length >= w
+    hists = [np.bincount(_bit_length(np.abs(resid[p])), minlength=DATA_FIELD_BITS + 2) for p in PREDICTORS]
+    hist = np.zeros((len(PREDICTORS), max(h.size for h in hists)), dtype=np.int64)
+    for i, h in enumerate(hists):
+        hist[i, :h.size] = h
+    at_least = np.cumsum(hist[:, ::-1], axis=1)[:, ::-1]
+    n_units = idx.size + skips + _FIXED_PER_ESCAPE * at_least[:, _FIXED_WIDTHS]  # (predictor, candidate)
+    words = np.where(_FIXED_UNITS == DATA_FIELD_BITS, n_units, (n_units + 1) // 2)
+    k = int(np.argmin(words))  # the first of equals, in the order (predictor, unit, width)
+    best = (int(words.flat[k]), int(_FIXED_UNITS[k % _FIXED_UNITS.size]), PREDICTORS[k // _FIXED_UNITS.size],
+            int(_FIXED_WIDTHS[k % _FIXED_UNITS.size]))
     if coded:
         for pred in PREDICTORS:
-            pairs = _pair_counts(gaps, resid[pred])
-            cnt = pairs[3]
-            seen = -1
-            for t in CODED_MIN_COUNTS:
-                # a threshold that puts the same pairs in the table as the one before it gives the
-                # same stream: its word count would lose the tie, so it is not counted again
-                n_tab = int(np.count_nonzero(cnt >= t)) if t > 0 else 0
-                if n_tab == seen:
-                    continue
-                seen = n_tab
-                n_bits = _coded_bits(gaps, t, pairs)
-                if n_bits is not None:
-                    candidates.append((-(-n_bits // DATA_FIELD_BITS), CODED, pred, t))
-    _, unit, pred, w = min(candidates, key=lambda c: c[0])  # min() keeps the first of equals
+            # the coded stream's bits (_coded_plan's n_bits) at every threshold, compiled; a threshold that puts the same pairs in the
+            # table as the one before it gives the same stream: it would lose the tie, so it is
+            # not counted again (-1), nor is a table too large for its size field
+            zz, uniq, inv, cnt = _pair_counts(gaps, resid[pred])
+            bits = _coding_search.coded_bits_by_threshold(
+                gaps, zz, uniq, inv.astype(np.int64, copy=False), cnt.astype(np.int64, copy=False),
+                _CODED_MIN_COUNTS, _STREAM_HEADER_BITS, 1 << _COUNT_BITS)
+            for t, n_bits in zip(CODED_MIN_COUNTS, bits.tolist()):
+                if n_bits >= 0 and -(-n_bits // DATA_FIELD_BITS) < best[0]:
+                    best = (-(-n_bits // DATA_FIELD_BITS), CODED, pred, t)
+    _, unit, pred, w = best
     return TupleCoding(unit_bits=unit, predictor=pred, value_bits=w)
 
 
