@@ -347,6 +347,23 @@ def test_the_reconstruction_stays_within_its_bound(mission_run):
         assert r["within_bound"], (r["name"], r["max_abs_error"], r["bound"])
 
 
+def test_the_reconstruction_reads_only_the_truth_it_compares(mission_run):
+    """The report reads the truth columns of the quantities reconstructed from dumps only (issue
+    17): the comparison is the one made with the whole truth table, every unit is still known."""
+    root, _, _ = mission_run
+    a = data.read_archive(root / "archive")
+    names = a.samples.loc[a.samples["source"] == "compressed", "name"].unique()
+    full = data.read_run(root / "run")
+    part = data.read_run(root / "run", columns=[*names, "NOT-A-COLUMN"])
+    assert set(part.truth.columns) == {"t_grr_s", *(n for n in names if n in full.truth.columns)}
+    assert part.truth_units == full.truth_units
+    assert len(part.truth.columns) < len(full.truth.columns)
+    by_name = {r["name"]: r for r in data.reconstruction(a, full)}
+    for r in data.reconstruction(a, part):
+        assert r.keys() == by_name[r["name"]].keys()
+        assert r.get("max_abs_error") == by_name[r["name"]].get("max_abs_error"), r["name"]
+
+
 def test_text_from_the_archive_is_escaped(small_archive, tmp_path):
     """An issue row or a station is input: in the report it is text, never markup or script."""
     arc = _copy(small_archive, tmp_path / "arc")

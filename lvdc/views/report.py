@@ -502,7 +502,9 @@ def build_report(archive_dir: str | Path, out_path: str | Path, *, run_dir: str 
     _check_out(out)
     step("reading the archive")
     a = read_archive(archive_dir)
-    run = read_run(run_dir) if run_dir is not None else None
+    # the truth columns the reconstruction compares: the quantities reconstructed from dumps
+    run = (read_run(run_dir, columns=a.samples.loc[a.samples["source"] == "compressed", "name"].unique())
+           if run_dir is not None else None)
     step("preparing the passes and the ground track")
     passes = pass_table(a)
     cov = coverage(a, passes)

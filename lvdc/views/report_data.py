@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field
 from importlib import util as _importlib_util
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 import pandas as pd
@@ -196,29 +197,39 @@ class Run:
     summary: dict = field(default_factory=dict)
 
 
-def read_run(run_dir: str | Path) -> Run:
+def read_run(run_dir: str | Path, columns: Iterable[str] | None = None) -> Run:
     """Read ``RUN/truth.parquet``, ``RUN/summary.json`` and ``RUN/buffer_fill.parquet`` (if there);
-    a missing or damaged one is a :class:`ReportError` naming the file (and column)."""
+    a missing or damaged one is a :class:`ReportError` naming the file (and column).
+
+    ``columns``: the truth columns wanted (``t_grr_s`` is always read, a name the file does not
+    hold is left out; ``truth_units`` still lists every column). The report reads only the
+    quantities it compares: the whole four-orbit truth table (107 columns) as pandas was 0.3 s of
+    the demo's report (issue 17)."""
     root = Path(run_dir)
     if not root.is_dir():
         raise ReportError(f"{root}: not a simulator run folder (expected the folder lvdc simulate wrote, "
                           "with truth.parquet and summary.json)")
 
-    def table(name: str, required: tuple[str, ...]) -> tuple[pd.DataFrame, dict]:
+    def table(name: str, required: tuple[str, ...], wanted: list[str] | None = None) -> tuple[pd.DataFrame, dict]:
         path = root / name
         try:
-            t = pq.read_table(path)
+            f = pq.ParquetFile(path)
+            schema = f.schema_arrow
         except FileNotFoundError:
             raise ReportError(f"{path}: missing (lvdc simulate writes it)") from None
         except (OSError, pa.ArrowException) as exc:
             raise ReportError(f"{path}: cannot read as Parquet ({exc})") from None
-        missing = [c for c in required if c not in t.column_names]
+        missing = [c for c in required if c not in schema.names]
         if missing:
             raise ReportError(f"{path}: no column {', '.join(missing)}")
-        units = {f.name: (f.metadata or {}).get(b"unit", b"").decode("utf-8", "replace") for f in t.schema}
+        try:
+            t = f.read(columns=None if wanted is None else [c for c in schema.names if c in required or c in wanted])
+        except (OSError, pa.ArrowException) as exc:
+            raise ReportError(f"{path}: cannot read as Parquet ({exc})") from None
+        units = {f.name: (f.metadata or {}).get(b"unit", b"").decode("utf-8", "replace") for f in schema}
         return t.to_pandas(), units
 
-    truth, units = table("truth.parquet", ("t_grr_s",))
+    truth, units = table("truth.parquet", ("t_grr_s",), None if columns is None else list(columns))
     fill = table("buffer_fill.parquet", ("t_grr_s", "words"))[0] if (root / "buffer_fill.parquet").exists() else None
     spath = root / "summary.json"
     try:
