@@ -592,6 +592,25 @@ def _flown_orbit_rows(orbit: dict) -> list[list[str]]:
     ]
 
 
+def _keep_freed_memory() -> None:
+    """Let this process reuse the memory it frees instead of handing it back to the system (glibc
+    ``mallopt``: no trimming of the heap's top, no separate mapping below 32 MiB, the largest
+    ``M_MMAP_THRESHOLD`` glibc takes). A long pipeline in one process frees and allocates large
+    arrays step after step; each fresh mapping is faulted in and zeroed again, which on a virtual
+    machine that reclaims freed pages costs system time. Measured on the development VM (issue 17,
+    ``lvdc demo``, five alternated runs each): about 30 % fewer page faults and 0.3-0.5 s less
+    system time; the peak resident size is the same. Elsewhere than glibc, nothing is changed."""
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc malloc.h
+    mallopt(m_trim_threshold, 2**31 - 1)
+    mallopt(m_mmap_threshold, 32 << 20)
+
+
 @cli.command("demo")
 @click.option("--out", "out_dir", default="lvdc-demo", show_default=True, type=click.Path(file_okay=False),
               help="Directory for the run, the recordings, the archive, the MCAP file and report.html.")
@@ -607,8 +626,14 @@ def demo_cmd(ctx: click.Context, out_dir: str, orbits: float, as_json: bool) -> 
     \b
       $ lvdc demo --out lvdc-demo
     """
+    import gc
+
+    _keep_freed_memory()
     from lvdc.mission import run_demo
 
+    # what is imported lives to the end: the collector need not walk it again at every full
+    # collection of the run (about 0.1 s of the demo, issue 17)
+    gc.freeze()
     with _progress(as_json) as bar:
         task = bar.add_task("simulating", total=1.0)
 
