@@ -15,7 +15,7 @@ import pandas as pd
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lvdc.simulator.downlink import _EVENT_NAMES, _WEIGHT, IN_VIEW_ONLY, _Slots, schedule_slots
+from lvdc.simulator.downlink import _EVENT_NAMES, _WEIGHT, IN_VIEW_ONLY, NotSent, _Slots, schedule_slots
 from lvdc.telemetry.dictionary import default_dictionary
 
 D = default_dictionary()
@@ -129,7 +129,7 @@ def test_compiled_scheduler_sends_what_the_python_one_sent(case):
     req, views, coast_start_s, t_end_s = case
     ref_not_sent: list = []
     ref = _reference(req, D, views, coast_start_s, t_end_s, SLOT_NS, ref_not_sent)
-    not_sent: list = []
+    not_sent = NotSent()
     got = schedule_slots(req, D, views, coast_start_s, t_end_s, SLOT_NS, _NoDumps(), not_sent)
     for field in ("n_slots", "t_ns", "t_request_s", "name", "value", "source", "block"):
         assert getattr(got, field) == getattr(ref, field), field
@@ -140,15 +140,17 @@ def test_compiled_scheduler_sends_what_the_python_one_sent(case):
         events = [r for r in rows if r[1] in _EVENT_NAMES and r[2].startswith("mission ended")]
         return [r for r in rows if r not in events], sorted(events)
 
-    assert split(not_sent) == split(ref_not_sent)
+    assert split(list(not_sent)) == split(ref_not_sent)
+    frame = not_sent.frame()  # the table plan_downlink writes: the same rows, in order
+    assert list(frame.itertuples(index=False, name=None)) == list(not_sent)
 
 
 def test_event_words_keep_precedence_and_order_over_periodic_ones():
     # two event words and a periodic value due at once: the events go first, oldest first
     req = pd.DataFrame({"t_grr_s": [0.0, 0.0, 0.0], "name": ["TBN", "XS", "T(I)"], "value": [4.0, 1.0, 2.0],
                         "kind": ["event", "periodic", "event"]})
-    not_sent: list = []
+    not_sent = NotSent()
     got = schedule_slots(req, D, [], 0.0, 1.0, SLOT_NS, _NoDumps(), not_sent)
     assert got.name == ["TBN", "T(I)", "XS"]
     assert got.t_ns == [0, SLOT_NS, 2 * SLOT_NS]
-    assert not_sent == []
+    assert list(not_sent) == [] and len(not_sent) == 0

@@ -34,7 +34,6 @@ the one place the scenario's ``[downlink]`` defaults are written.
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 from dataclasses import dataclass, field
@@ -54,7 +53,7 @@ from lvdc.telemetry.units import QMS_PER_S  # the real-time clock: 1 ms = 4.0635
 from lvdc.telemetry.words import WORDS_PER_MINUTE, pack_telemetry_words, wrap_clock_s
 
 __all__ = ["DownlinkConfig", "DownlinkResult", "plan_downlink", "write_recordings", "max_words_in_window",
-           "schedule_slots", "QMS_PER_S", "IN_VIEW_ONLY", "SCENARIO_KEYS", "scenario_defaults"]
+           "schedule_slots", "NotSent", "QMS_PER_S", "IN_VIEW_ONLY", "SCENARIO_KEYS", "scenario_defaults"]
 
 _WEIGHT = {"time": 4.0, "navigation": 2.0, "guidance": 2.0, "gimbal": 2.0}
 # AS-206RAM orbital telemetry, group (c): words sent only while a ground station is in view
@@ -256,9 +255,46 @@ def _run_slots(k, n_slots, slot_ns, st, rt, rq, rv, is_event, view, pending, las
     return k
 
 
+class NotSent:
+    """The values not sent, with their reason, gathered by columns: a four-orbit run has about
+    280,000 (most superseded by a newer value before a slot was free), and a Python tuple for each,
+    then a DataFrame from the tuples, cost 0.15 s of the demo (issue 17). Rows keep the order in
+    which they were added; iterating gives ``(t_grr_s, name, reason)`` tuples."""
+
+    def __init__(self) -> None:
+        self._parts: list[tuple[np.ndarray, np.ndarray, str]] = []  # times, names (object), one reason
+
+    def append(self, row: tuple[float, str, str]) -> None:
+        t, name, reason = row
+        self._parts.append((np.array([float(t)]), np.array([str(name)], dtype=object), reason))
+
+    def extend_columns(self, t: np.ndarray, names: np.ndarray, reason: str) -> None:
+        """Rows at times ``t`` (s) of quantities ``names`` (an object array), all for ``reason``."""
+        if len(t):
+            self._parts.append((np.asarray(t, dtype=float), np.asarray(names, dtype=object), reason))
+
+    def __len__(self) -> int:
+        return sum(len(p[0]) for p in self._parts)
+
+    def __iter__(self):
+        for t, names, reason in self._parts:
+            for tt, nm in zip(t.tolist(), names.tolist()):
+                yield (tt, nm, reason)
+
+    def frame(self) -> pd.DataFrame:
+        """``t_grr_s``, ``name``, ``reason`` in the order the rows were added."""
+        if not self._parts:
+            return pd.DataFrame([], columns=["t_grr_s", "name", "reason"])
+        reasons = list(dict.fromkeys(p[2] for p in self._parts))
+        code = np.concatenate([np.full(len(p[0]), reasons.index(p[2])) for p in self._parts])
+        return pd.DataFrame({"t_grr_s": np.concatenate([p[0] for p in self._parts]),
+                             "name": pd.array(np.concatenate([p[1] for p in self._parts]), dtype="str"),
+                             "reason": pd.array(np.array(reasons, dtype=object)[code], dtype="str")})
+
+
 def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, float]], coast_start_s: float,
                    t_end_s: float, slot_ns: int, buffer: CompressionBuffer,
-                   not_sent: list[tuple[float, str, str]]) -> _Slots:
+                   not_sent: NotSent) -> _Slots:
     """The slot scheduler: fill every slot up to ``t_end_s`` by the precedence of the module
     docstring (event words, every other slot a dump word in view, the longest-waiting periodic
     quantity). ``req`` holds the requests the dictionary knows, sorted by time; values not sent are
@@ -372,8 +408,8 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     out.value = o_val[:n_out].tolist()
     out.source = np.where(dump, "compressed", "realtime").tolist()
     out.block = np.where(dump, ref, -1).tolist()
-    not_sent.extend(zip(sup_t[:n_sup].tolist(), np.array(rn_l, dtype=object)[sup_i[:n_sup]].tolist(),
-                        itertools.repeat("superseded by a newer value before a slot was free")))
+    not_sent.extend_columns(sup_t[:n_sup], np.array(rn_names, dtype=object)[rn_code[sup_i[:n_sup]]],
+                            "superseded by a newer value before a slot was free")
     for j in range(i, n_req):  # requested after the last slot
         not_sent.append((float(rt[j]), str(rn[j]), "mission ended before a slot was free"))
     for e in ev_q[ev_head:ev_tail].tolist():  # event words still waiting, in their order
@@ -451,18 +487,15 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
 
     req = requests.sort_values("t_grr_s", kind="stable")
     names = req["name"].to_numpy()
-    not_sent: list[tuple[float, str, str]] = []
+    not_sent = NotSent()
     code, distinct = _factorize(names)
     known = np.array([n in d for n in distinct], bool)[code]
-    for tt, nm in zip(req["t_grr_s"].to_numpy()[~known], names[~known]):
-        not_sent.append((float(tt), str(nm), "not in the telemetry dictionary"))
+    not_sent.extend_columns(req["t_grr_s"].to_numpy()[~known], np.array(distinct, dtype=object)[code[~known]],
+                            "not in the telemetry dictionary")
     slots = schedule_slots(req[known], d, views, coast_start, t_end, cfg.slot_ns, buffer, not_sent)
     buffer.close()
     sent, saturated = _encode_sent(slots, d)
-    # by columns: a DataFrame from ~10^5 row tuples costs several times more (issue 17)
-    reasons = (pd.DataFrame({"t_grr_s": np.array([r[0] for r in not_sent], float), "name": [r[1] for r in not_sent],
-                             "reason": [r[2] for r in not_sent]})
-               if not_sent else pd.DataFrame(not_sent, columns=["t_grr_s", "name", "reason"]))
+    reasons = not_sent.frame()
     st_stats = {
         "slots": slots.n_slots, "words_sent": int(len(sent)),
         "words_sent_realtime": int((sent["source"] == "realtime").sum()) if len(sent) else 0,
