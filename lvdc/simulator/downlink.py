@@ -330,7 +330,7 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     inserted = np.zeros(n_q, dtype=np.int64)  # when each waiting value's name began waiting
     coast_ok = ~np.isin(np.array(q_names, dtype=object), list(IN_VIEW_ONLY))
     rq = np.array([qid[n] for n in rn_names], np.int64)[rn_code] if rt.size else np.zeros(0, np.int64)
-    rn_l = np.array(rn_names, dtype=object)[rn_code].tolist()
+    rn_names_o = np.array(rn_names, dtype=object)  # each request's name is rn_names_o[rn_code[i]]
     n_req = rt.size
     # The slots are filled by the compiled :func:`_run_slots` (issue 17: the Python loop was most
     # of the demo's downlink time); it hands a slot back here only when the compression buffer (a
@@ -396,9 +396,9 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     i, ev_head, ev_tail, n_out, n_sup = int(st[0]), int(st[1]), int(st[2]), int(st[6]), int(st[7])
     src, ref = o_src[:n_out], o_ref[:n_out]
     name = np.empty(n_out, dtype=object)
-    for code, names in ((_SRC_PERIODIC, np.array(q_names, dtype=object)), (_SRC_EVENT, np.array(rn_l, dtype=object))):
+    for code, names, of_ref in ((_SRC_PERIODIC, np.array(q_names, dtype=object), None), (_SRC_EVENT, rn_names_o, rn_code)):
         sel = src == code
-        name[sel] = names[ref[sel]] if names.size else []
+        name[sel] = (names[ref[sel] if of_ref is None else of_ref[ref[sel]]]) if names.size else []
     name[src == _SRC_CMPH] = "CMPH"
     name[src == _SRC_CMPD] = "CMPD"
     dump = src >= _SRC_CMPH
@@ -408,12 +408,12 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     out.value = o_val[:n_out].tolist()
     out.source = np.where(dump, "compressed", "realtime").tolist()
     out.block = np.where(dump, ref, -1).tolist()
-    not_sent.extend_columns(sup_t[:n_sup], np.array(rn_names, dtype=object)[rn_code[sup_i[:n_sup]]],
+    not_sent.extend_columns(sup_t[:n_sup], rn_names_o[rn_code[sup_i[:n_sup]]],
                             "superseded by a newer value before a slot was free")
     for j in range(i, n_req):  # requested after the last slot
         not_sent.append((float(rt[j]), str(rn[j]), "mission ended before a slot was free"))
     for e in ev_q[ev_head:ev_tail].tolist():  # event words still waiting, in their order
-        not_sent.append((float(rt[e]), rn_l[e], "mission ended before a slot was free"))
+        not_sent.append((float(rt[e]), rn_names[rn_code[e]], "mission ended before a slot was free"))
     waiting = np.flatnonzero(pending)
     for j in waiting[np.argsort(inserted[waiting], kind="stable")]:
         not_sent.append((float(latest_t[j]), q_names[j], "mission ended before a slot was free"))
