@@ -38,6 +38,8 @@ MAX_MISSION_S = 3 * 86_400.0
 #: scenario's orbit; the mission's exact end (cutoff + orbits x nodal period) is checked again at
 #: cutoff.
 MAX_ORBITS = 48.0
+#: powered-flight table rows set to NaN at a time (simulate)
+_NAN_BLOCK_ROWS = 1024
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class SimulationResult:
@@ -98,7 +100,10 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     tr = truth.PoweredTruth(sc, veh, k_north, dt)
 
     max_steps = int(1200.0 / dt)
-    rows = np.full((max_steps, len(COLUMNS)), np.nan)
+    # room for 1,200 s of powered flight, set to NaN a block of rows at a time as the flight reaches
+    # it: a flight ends powered flight after ~460 s, and the untouched rest is never paged in (each
+    # fresh page costs system time, most on a virtual machine; issue 17)
+    rows = np.empty((max_steps, len(COLUMNS)))
     truth_idx = [COL[c] for c in TRUTH_STORED]
     fl = FlightEvents(sc, seq, veh, fp, tr.s, faults)
     cycle = PoweredCycle(sc, fp, seq, fl, rng)
@@ -123,6 +128,8 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
             fl.oeco_signalled = True
             if not faults["oeco_signal_failed"]:
                 fl.on_interrupt(t, 5)
+        if i % _NAN_BLOCK_ROWS == 0:
+            rows[i:i + _NAN_BLOCK_ROWS] = np.nan
         # ---- the flight program's minor loop (a major loop when one is due) writes its columns
         ep, ey, er = cycle.step(i, t, tr.sensed, tr.att, rows[i])
         rows[i, 0] = t
