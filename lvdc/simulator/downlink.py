@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 from numba import njit
 
 from lvdc._files import atomic_write_bytes, atomic_write_text
@@ -287,9 +288,13 @@ class NotSent:
             return pd.DataFrame([], columns=["t_grr_s", "name", "reason"])
         reasons = list(dict.fromkeys(p[2] for p in self._parts))
         code = np.concatenate([np.full(len(p[0]), reasons.index(p[2])) for p in self._parts])
+
+        def text(values: np.ndarray) -> pd.Series:  # pandas' str column, by Arrow (pd.array: 10x slower)
+            return pa.array(values, pa.large_string()).to_pandas()
+
         return pd.DataFrame({"t_grr_s": np.concatenate([p[0] for p in self._parts]),
-                             "name": pd.array(np.concatenate([p[1] for p in self._parts]), dtype="str"),
-                             "reason": pd.array(np.array(reasons, dtype=object)[code], dtype="str")})
+                             "name": text(np.concatenate([p[1] for p in self._parts])),
+                             "reason": text(np.array(reasons, dtype=object)[code])})
 
 
 def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, float]], coast_start_s: float,
