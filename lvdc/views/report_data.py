@@ -430,7 +430,9 @@ def history_series(a: Archive, max_points: int = MAX_POINTS) -> list[dict]:
     """
     s = a.samples
     s = s[np.isfinite(s["t_grr_s"])]
-    by = {k: g for k, g in s.groupby(["name", "source"], sort=False)}
+    # only the numbers are grouped: iterating groups of the whole table sorted its text columns
+    # too (0.2 s of the demo's report, issue 17)
+    by = {k: g for k, g in s[["t_grr_s", "value"]].groupby([s["name"], s["source"]], sort=False)}
     groups: dict[str, list] = {}
     for name, row in a.dictionary.items():
         g = row["group"]
@@ -528,7 +530,7 @@ def reconstruction(a: Archive, run: Run, max_points: int = MAX_POINTS) -> list[d
     s = a.samples[(a.samples["source"] == "compressed") & np.isfinite(a.samples["t_grr_s"])]
     tt_all = run.truth["t_grr_s"].to_numpy(float)
     out = []
-    for name, g in s.groupby("name", sort=False):
+    for name, g in s[["t_grr_s", "value"]].groupby(s["name"], sort=False):  # the numbers only, as history_series
         row = a.dictionary.get(name, {})
         u = a.unit(name)
         item = {"name": name, "unit": u.conventional, "samples": int(len(g))}
