@@ -172,7 +172,10 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     n_coast = max(0, int(math.floor((t_end - coast_start_t) / dtc)))
     # the whole table in one array, the powered rows copied in once: the coast rows are a view of
     # its tail, so no np.vstack copies the table after the coast is flown (issue 17)
-    all_rows = np.empty((n_powered + n_coast, len(COLUMNS)))
+    # column-major: the coast is written and the table read column by column, and each column is
+    # then one contiguous buffer that _to_table hands to Arrow without a copy (the strided copies
+    # into 28 MB of new Arrow memory were 0.1-0.3 s of the demo; issue 17)
+    all_rows = np.empty((n_powered + n_coast, len(COLUMNS)), order="F")
     all_rows[:n_powered] = powered
     coast_rows = all_rows[n_powered:]
     coast_rows.fill(np.nan)
@@ -249,6 +252,8 @@ def _station_contact(passes: tuple[Pass, ...]) -> Callable[[float], tuple[str | 
 
 
 def _to_table(rows: np.ndarray) -> pa.Table:
+    """The table's columns; a column-major ``rows`` is shared, not copied (Arrow wraps a contiguous
+    column's buffer), so nothing may write into ``rows`` after this."""
     fields = []
     arrays = []
     for j, name in enumerate(COLUMNS):
