@@ -305,12 +305,11 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     quantity). ``req`` holds the requests the dictionary knows, sorted by time; values not sent are
     appended to ``not_sent`` with their reason."""
     rt = req["t_grr_s"].to_numpy()
-    rn = req["name"].to_numpy()
     rv = req["value"].to_numpy()
     # each request's name as a code into its distinct names: per-name work is done once per name,
     # not once per request (~350,000 at four orbits; issue 17)
-    rn_code, rn_names = _factorize(rn)
-    is_event = (req["kind"].to_numpy() == "event") | np.array([n in _EVENT_NAMES for n in rn_names], bool)[rn_code]
+    rn_code, rn_names = _factorize(req["name"])
+    is_event = (req["kind"] == "event").to_numpy(bool) | np.array([n in _EVENT_NAMES for n in rn_names], bool)[rn_code]
     n_slots = int(t_end_s * 1e9 // slot_ns) + 1
     view_lo = np.array([a for a, _ in views]) if views else np.empty(0)
     view_hi = np.array([b for _, b in views]) if views else np.empty(0)
@@ -416,7 +415,7 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     not_sent.extend_columns(sup_t[:n_sup], rn_names_o[rn_code[sup_i[:n_sup]]],
                             "superseded by a newer value before a slot was free")
     for j in range(i, n_req):  # requested after the last slot
-        not_sent.append((float(rt[j]), str(rn[j]), "mission ended before a slot was free"))
+        not_sent.append((float(rt[j]), rn_names[rn_code[j]], "mission ended before a slot was free"))
     for e in ev_q[ev_head:ev_tail].tolist():  # event words still waiting, in their order
         not_sent.append((float(rt[e]), rn_names[rn_code[e]], "mission ended before a slot was free"))
     waiting = np.flatnonzero(pending)
@@ -425,13 +424,15 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     return out
 
 
-def _factorize(names: np.ndarray) -> tuple[np.ndarray, list[str]]:
+def _factorize(names: np.ndarray | pd.Series) -> tuple[np.ndarray, list[str]]:
     """``names`` as codes into its distinct names (in order of first appearance), as ``str``.
 
     >>> _factorize(np.array(["b", "a", "b"], dtype=object))
     (array([0, 1, 0]), ['b', 'a'])
     """
-    code, distinct = pd.factorize(np.asarray(names, dtype=object))
+    # a Series is factorized as it is: an Arrow-backed text column by Arrow, without one Python
+    # string per row (~350,000 requests at four orbits; issue 17)
+    code, distinct = pd.factorize(names if isinstance(names, pd.Series) else np.asarray(names, dtype=object))
     return code.astype(np.int64), [str(n) for n in distinct]
 
 
@@ -441,7 +442,7 @@ def _encode_sent(slots: _Slots, d: Dictionary) -> tuple[pd.DataFrame, int]:
     sent = pd.DataFrame({"t_ns": np.array(slots.t_ns, np.int64), "t_request_s": np.array(slots.t_request_s, float),
                          "name": slots.name, "value": slots.value,
                          "source": slots.source, "block": np.array(slots.block, np.int64)})
-    code, names = _factorize(sent["name"].to_numpy())
+    code, names = _factorize(sent["name"])
     ids = np.array([d[n].id_code for n in names], np.int64)[code] if len(sent) else np.empty(0, np.int64)
     bits = np.zeros(len(sent), np.uint32)
     saturated = 0
@@ -491,9 +492,8 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
     buffer = CompressionBuffer(truth, d, out_of_view_intervals(views, coast_start, t_end), cfg.buffer_words)
 
     req = requests.sort_values("t_grr_s", kind="stable")
-    names = req["name"].to_numpy()
     not_sent = NotSent()
-    code, distinct = _factorize(names)
+    code, distinct = _factorize(req["name"])
     known = np.array([n in d for n in distinct], bool)[code]
     not_sent.extend_columns(req["t_grr_s"].to_numpy()[~known], np.array(distinct, dtype=object)[code[~known]],
                             "not in the telemetry dictionary")
