@@ -592,19 +592,28 @@ def _flown_orbit_rows(orbit: dict) -> list[list[str]]:
     ]
 
 
-def _keep_freed_memory() -> None:
-    """Let this process reuse the memory it frees instead of handing it back to the system (glibc
-    ``mallopt``: no trimming of the heap's top, no separate mapping below 32 MiB, the largest
-    ``M_MMAP_THRESHOLD`` glibc takes). A long pipeline in one process frees and allocates large
-    arrays step after step; each fresh mapping is faulted in and zeroed again, which on a virtual
-    machine that reclaims freed pages costs system time. Measured on the development VM (issue 17,
-    ``lvdc demo``, five alternated runs each): about 30 % fewer page faults and 0.3-0.5 s less
-    system time; the peak resident size is the same. Elsewhere than glibc, nothing is changed."""
-    import ctypes
+def _memory_for_one_long_run() -> None:
+    """Memory settings for a long pipeline in one process (``lvdc demo``), which frees and allocates
+    large arrays step after step; each fresh page is faulted in and zeroed, and on a virtual
+    machine that hands freed pages back to its host that costs system time (issue 17; most of the
+    demo's kernel time was zeroing pages: perf, ``clear_page_erms``). Two settings, each measured
+    on the development VM in five alternated ``lvdc demo`` runs with other work on the cores:
 
+    - NumPy's transparent huge pages off (``NUMPY_MADVISE_HUGEPAGE=0``, NumPy's documented switch,
+      read when NumPy is imported; a value set by the user is kept): a fresh array is paged in
+      4 KiB at a time, not zeroed 2 MiB at a time. System time 1.5 -> 1.0 s (median).
+    - glibc ``mallopt``: no trimming of the heap's top, no separate mapping for blocks below
+      32 MiB, so freed memory is reused instead of faulted in again: about 30 % fewer page
+      faults, 0.3 s less system time (median), the same peak resident size.
+    """
+    import ctypes
+    import os
+
+    if "numpy" not in sys.modules:
+        os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
     try:
         mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):
+    except (OSError, AttributeError):  # not glibc: nothing to set
         return
     m_trim_threshold, m_mmap_threshold = -1, -3  # glibc malloc.h
     mallopt(m_trim_threshold, 2**31 - 1)
@@ -628,7 +637,7 @@ def demo_cmd(ctx: click.Context, out_dir: str, orbits: float, as_json: bool) -> 
     """
     import gc
 
-    _keep_freed_memory()
+    _memory_for_one_long_run()
     from lvdc.mission import run_demo
 
     # what is imported lives to the end: the collector need not walk it again at every full
