@@ -14,13 +14,26 @@ scheduler and the compression buffer) against the flight that produced it, CPU t
 the same process; ``--downlink-only`` prints only that line. Measured one after the other with the
 test suite running on the other core: before this branch's changes (04bae60) the plan took 1.75 s
 CPU, 1.34x the flight's 1.31 s; after, 0.92 s, 1.16x the flight's 0.79 s (the flight got faster too).
+
+``--demo BASELINE [--rounds N]``: ``lvdc demo --out D --json`` as a user runs it (a fresh process,
+``python -m lvdc.cli`` from this checkout's root), alternated with the same from the checkout
+``BASELINE`` (another worktree of the repository) so that contention on a shared machine falls on
+both; prints each run's wall and CPU (user + system, from the child's rusage) and the best and
+median of each, and their ratios. One untimed run of each first (numba's cache). Branch demo2,
+against main 2fa4e4b, five rounds at load about 2: best 4.39 / 5.08 s, median 4.47 / 6.37 s, CPU
+median 4.36 / 6.12 s (docs/dev/status.md, section ``demo2``).
 """
 
 from __future__ import annotations
 
+import os
+import shutil
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 from lvdc.simulator.pipeline import run_mission
 from lvdc.simulator.run import simulate
@@ -78,7 +91,50 @@ def downlink_share() -> None:
           f"{fly:.3f} s: {plan / fly:.2f}x")
 
 
+def _demo_once(checkout: Path, out: Path) -> tuple[float, float]:
+    """One ``lvdc demo`` from ``checkout`` (its ``lvdc/`` first on the path): (wall s, CPU s)."""
+    shutil.rmtree(out, ignore_errors=True)
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "lvdc.cli", "demo", "--out", str(out), "--json"],
+                            cwd=checkout, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode not in (0, 3):
+        raise SystemExit(f"lvdc demo from {checkout} failed (exit {proc.returncode})")
+    return wall, usage.ru_utime + usage.ru_stime
+
+
+def demo_against(baseline: Path, rounds: int) -> None:
+    here = Path(__file__).resolve().parents[1]
+    runs: dict[str, list[tuple[float, float]]] = {"this": [], "baseline": []}
+    trees = {"this": here, "baseline": baseline.resolve()}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, tree in trees.items():  # warm-up: each checkout's numba cache
+            _demo_once(tree, Path(tmp) / name)
+        for i in range(rounds):
+            for name, tree in trees.items():
+                wall, cpu = _demo_once(tree, Path(tmp) / name)
+                runs[name].append((wall, cpu))
+                print(f"round {i + 1} {name:8s} ({tree}): {wall:5.2f} s wall, {cpu:5.2f} s CPU, "
+                      f"load {os.getloadavg()[0]:.1f}")
+    stats = {}
+    for name, r in runs.items():
+        walls, cpus = [w for w, _ in r], [c for _, c in r]
+        stats[name] = (min(walls), statistics.median(walls), statistics.median(cpus))
+        print(f"{name:8s}: wall best {stats[name][0]:.2f} s, median {stats[name][1]:.2f} s; "
+              f"CPU median {stats[name][2]:.2f} s")
+    t, b = stats["this"], stats["baseline"]
+    print(f"this / baseline: wall best {t[0] / b[0]:.2f}x, wall median {t[1] / b[1]:.2f}x, "
+          f"CPU median {t[2] / b[2]:.2f}x (target: warm under 6 s)")
+
+
 def main() -> None:
+    if "--demo" in sys.argv:
+        args = sys.argv[1:]
+        rounds = int(args[args.index("--rounds") + 1]) if "--rounds" in args else 5
+        demo_against(Path(args[args.index("--demo") + 1]), rounds)
+        return
     if "--downlink-only" in sys.argv:
         downlink_share()
         return
