@@ -34,7 +34,6 @@ the one place the scenario's ``[downlink]`` defaults are written.
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 from dataclasses import dataclass, field
@@ -42,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 from numba import njit
 
 from lvdc._files import atomic_write_bytes, atomic_write_text
@@ -54,7 +54,7 @@ from lvdc.telemetry.units import QMS_PER_S  # the real-time clock: 1 ms = 4.0635
 from lvdc.telemetry.words import WORDS_PER_MINUTE, pack_telemetry_words, wrap_clock_s
 
 __all__ = ["DownlinkConfig", "DownlinkResult", "plan_downlink", "write_recordings", "max_words_in_window",
-           "schedule_slots", "QMS_PER_S", "IN_VIEW_ONLY", "SCENARIO_KEYS", "scenario_defaults"]
+           "schedule_slots", "NotSent", "QMS_PER_S", "IN_VIEW_ONLY", "SCENARIO_KEYS", "scenario_defaults"]
 
 _WEIGHT = {"time": 4.0, "navigation": 2.0, "guidance": 2.0, "gimbal": 2.0}
 # AS-206RAM orbital telemetry, group (c): words sent only while a ground station is in view
@@ -256,20 +256,60 @@ def _run_slots(k, n_slots, slot_ns, st, rt, rq, rv, is_event, view, pending, las
     return k
 
 
+class NotSent:
+    """The values not sent, with their reason, gathered by columns: a four-orbit run has about
+    280,000 (most superseded by a newer value before a slot was free), and a Python tuple for each,
+    then a DataFrame from the tuples, cost 0.15 s of the demo (issue 17). Rows keep the order in
+    which they were added; iterating gives ``(t_grr_s, name, reason)`` tuples."""
+
+    def __init__(self) -> None:
+        self._parts: list[tuple[np.ndarray, np.ndarray, str]] = []  # times, names (object), one reason
+
+    def append(self, row: tuple[float, str, str]) -> None:
+        t, name, reason = row
+        self._parts.append((np.array([float(t)]), np.array([str(name)], dtype=object), reason))
+
+    def extend_columns(self, t: np.ndarray, names: np.ndarray, reason: str) -> None:
+        """Rows at times ``t`` (s) of quantities ``names`` (an object array), all for ``reason``."""
+        if len(t):
+            self._parts.append((np.asarray(t, dtype=float), np.asarray(names, dtype=object), reason))
+
+    def __len__(self) -> int:
+        return sum(len(p[0]) for p in self._parts)
+
+    def __iter__(self):
+        for t, names, reason in self._parts:
+            for tt, nm in zip(t.tolist(), names.tolist()):
+                yield (tt, nm, reason)
+
+    def frame(self) -> pd.DataFrame:
+        """``t_grr_s``, ``name``, ``reason`` in the order the rows were added."""
+        if not self._parts:
+            return pd.DataFrame([], columns=["t_grr_s", "name", "reason"])
+        reasons = list(dict.fromkeys(p[2] for p in self._parts))
+        code = np.concatenate([np.full(len(p[0]), reasons.index(p[2])) for p in self._parts])
+
+        def text(values: np.ndarray) -> pd.Series:  # pandas' str column, by Arrow (pd.array: 10x slower)
+            return pa.array(values, pa.large_string()).to_pandas()
+
+        return pd.DataFrame({"t_grr_s": np.concatenate([p[0] for p in self._parts]),
+                             "name": text(np.concatenate([p[1] for p in self._parts])),
+                             "reason": text(np.array(reasons, dtype=object)[code])})
+
+
 def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, float]], coast_start_s: float,
                    t_end_s: float, slot_ns: int, buffer: CompressionBuffer,
-                   not_sent: list[tuple[float, str, str]]) -> _Slots:
+                   not_sent: NotSent) -> _Slots:
     """The slot scheduler: fill every slot up to ``t_end_s`` by the precedence of the module
     docstring (event words, every other slot a dump word in view, the longest-waiting periodic
     quantity). ``req`` holds the requests the dictionary knows, sorted by time; values not sent are
     appended to ``not_sent`` with their reason."""
     rt = req["t_grr_s"].to_numpy()
-    rn = req["name"].to_numpy()
     rv = req["value"].to_numpy()
     # each request's name as a code into its distinct names: per-name work is done once per name,
     # not once per request (~350,000 at four orbits; issue 17)
-    rn_code, rn_names = _factorize(rn)
-    is_event = (req["kind"].to_numpy() == "event") | np.array([n in _EVENT_NAMES for n in rn_names], bool)[rn_code]
+    rn_code, rn_names = _factorize(req["name"])
+    is_event = (req["kind"] == "event").to_numpy(bool) | np.array([n in _EVENT_NAMES for n in rn_names], bool)[rn_code]
     n_slots = int(t_end_s * 1e9 // slot_ns) + 1
     view_lo = np.array([a for a, _ in views]) if views else np.empty(0)
     view_hi = np.array([b for _, b in views]) if views else np.empty(0)
@@ -294,7 +334,7 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     inserted = np.zeros(n_q, dtype=np.int64)  # when each waiting value's name began waiting
     coast_ok = ~np.isin(np.array(q_names, dtype=object), list(IN_VIEW_ONLY))
     rq = np.array([qid[n] for n in rn_names], np.int64)[rn_code] if rt.size else np.zeros(0, np.int64)
-    rn_l = np.array(rn_names, dtype=object)[rn_code].tolist()
+    rn_names_o = np.array(rn_names, dtype=object)  # each request's name is rn_names_o[rn_code[i]]
     n_req = rt.size
     # The slots are filled by the compiled :func:`_run_slots` (issue 17: the Python loop was most
     # of the demo's downlink time); it hands a slot back here only when the compression buffer (a
@@ -360,9 +400,9 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     i, ev_head, ev_tail, n_out, n_sup = int(st[0]), int(st[1]), int(st[2]), int(st[6]), int(st[7])
     src, ref = o_src[:n_out], o_ref[:n_out]
     name = np.empty(n_out, dtype=object)
-    for code, names in ((_SRC_PERIODIC, np.array(q_names, dtype=object)), (_SRC_EVENT, np.array(rn_l, dtype=object))):
+    for code, names, of_ref in ((_SRC_PERIODIC, np.array(q_names, dtype=object), None), (_SRC_EVENT, rn_names_o, rn_code)):
         sel = src == code
-        name[sel] = names[ref[sel]] if names.size else []
+        name[sel] = (names[ref[sel] if of_ref is None else of_ref[ref[sel]]]) if names.size else []
     name[src == _SRC_CMPH] = "CMPH"
     name[src == _SRC_CMPD] = "CMPD"
     dump = src >= _SRC_CMPH
@@ -372,25 +412,27 @@ def schedule_slots(req: pd.DataFrame, d: Dictionary, views: list[tuple[float, fl
     out.value = o_val[:n_out].tolist()
     out.source = np.where(dump, "compressed", "realtime").tolist()
     out.block = np.where(dump, ref, -1).tolist()
-    not_sent.extend(zip(sup_t[:n_sup].tolist(), np.array(rn_l, dtype=object)[sup_i[:n_sup]].tolist(),
-                        itertools.repeat("superseded by a newer value before a slot was free")))
+    not_sent.extend_columns(sup_t[:n_sup], rn_names_o[rn_code[sup_i[:n_sup]]],
+                            "superseded by a newer value before a slot was free")
     for j in range(i, n_req):  # requested after the last slot
-        not_sent.append((float(rt[j]), str(rn[j]), "mission ended before a slot was free"))
+        not_sent.append((float(rt[j]), rn_names[rn_code[j]], "mission ended before a slot was free"))
     for e in ev_q[ev_head:ev_tail].tolist():  # event words still waiting, in their order
-        not_sent.append((float(rt[e]), rn_l[e], "mission ended before a slot was free"))
+        not_sent.append((float(rt[e]), rn_names[rn_code[e]], "mission ended before a slot was free"))
     waiting = np.flatnonzero(pending)
     for j in waiting[np.argsort(inserted[waiting], kind="stable")]:
         not_sent.append((float(latest_t[j]), q_names[j], "mission ended before a slot was free"))
     return out
 
 
-def _factorize(names: np.ndarray) -> tuple[np.ndarray, list[str]]:
+def _factorize(names: np.ndarray | pd.Series) -> tuple[np.ndarray, list[str]]:
     """``names`` as codes into its distinct names (in order of first appearance), as ``str``.
 
     >>> _factorize(np.array(["b", "a", "b"], dtype=object))
     (array([0, 1, 0]), ['b', 'a'])
     """
-    code, distinct = pd.factorize(np.asarray(names, dtype=object))
+    # a Series is factorized as it is: an Arrow-backed text column by Arrow, without one Python
+    # string per row (~350,000 requests at four orbits; issue 17)
+    code, distinct = pd.factorize(names if isinstance(names, pd.Series) else np.asarray(names, dtype=object))
     return code.astype(np.int64), [str(n) for n in distinct]
 
 
@@ -400,7 +442,7 @@ def _encode_sent(slots: _Slots, d: Dictionary) -> tuple[pd.DataFrame, int]:
     sent = pd.DataFrame({"t_ns": np.array(slots.t_ns, np.int64), "t_request_s": np.array(slots.t_request_s, float),
                          "name": slots.name, "value": slots.value,
                          "source": slots.source, "block": np.array(slots.block, np.int64)})
-    code, names = _factorize(sent["name"].to_numpy())
+    code, names = _factorize(sent["name"])
     ids = np.array([d[n].id_code for n in names], np.int64)[code] if len(sent) else np.empty(0, np.int64)
     bits = np.zeros(len(sent), np.uint32)
     saturated = 0
@@ -450,19 +492,15 @@ def plan_downlink(requests: pd.DataFrame, truth: pd.DataFrame, dictionary: Dicti
     buffer = CompressionBuffer(truth, d, out_of_view_intervals(views, coast_start, t_end), cfg.buffer_words)
 
     req = requests.sort_values("t_grr_s", kind="stable")
-    names = req["name"].to_numpy()
-    not_sent: list[tuple[float, str, str]] = []
-    code, distinct = _factorize(names)
+    not_sent = NotSent()
+    code, distinct = _factorize(req["name"])
     known = np.array([n in d for n in distinct], bool)[code]
-    for tt, nm in zip(req["t_grr_s"].to_numpy()[~known], names[~known]):
-        not_sent.append((float(tt), str(nm), "not in the telemetry dictionary"))
+    not_sent.extend_columns(req["t_grr_s"].to_numpy()[~known], np.array(distinct, dtype=object)[code[~known]],
+                            "not in the telemetry dictionary")
     slots = schedule_slots(req[known], d, views, coast_start, t_end, cfg.slot_ns, buffer, not_sent)
     buffer.close()
     sent, saturated = _encode_sent(slots, d)
-    # by columns: a DataFrame from ~10^5 row tuples costs several times more (issue 17)
-    reasons = (pd.DataFrame({"t_grr_s": np.array([r[0] for r in not_sent], float), "name": [r[1] for r in not_sent],
-                             "reason": [r[2] for r in not_sent]})
-               if not_sent else pd.DataFrame(not_sent, columns=["t_grr_s", "name", "reason"]))
+    reasons = not_sent.frame()
     st_stats = {
         "slots": slots.n_slots, "words_sent": int(len(sent)),
         "words_sent_realtime": int((sent["source"] == "realtime").sum()) if len(sent) else 0,

@@ -28,7 +28,7 @@ from lvdc.simulator.stations import Pass, PadFrame, find_passes, load_stations
 from lvdc.simulator.summary import flight_summary, flown_orbit, orbit_elements
 from lvdc.simulator.vehicle import Vehicle
 
-__all__ = ["SimulationResult", "simulate", "write_run", "MAX_MISSION_S", "MAX_ORBITS"]
+__all__ = ["SimulationResult", "simulate", "write_run", "write_parquet", "MAX_MISSION_S", "MAX_ORBITS"]
 
 #: The longest mission flown: 3 days from GRR to the end of coast. Beyond it nothing is validated
 #: (stations, buffer, the dump time tags' rollover, docs/FORMAT.md section 4.1).
@@ -38,6 +38,8 @@ MAX_MISSION_S = 3 * 86_400.0
 #: scenario's orbit; the mission's exact end (cutoff + orbits x nodal period) is checked again at
 #: cutoff.
 MAX_ORBITS = 48.0
+#: powered-flight table rows set to NaN at a time (simulate)
+_NAN_BLOCK_ROWS = 1024
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class SimulationResult:
@@ -98,7 +100,10 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     tr = truth.PoweredTruth(sc, veh, k_north, dt)
 
     max_steps = int(1200.0 / dt)
-    rows = np.full((max_steps, len(COLUMNS)), np.nan)
+    # room for 1,200 s of powered flight, set to NaN a block of rows at a time as the flight reaches
+    # it: a flight ends powered flight after ~460 s, and the untouched rest is never paged in (each
+    # fresh page costs system time, most on a virtual machine; issue 17)
+    rows = np.empty((max_steps, len(COLUMNS)))
     truth_idx = [COL[c] for c in TRUTH_STORED]
     fl = FlightEvents(sc, seq, veh, fp, tr.s, faults)
     cycle = PoweredCycle(sc, fp, seq, fl, rng)
@@ -123,6 +128,8 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
             fl.oeco_signalled = True
             if not faults["oeco_signal_failed"]:
                 fl.on_interrupt(t, 5)
+        if i % _NAN_BLOCK_ROWS == 0:
+            rows[i:i + _NAN_BLOCK_ROWS] = np.nan
         # ---- the flight program's minor loop (a major loop when one is due) writes its columns
         ep, ey, er = cycle.step(i, t, tr.sensed, tr.att, rows[i])
         rows[i, 0] = t
@@ -165,7 +172,10 @@ def simulate(scenario: Scenario | None = None, orbits: float = 4, seed: int = 0,
     n_coast = max(0, int(math.floor((t_end - coast_start_t) / dtc)))
     # the whole table in one array, the powered rows copied in once: the coast rows are a view of
     # its tail, so no np.vstack copies the table after the coast is flown (issue 17)
-    all_rows = np.empty((n_powered + n_coast, len(COLUMNS)))
+    # column-major: the coast is written and the table read column by column, and each column is
+    # then one contiguous buffer that _to_table hands to Arrow without a copy (the strided copies
+    # into 28 MB of new Arrow memory were 0.1-0.3 s of the demo; issue 17)
+    all_rows = np.empty((n_powered + n_coast, len(COLUMNS)), order="F")
     all_rows[:n_powered] = powered
     coast_rows = all_rows[n_powered:]
     coast_rows.fill(np.nan)
@@ -242,6 +252,8 @@ def _station_contact(passes: tuple[Pass, ...]) -> Callable[[float], tuple[str | 
 
 
 def _to_table(rows: np.ndarray) -> pa.Table:
+    """The table's columns; a column-major ``rows`` is shared, not copied (Arrow wraps a contiguous
+    column's buffer), so nothing may write into ``rows`` after this."""
     fields = []
     arrays = []
     for j, name in enumerate(COLUMNS):
@@ -339,10 +351,15 @@ def _telemetry_requests(rows: np.ndarray, seq: Sequencer, n_powered: int) -> pa.
     })
 
 
-def _atomic_write(path: Path, writer) -> None:
-    """``writer(tmp)`` then the rename, by the package's one atomic writer (lvdc._files)."""
+def write_parquet(table: pa.Table, path: Path) -> None:
+    """``table`` to ``path`` atomically (lvdc._files), zstd, dictionary-encoding only the columns
+    that are not floating point: a float column of a run rarely repeats, so its dictionary is built
+    and then given up (Parquet's fallback to plain). Measured on the four-orbit run: the seven
+    tables write in half the CPU time (truth.parquet 0.10 -> 0.06 s) and are a quarter smaller
+    (9.6 -> 7.6 MB); the values read back are the same (issue 17)."""
+    dictionary = [f.name for f in table.schema if not pa.types.is_floating(f.type)]
     with atomic_path(path, errors=(pa.ArrowException,)) as tmp:
-        writer(tmp)
+        pq.write_table(table, tmp, compression="zstd", use_dictionary=dictionary)
 
 
 def write_run(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
@@ -360,13 +377,11 @@ def write_run(result: SimulationResult, out_dir: str | Path) -> dict[str, Path]:
         paths = {"truth": out / "truth.parquet",
                  "telemetry_requests": out / "telemetry_requests.parquet",
                  "summary": out / "summary.json"}
-        _atomic_write(paths["truth"], lambda p: pq.write_table(result.table, p, compression="zstd"))
-        _atomic_write(paths["telemetry_requests"],
-                      lambda p: pq.write_table(result.telemetry_requests, p, compression="zstd"))
+        write_parquet(result.table, paths["truth"])
+        write_parquet(result.telemetry_requests, paths["telemetry_requests"])
         if result.events is not None:
             paths["events"] = out / "events.parquet"
-            _atomic_write(paths["events"],
-                          lambda p: pq.write_table(result.events, p, compression="zstd"))
+            write_parquet(result.events, paths["events"])
 
         atomic_write_text(paths["summary"], json.dumps(result.summary, indent=2, default=float) + "\n")
     except ArchiveError:

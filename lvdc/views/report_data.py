@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field
 from importlib import util as _importlib_util
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 import pandas as pd
@@ -105,32 +106,38 @@ def _partition(path: Path, key: str) -> str:
 def _read_tables(root: Path, sub: str, columns: tuple[str, ...],
                  optional: tuple[str, ...] = ()) -> tuple[pd.DataFrame, int]:
     """Every Parquet file under ``root/sub`` (its hive ``station`` added), each read on its own so a
-    damaged one is named; ``columns`` must be there, ``optional`` are read when present."""
-    frames, n = [], 0
+    damaged one is named; ``columns`` must be there, ``optional`` are read when present.
+
+    The files' dictionary columns are decoded and the files joined in Arrow, then turned into one
+    DataFrame: a pandas conversion per file and a Categorical-to-str cast per column cost 0.9 s of
+    the demo's four-orbit report (45 sample files; issue 17)."""
+    tables = []
     base = root / sub
     for path in sorted(base.rglob("*.parquet")) if base.is_dir() else []:
         try:
-            names = pq.read_schema(path).names
+            f = pq.ParquetFile(path)
+            names = f.schema_arrow.names
             missing = [c for c in columns if c not in names]
             if missing:
                 raise ArchiveError(f"{path}: no column {', '.join(missing)} "
                                    f"(expected the {sub} table of docs/archive.md)")
-            t = pq.read_table(path, columns=[*columns, *(c for c in optional if c in names)])
+            t = f.read(columns=[*columns, *(c for c in optional if c in names)])
         except (OSError, pa.ArrowException) as exc:
             if isinstance(exc, ArchiveError):
                 raise
             raise ArchiveError(f"{path}: cannot read as Parquet ({exc})") from None
-        df = t.to_pandas()
-        for c in df.columns:
-            if isinstance(df[c].dtype, pd.CategoricalDtype):
-                df[c] = df[c].astype(str)
-        if "station" not in df.columns:
-            df["station"] = _partition(path, "station")
-        frames.append(df)
-        n += 1
-    if not frames:
+        for i, fl in enumerate(t.schema):
+            if pa.types.is_dictionary(fl.type):
+                t = t.set_column(i, fl.name, t.column(i).cast(fl.type.value_type))
+        if "station" not in t.column_names:
+            t = t.append_column("station", pa.array([_partition(path, "station")] * t.num_rows, pa.string()))
+        tables.append(t)
+    if not tables:
         return pd.DataFrame({c: pd.Series(dtype=object) for c in (*columns, "station")}), 0
-    return pd.concat(frames, ignore_index=True), n
+    try:
+        return pa.concat_tables(tables, promote_options="permissive").to_pandas(), len(tables)
+    except pa.ArrowException:  # files whose columns' types cannot be unified: as pandas joins them
+        return pd.concat([t.to_pandas() for t in tables], ignore_index=True), len(tables)
 
 
 def read_archive(archive_dir: str | Path) -> Archive:
@@ -190,29 +197,39 @@ class Run:
     summary: dict = field(default_factory=dict)
 
 
-def read_run(run_dir: str | Path) -> Run:
+def read_run(run_dir: str | Path, columns: Iterable[str] | None = None) -> Run:
     """Read ``RUN/truth.parquet``, ``RUN/summary.json`` and ``RUN/buffer_fill.parquet`` (if there);
-    a missing or damaged one is a :class:`ReportError` naming the file (and column)."""
+    a missing or damaged one is a :class:`ReportError` naming the file (and column).
+
+    ``columns``: the truth columns wanted (``t_grr_s`` is always read, a name the file does not
+    hold is left out; ``truth_units`` still lists every column). The report reads only the
+    quantities it compares: the whole four-orbit truth table (107 columns) as pandas was 0.3 s of
+    the demo's report (issue 17)."""
     root = Path(run_dir)
     if not root.is_dir():
         raise ReportError(f"{root}: not a simulator run folder (expected the folder lvdc simulate wrote, "
                           "with truth.parquet and summary.json)")
 
-    def table(name: str, required: tuple[str, ...]) -> tuple[pd.DataFrame, dict]:
+    def table(name: str, required: tuple[str, ...], wanted: list[str] | None = None) -> tuple[pd.DataFrame, dict]:
         path = root / name
         try:
-            t = pq.read_table(path)
+            f = pq.ParquetFile(path)
+            schema = f.schema_arrow
         except FileNotFoundError:
             raise ReportError(f"{path}: missing (lvdc simulate writes it)") from None
         except (OSError, pa.ArrowException) as exc:
             raise ReportError(f"{path}: cannot read as Parquet ({exc})") from None
-        missing = [c for c in required if c not in t.column_names]
+        missing = [c for c in required if c not in schema.names]
         if missing:
             raise ReportError(f"{path}: no column {', '.join(missing)}")
-        units = {f.name: (f.metadata or {}).get(b"unit", b"").decode("utf-8", "replace") for f in t.schema}
+        try:
+            t = f.read(columns=None if wanted is None else [c for c in schema.names if c in required or c in wanted])
+        except (OSError, pa.ArrowException) as exc:
+            raise ReportError(f"{path}: cannot read as Parquet ({exc})") from None
+        units = {f.name: (f.metadata or {}).get(b"unit", b"").decode("utf-8", "replace") for f in schema}
         return t.to_pandas(), units
 
-    truth, units = table("truth.parquet", ("t_grr_s",))
+    truth, units = table("truth.parquet", ("t_grr_s",), None if columns is None else list(columns))
     fill = table("buffer_fill.parquet", ("t_grr_s", "words"))[0] if (root / "buffer_fill.parquet").exists() else None
     spath = root / "summary.json"
     try:
@@ -413,7 +430,9 @@ def history_series(a: Archive, max_points: int = MAX_POINTS) -> list[dict]:
     """
     s = a.samples
     s = s[np.isfinite(s["t_grr_s"])]
-    by = {k: g for k, g in s.groupby(["name", "source"], sort=False)}
+    # only the numbers are grouped: iterating groups of the whole table sorted its text columns
+    # too (0.2 s of the demo's report, issue 17)
+    by = {k: g for k, g in s[["t_grr_s", "value"]].groupby([s["name"], s["source"]], sort=False)}
     groups: dict[str, list] = {}
     for name, row in a.dictionary.items():
         g = row["group"]
@@ -511,7 +530,7 @@ def reconstruction(a: Archive, run: Run, max_points: int = MAX_POINTS) -> list[d
     s = a.samples[(a.samples["source"] == "compressed") & np.isfinite(a.samples["t_grr_s"])]
     tt_all = run.truth["t_grr_s"].to_numpy(float)
     out = []
-    for name, g in s.groupby("name", sort=False):
+    for name, g in s[["t_grr_s", "value"]].groupby(s["name"], sort=False):  # the numbers only, as history_series
         row = a.dictionary.get(name, {})
         u = a.unit(name)
         item = {"name": name, "unit": u.conventional, "samples": int(len(g))}
