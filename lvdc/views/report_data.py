@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 
 from lvdc.decoders.events import EVENT_PAIRS
 from lvdc.errors import ArchiveError, ReportError
-from lvdc.telemetry.geo import PadFrame
+from lvdc.telemetry.geo import PadFrame, plausible_position
 from lvdc.telemetry.units import UNITS, Unit, conventional
 from lvdc.telemetry.words import WORDS_PER_MINUTE
 
@@ -365,8 +365,7 @@ def ground_track(a: Archive, frame: PadFrame | None = None) -> dict:
     y = _interp_near(parts["YS"][0], parts["YS"][1], t, _TRACK_BRACKET_S)
     z = _interp_near(parts["ZS"][0], parts["ZS"][1], t, _TRACK_BRACKET_S)
     r = np.stack([x, y, z], axis=1)
-    ok = np.isfinite(r).all(axis=1)
-    ok[ok] = np.linalg.norm(r[ok], axis=1) > 6.0e6  # below every point of the Earth's surface: not a position
+    ok = plausible_position(r)  # damaged navigation (below the Earth's surface, non-finite) is not a place
     if not ok.any():
         return empty
     lat, lon, h = frame.to_geodetic(t[ok], r[ok])
