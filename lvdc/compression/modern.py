@@ -53,6 +53,7 @@ words.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,6 +99,13 @@ _ESTIMATE_WHOLE_SAMPLES = 6 * 2048
 #: within this fraction of the first's (the estimate misranks near-ties on sparse channels).
 _NEAR_TIE = 0.15
 _CODER_PROBE_SAMPLES = 8192
+#: The probes' best pairs by the shaped estimate also re-estimated whole (blocks up to
+#: ``LONG_BLOCK_SAMPLES``), and how many by it are coded: ``N_SHAPED_SMALL`` when the best shaped
+#: estimate is under ``SMALL_PAYLOAD_BYTES`` (coding is cheap there and the estimates err most).
+N_SHAPED_PROBES = 4
+N_SHAPED = 2
+N_SHAPED_SMALL = 4
+SMALL_PAYLOAD_BYTES = 1000
 
 _PROB_BITS = 15  # probabilities of a 0 bit, in 1/32768
 _PROB_ONE = 1 << _PROB_BITS
@@ -553,60 +561,137 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen):
 
 
 _EST_CLIP = 1023  # the estimate counts |q| <= 1023 exactly; larger q cost their Exp-Golomb length
+# workspace of _estimate_kernel (int64, zero between calls): the first-order counts (3 x 2047), the
+# magnitude counts of the coder-shaped estimate (3 x 1024), its zero-flag and sign counts (81 x 2 each)
+_EST_W = 2 * _EST_CLIP + 1
+_EST_MAG = 3 * _EST_W
+_EST_ZERO = _EST_MAG + 3 * (_EST_CLIP + 1)
+_EST_SIGN = _EST_ZERO + 2 * _N_HIST
+_EST_WORDS = _EST_SIGN + 2 * _N_HIST
+
+
+def new_estimate_workspace() -> np.ndarray:
+    """The zeroed counts :func:`_estimate_kernel` works in (it leaves them zeroed again)."""
+    return np.zeros(_EST_WORDS, dtype=np.int64)
+
+
+@njit(cache=True, inline="always")
+def _binary_bits(c0, c1):
+    """Static cost of a binary context seen c0 and c1 times: its entropy plus 1/2 log2 of its count
+    (the adaptive coder's cost of learning the probability); nothing when it is certain."""
+    if c0 == 0 or c1 == 0:
+        return 0.0
+    t = c0 + c1
+    return c0 * np.log2(t / c0) + c1 * np.log2(t / c1) + 0.5 * np.log2(t)
 
 
 @njit(cache=True)
-def _estimate_kernel(x, k, order, look):
-    """A cheap first-order estimate, in bits, of coding x with one predictor (issue 17).
+def _estimate_kernel(x, k, order, look, ws):
+    """Two cheap estimates, in bits, of coding x with one predictor (issue 17); nothing is coded.
 
-    The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q), but
-    instead of range coding, the q are counted per context (the sign of the previous q) and the estimate is the conditional
-    entropy of q given that context, plus ``log2(n)/2`` bits for each (context, value) seen (the
-    adaptive coder's cost of learning it) and the Exp-Golomb length of |q| > 1023 (the coder's
-    bit tree learns exact magnitudes, so a lattice's large q must count as symbols). It ranks
-    candidates several times faster than coding them; the best few are then coded.
+    The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q); the q
+    are only counted, in ``ws`` (:func:`new_estimate_workspace`, left zeroed on return).
+
+    * ``first``: the conditional entropy of q given the sign of the previous q, plus
+      ``log2(n)/2`` bits for each (context, value) seen and the Exp-Golomb length of |q| > 1023
+      (the coder's bit tree learns exact magnitudes, so a lattice's large q count as symbols).
+    * ``shaped``: the base coder's decisions (context mode 1, :func:`_binarize`): the zero flag
+      and the sign given the signs of the last four q, and |q| given min(|q_prev|, 2) with a new
+      magnitude charged the smaller of ``log2(n)/2`` and its Exp-Golomb length. It sees the
+      serial structure mode 1 learns (limit cycles, alternating corrections), which ``first``
+      misses on small payloads (ZDS@8000: ``first`` ranked the best predictor 10th; this, 3rd),
+      while ``first`` ranks the dense channels better where the value-history coders win (ERRP).
+
+    Returns ``(first, shaped)``. The search codes the best few by each.
     """
     n = x.shape[0]
     if n < 2:
-        return 0.0
-    w = 2 * _EST_CLIP + 1
-    counts = np.zeros((3, w), dtype=np.int64)
+        return 0.0, 0.0
+    w = _EST_W
     rec = np.empty(n, dtype=np.int64)
     rec[0] = x[0]
     pst, cs = _loop_start(rec, n, order)
     lsh = _log2_exact(look)
     ctx = 0
+    hist = 0
+    a1 = 0
     extra = 0.0
+    qlo = 0
+    qhi = 0
     for i in range(1, n):
         p = _predict(
             rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[pst[0]],
             pst[0], pst[1], pst[2], pst[3], pst[4], i, order, look, lsh,
         )
         s = 2 * k[i] + 1
-        q = (x[i] - p + k[i]) // s
+        d = x[i] - p + k[i]
+        q = 0 if 0 <= d < s else d // s  # most q are 0: no division for them
         rec[i] = p + q * s
         cs[i] = cs[i - 1] + rec[i]
         if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _binarize)
             _after(rec, i, order, look, pst, q, cs)
         qc = min(max(q, -_EST_CLIP), _EST_CLIP)
-        counts[ctx, qc + _EST_CLIP] += 1
-        if qc != q:
-            extra += 2.0 * np.log2(abs(q)) + 1.0
-        ctx = 1 if q > 0 else (2 if q < 0 else 0)
+        ws[ctx * w + qc + _EST_CLIP] += 1
+        qlo = min(qlo, qc)
+        qhi = max(qhi, qc)
+        if q == 0:
+            ws[_EST_ZERO + 2 * hist] += 1
+            hist = (hist * 3) % _N_HIST
+            ctx = 0
+        else:
+            extra_q = 0.0
+            if qc != q:
+                extra_q = 2.0 * np.log2(abs(q)) + 1.0
+            extra += extra_q
+            ws[_EST_ZERO + 2 * hist + 1] += 1
+            mag = abs(qc)
+            ws[_EST_MAG + min(a1, 2) * (_EST_CLIP + 1) + mag] += 1
+            if q > 0:
+                ws[_EST_SIGN + 2 * hist] += 1
+                hist = (hist * 3 + 1) % _N_HIST
+                ctx = 1
+            else:
+                ws[_EST_SIGN + 2 * hist + 1] += 1
+                hist = (hist * 3 + 2) % _N_HIST
+                ctx = 2
+        a1 = abs(q)
     learn = 0.5 * np.log2(n)
-    bits = extra
+    first = extra
     for c in range(3):
         tot = 0
-        for j in range(w):
-            tot += counts[c, j]
+        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
+            tot += ws[c * w + j]
         if tot == 0:
             continue
         lt = np.log2(tot)
-        for j in range(w):
-            v = counts[c, j]
+        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
+            v = ws[c * w + j]
             if v > 0:
-                bits += v * (lt - np.log2(v)) + learn
-    return bits
+                first += v * (lt - np.log2(v)) + learn
+                ws[c * w + j] = 0
+    shaped = extra
+    for h in range(_N_HIST):
+        shaped += _binary_bits(ws[_EST_ZERO + 2 * h], ws[_EST_ZERO + 2 * h + 1])
+        shaped += _binary_bits(ws[_EST_SIGN + 2 * h], ws[_EST_SIGN + 2 * h + 1])
+        ws[_EST_ZERO + 2 * h] = 0
+        ws[_EST_ZERO + 2 * h + 1] = 0
+        ws[_EST_SIGN + 2 * h] = 0
+        ws[_EST_SIGN + 2 * h + 1] = 0
+    mmax = max(-qlo, qhi)
+    for c in range(3):
+        base = _EST_MAG + c * (_EST_CLIP + 1)
+        tot = 0
+        for j in range(1, mmax + 1):
+            tot += ws[base + j]
+        if tot == 0:
+            continue
+        lt = np.log2(tot)
+        for j in range(1, mmax + 1):
+            v = ws[base + j]
+            if v > 0:
+                shaped += v * (lt - np.log2(v)) + min(learn, 2.0 * np.floor(np.log2(j)) + 1.0)
+                ws[base + j] = 0
+    return first, shaped
 
 
 @njit(cache=True)
@@ -694,6 +779,20 @@ class DpcmCompressed:
         return N_HEADER_WORDS + 1 + 2 * int(self.aperture_changes.shape[0]) + 1 + payload_words
 
 
+class _Workspaces(threading.local):
+    """One model workspace, estimate workspace and generation counter per thread, kept between
+    blocks (issue 17: a fresh 10 MB workspace per block cost page faults on every block; the
+    generation stamps make reuse exact, and a thread of its own keeps concurrent encoders apart)."""
+
+    def __init__(self) -> None:
+        self.P: np.ndarray | None = None
+        self.est = new_estimate_workspace()
+        self.gen = 0
+
+
+_WORKSPACES = _Workspaces()
+
+
 class _Trials:
     """The encoder's trials of one block: one output buffer and one model workspace for all of
     them, each trial with a new generation (:func:`new_workspace`), so a trial costs its samples only."""
@@ -703,18 +802,21 @@ class _Trials:
         # mantissa), each at probability >= _PROB_MIN/32768 (<= 9 bits): < 80 bytes. The buffer
         # never overflows.
         self.out = np.empty(n * 96 + 64, dtype=np.uint8)
-        self.P = new_workspace()
-        self.gen = 0
+        ws = _WORKSPACES
+        if ws.P is None:
+            ws.P = new_workspace()
+        self.P = ws.P
+        self._ws = ws
 
     def code(self, x: np.ndarray, k: np.ndarray, order: int, look: int, coder: int) -> int:
         """Bytes of x coded with one predictor and coder (the payload left in ``out``)."""
-        self.gen += 1
-        return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self.gen))
+        self._ws.gen += 1
+        return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen))
 
-    @staticmethod
-    def estimate(x: np.ndarray, k: np.ndarray, order: int, look: int) -> float:
-        """Estimated bits of x with one predictor (:func:`_estimate_kernel`), nothing coded."""
-        return float(_estimate_kernel(x, k, order, look))
+    def estimate(self, x: np.ndarray, k: np.ndarray, order: int, look: int) -> tuple[float, float]:
+        """Estimated bits of x with one predictor, ``(first, shaped)`` (:func:`_estimate_kernel`)."""
+        first, shaped = _estimate_kernel(x, k, order, look, self._ws.est)
+        return float(first), float(shaped)
 
 
 def _aperture_changes(k: np.ndarray) -> np.ndarray:
@@ -798,16 +900,28 @@ def _stretches(a: np.ndarray, size: int) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([a[s0 : s0 + size] for s0 in (0, (n - size) // 2, n - size)]))
 
 
+def _by_first(ranked):
+    """(first, shaped, variant, predictor) tuples by the first-order estimate; ties to the given
+    aperture, then the earlier predictor."""
+    return sorted(ranked, key=lambda r: (r[0], r[2], r[3]))
+
+
+def _by_shaped(ranked):
+    """The same by the coder-shaped estimate."""
+    return sorted(ranked, key=lambda r: (r[1], r[2], r[3]))
+
+
 def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) -> tuple[int, int, int, np.ndarray]:
     """(bytes, predictor, coder, apertures) of a block, its payload left in ``enc.out[:bytes]``.
 
     Issue 17: the whole-block search coded a block about 245 times (THETX, 20,300 samples) and a
     long block whole about 29 times, which made dpcm 150x slower than SZ3. Here every
-    (aperture variant, predictor) pair is ranked by :func:`_estimate_kernel` (the closed loop
-    without the coder), on the whole block up to ``_ESTIMATE_WHOLE_SAMPLES``, else on three
-    stretches of ``_PROBE_SAMPLES`` (start, middle, end) with the best re-estimated whole; the
-    best few are coded. docs/compression.md section 3, "Search by estimate", gives each step
-    and the channel that asked for it; ``bench/bench_dpcm.py`` measures the bits against
+    (aperture variant, predictor) pair is ranked by the two estimates of
+    :func:`_estimate_kernel` (the closed loop without the coder), on the whole block up to
+    ``_ESTIMATE_WHOLE_SAMPLES``, else on three stretches of ``_PROBE_SAMPLES`` (start, middle,
+    end) with the best re-estimated whole; the best few by each estimate are coded.
+    docs/compression.md section 3, "Search by estimate", gives each step and the channel that
+    asked for it; ``bench/bench_dpcm.py`` measures the bytes of every block against
     ``search="whole"``.
     """
     n = x.shape[0]
@@ -815,86 +929,135 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     variants = _effective_apertures(x, k)
     probed = n > _ESTIMATE_WHOLE_SAMPLES
     xs = _stretches(x, _PROBE_SAMPLES) if probed else x
-    ranked = []  # (cost, aperture variant, predictor): ties to the given aperture, the earlier predictor
+    ranked = []  # (first, shaped, aperture variant, predictor)
     for ai, k_eff in enumerate(variants):
         ks = _stretches(k_eff, _PROBE_SAMPLES) if probed else k_eff
         for pi in predictors:
             order, look = PREDICTORS[pi]
-            ranked.append((enc.estimate(xs, ks, order, look), ai, int(pi)))
+            ranked.append((*enc.estimate(xs, ks, order, look), ai, int(pi)))
     if probed and not long_block:
-        # the probes' best few (each variant's best two among them) re-estimated on the whole block
+        # the probes' best few by the first estimate (each variant's best two among them) and the
+        # best few by the shaped one, re-estimated on the whole block
         keep, per = [], [0] * len(variants)
-        for est, ai, pi in sorted(ranked):
+        for _, _, ai, pi in _by_first(ranked):
             if len(keep) < N_PROBES_CODED or per[ai] < N_PER_VARIANT:
                 keep.append((ai, pi))
                 per[ai] += 1
-        ranked = [(enc.estimate(x, variants[ai], *PREDICTORS[pi]), ai, pi) for ai, pi in keep]
+        for _, _, ai, pi in _by_shaped(ranked)[:N_SHAPED_PROBES]:
+            if (ai, pi) not in keep:
+                keep.append((ai, pi))
+        ranked = [(*enc.estimate(x, variants[ai], *PREDICTORS[pi]), ai, pi) for ai, pi in keep]
     if long_block:
-        # the estimate misranks the window-fit ramps on short probes: the best few by estimate are
-        # re-ranked by coding the probes
-        ranked = sorted(
-            (enc.code(xs, _stretches(variants[ai], _PROBE_SAMPLES), *PREDICTORS[pi], 0), ai, pi)
-            for _, ai, pi in sorted(ranked)[:N_PROBES_CODED]
-        )
+        return _code_long(x, variants, ranked, xs, enc)
+    # Coded with the base coder: the best by the first estimate and the best few by the shaped one
+    # (more where the payload is small: coding is cheap there and the estimates err most, CHIZ,
+    # ZDS); equal estimates are, in practice, one predictor under two names and coded once.
+    finalists: list[tuple[int, int]] = []
+    seen: set[tuple[float, float]] = set()
+    small = min(r[1] for r in ranked) < 8 * SMALL_PAYLOAD_BYTES
+    for order_by, count in ((_by_first, 1), (_by_shaped, N_SHAPED_SMALL if small else N_SHAPED)):
+        taken = 0
+        for f, s, ai, pi in order_by(ranked):
+            if taken == count:
+                break
+            if (f, s) in seen:
+                continue
+            seen.add((f, s))
+            taken += 1
+            if (ai, pi) not in finalists:
+                finalists.append((ai, pi))
+    base: list[tuple[int, int, int]] = []  # (bytes, order of coding, finalist)
+    best: tuple[int, int, int, np.ndarray] | None = None
+    kept = np.empty(0, dtype=np.uint8)
+    for j, (ai, pi) in enumerate(finalists):
+        # the finalists compete with the repeat flags off; the winner then tries them on
+        nb = enc.code(x, variants[ai], *PREDICTORS[pi], _BASE_CODER)
+        base.append((nb, j, j))
+        if best is None or nb < best[0]:
+            best = (nb, pi, _BASE_CODER, variants[ai])
+            kept = enc.out[:nb].copy()
+    assert best is not None
+    # the winner tries the other coders; on a small payload, so does every finalist within a byte
+    # of it (XDM@2000: two apertures tie at 21 bytes and only the second reaches 20 with mode 2)
+    b0 = min(base)[0]
+    tries = [j for nb, _, j in sorted(base) if nb == b0 or (small and nb <= b0 + 1)]
+    for j in tries:
+        ai, pi = finalists[j]
+        k_eff = variants[ai]
+        order, look = PREDICTORS[pi]
+        top = _BASE_CODER
+        top_nb = base[j][0]
+        for coder in (_BASE_CODER | 1, *_ALT_CODERS):
+            if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2]:
+                break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
+            nb = enc.code(x, k_eff, order, look, coder)
+            if nb < top_nb:
+                top, top_nb = coder, nb
+            if nb < best[0]:
+                best = (nb, pi, coder, k_eff)
+                kept = enc.out[:nb].copy()
+    enc.out[: best[0]] = kept
+    return best
+
+
+def _code_long(x, variants, ranked, xs, enc: _Trials) -> tuple[int, int, int, np.ndarray]:
+    """:func:`_code_by_estimate` for a block longer than ``LONG_BLOCK_SAMPLES``: ``ranked`` holds
+    the probes' estimates; the best few are re-ranked by coding the probes, one or two coded whole."""
+    # the estimate misranks the window-fit ramps on short probes: the best few by estimate are
+    # re-ranked by coding the probes
+    by_first = [(ai, pi) for _, _, ai, pi in _by_first(ranked)]
+    coded_probes = sorted(
+        (enc.code(xs, _stretches(variants[ai], _PROBE_SAMPLES), *PREDICTORS[pi], 0), ai, pi)
+        for ai, pi in by_first[:N_PROBES_CODED]
+    )
     finalists: list[tuple[float, int, int]] = []
     seen: set[float] = set()
     per_variant = [0] * len(variants)
-    for est, ai, pi in sorted(ranked):
+    for est, ai, pi in coded_probes:
         # equal costs are, in practice, the same predictor under two names; the estimate misjudges
         # how much an aligned aperture saves, so each variant keeps its best few
         if est not in seen and (len(finalists) < N_FINALISTS or per_variant[ai] < N_PER_VARIANT):
             seen.add(est)
             finalists.append((est, ai, pi))
             per_variant[ai] += 1
-    if long_block:
-        finalists = sorted(
-            (enc.estimate(x, variants[ai], *PREDICTORS[pi]), ai, pi) for _, ai, pi in finalists[:N_FINALISTS]
+    finalists = sorted(
+        (enc.estimate(x, variants[ai], *PREDICTORS[pi])[0], ai, pi) for _, ai, pi in finalists[:N_FINALISTS]
+    )
+    # on a small payload (coding whole is cheap there) the best by the shaped estimate competes too
+    # (CHIZ@8000: the first estimate put the best predictor 13th); the probes of a sparse channel
+    # may hold no change at all, so the shaped estimate's best few are re-estimated whole
+    to_code = [(ai, pi) for est, ai, pi in finalists if est <= (1 + _NEAR_TIE) * finalists[0][0]]
+    by_shaped = _by_shaped(ranked)
+    if by_shaped[0][1] * x.shape[0] / xs.shape[0] < 8 * SMALL_PAYLOAD_BYTES:
+        whole = min(
+            (enc.estimate(x, variants[ai], *PREDICTORS[pi])[1], ai, pi)
+            for _, _, ai, pi in by_shaped[: 2 * N_SHAPED_PROBES]
         )
-    if long_block:
-        coded: list[tuple[int, int, int, int, np.ndarray]] = []  # (bytes, alt probe, predictor, coder, apertures)
-        for est, ai, pi in finalists:
-            if coded and est > (1 + _NEAR_TIE) * finalists[0][0]:
-                break
-            order, look = PREDICTORS[pi]
-            xl = _stretches(x, _CODER_PROBE_SAMPLES)
-            kl = _stretches(variants[ai], _CODER_PROBE_SAMPLES)
-            probe = {c: enc.code(xl, kl, order, look, c) for c in (_BASE_CODER, _BASE_CODER | 1)}
-            base = min((_BASE_CODER, _BASE_CODER | 1), key=lambda c: probe[c])
-            nb = enc.code(x, variants[ai], order, look, base)
-            if not coded or nb < coded[0][0]:
-                kept = enc.out[:nb].copy()
-                coded.insert(0, (nb, probe[base], pi, base, variants[ai]))
-        nb, probe_base, pi, base, k_used = coded[0]
-        order, look = PREDICTORS[pi]
-        xl = _stretches(x, _CODER_PROBE_SAMPLES)
-        kl = _stretches(k_used, _CODER_PROBE_SAMPLES)
-        probe = {c: enc.code(xl, kl, order, look, c) for c in _ALT_CODERS}
-        alt = min(_ALT_CODERS, key=lambda c: probe[c])
-        if probe[alt] < probe_base:
-            nb_alt = enc.code(x, k_used, order, look, alt)
-            if nb_alt < nb:
-                return nb_alt, pi, alt, k_used
-        enc.out[:nb] = kept
-        return nb, pi, base, k_used
-    best: tuple[int, int, int, np.ndarray] | None = None
+        if whole[1:] not in to_code:
+            to_code.append(whole[1:])
+    coded: list[tuple[int, int, int, int, np.ndarray]] = []  # (bytes, alt probe, predictor, coder, apertures)
     kept = np.empty(0, dtype=np.uint8)
-    for _, ai, pi in finalists:
-        # the finalists compete with the repeat flags off; the winner then tries them on
-        nb = enc.code(x, variants[ai], *PREDICTORS[pi], _BASE_CODER)
-        if best is None or nb < best[0]:
-            best = (nb, pi, _BASE_CODER, variants[ai])
+    xl = _stretches(x, _CODER_PROBE_SAMPLES)
+    for ai, pi in to_code:
+        order, look = PREDICTORS[pi]
+        kl = _stretches(variants[ai], _CODER_PROBE_SAMPLES)
+        probe = {c: enc.code(xl, kl, order, look, c) for c in (_BASE_CODER, _BASE_CODER | 1)}
+        base = min((_BASE_CODER, _BASE_CODER | 1), key=lambda c: probe[c])
+        nb = enc.code(x, variants[ai], order, look, base)
+        if not coded or nb < coded[0][0]:
             kept = enc.out[:nb].copy()
-    assert best is not None
-    order, look = PREDICTORS[best[1]]
-    for coder in (_BASE_CODER | 1, *_ALT_CODERS):
-        if coder == _ALT_CODERS[2] and best[2] not in _ALT_CODERS[:2]:
-            break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
-        nb = enc.code(x, best[3], order, look, coder)
-        if nb < best[0]:
-            best = (nb, best[1], coder, best[3])
-            kept = enc.out[:nb].copy()
-    enc.out[: best[0]] = kept
-    return best
+            coded.insert(0, (nb, probe[base], pi, base, variants[ai]))
+    nb, probe_base, pi, base, k_used = coded[0]
+    order, look = PREDICTORS[pi]
+    kl = _stretches(k_used, _CODER_PROBE_SAMPLES)
+    probe = {c: enc.code(xl, kl, order, look, c) for c in _ALT_CODERS}
+    alt = min(_ALT_CODERS, key=lambda c: probe[c])
+    if probe[alt] < probe_base:
+        nb_alt = enc.code(x, k_used, order, look, alt)
+        if nb_alt < nb:
+            return nb_alt, pi, alt, k_used
+    enc.out[:nb] = kept
+    return nb, pi, base, k_used
 
 
 def dpcm_encode(
