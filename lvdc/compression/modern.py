@@ -103,6 +103,9 @@ _CODER_PROBE_SAMPLES = 8192
 #: ``LONG_BLOCK_SAMPLES``), and how many by it are coded: ``N_SHAPED_SMALL`` when the best shaped
 #: estimate is under ``SMALL_PAYLOAD_BYTES`` (coding is cheap there and the estimates err most).
 N_SHAPED_PROBES = 4
+#: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
+#: each estimate only.
+N_PER_APERTURE = 4
 N_SHAPED = 2
 N_SHAPED_SMALL = 4
 SMALL_PAYLOAD_BYTES = 1000
@@ -485,8 +488,12 @@ def _next_context(q, q1, rep, hist, key, use_rep, cm):
 
 
 @njit(cache=True)
-def _encode_kernel(x, k, order, look, coder, out, P, gen):
+def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     """Quantize closed-loop and range-code; returns the number of bytes written into ``out``.
+
+    A trial that has written ``limit`` bytes stops there and returns what it wrote (>= ``limit``;
+    ``out`` is then not a payload): the search passes the best trial's bytes, which a trial that
+    reached them can no longer beat (issue 17), so its choice is the same as with no limit.
 
     ``coder`` packs the coder switches as in the block's flags: bit 0 repeat flags, bits 1-2 the
     context mode, bits 3-4 the index into :data:`RATES`. ``P`` is the model workspace
@@ -553,6 +560,8 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen):
         if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _binarize)
             _after(rec, i, order, look, pst, q, cs)
         q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
+        if st[4] >= limit:
+            return st[4]
     st[0] = low
     st[1] = rng
     for _ in range(5):
@@ -587,10 +596,32 @@ def _binary_bits(c0, c1):
 
 @njit(cache=True)
 def _estimate_kernel(x, k, order, look, ws):
+    """:func:`_estimate_into` with its own reconstruction buffers."""
+    n = x.shape[0]
+    return _estimate_into(x, k, order, look, ws, np.empty(max(n, 1), dtype=np.int64), np.empty(max(n, 1), dtype=np.int64))
+
+
+@njit(cache=True)
+def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out):
+    """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
+    ``(cand_order[j], cand_look[j])``) into ``out[j]``: one compiled call per block (issue 17: the
+    search's Python loop over some 50 candidates dominated blocks of a few thousand samples)."""
+    n = x.shape[0]
+    rec = np.empty(max(n, 1), dtype=np.int64)
+    cs = np.empty(max(n, 1), dtype=np.int64)
+    for j in range(cand_ai.shape[0]):
+        f, s = _estimate_into(x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs)
+        out[j, 0] = f
+        out[j, 1] = s
+
+
+@njit(cache=True)
+def _estimate_into(x, k, order, look, ws, rec, cs):
     """Two cheap estimates, in bits, of coding x with one predictor (issue 17); nothing is coded.
 
-    The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q); the q
-    are only counted, in ``ws`` (:func:`new_estimate_workspace`, left zeroed on return).
+    The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q), in
+    ``rec`` and ``cs`` (n each); the q are only counted, in ``ws``
+    (:func:`new_estimate_workspace`, left zeroed on return).
 
     * ``first``: the conditional entropy of q given the sign of the previous q, plus
       ``log2(n)/2`` bits for each (context, value) seen and the Exp-Golomb length of |q| > 1023
@@ -608,9 +639,12 @@ def _estimate_kernel(x, k, order, look, ws):
     if n < 2:
         return 0.0, 0.0
     w = _EST_W
-    rec = np.empty(n, dtype=np.int64)
     rec[0] = x[0]
-    pst, cs = _loop_start(rec, n, order)
+    cs[0] = x[0]
+    pst = np.array([0, 0, 1, 1, 0], dtype=np.int64)  # as _loop_start
+    if order == 4:
+        pst[1] = x[0]
+        pst[2] = 0
     lsh = _log2_exact(look)
     ctx = 0
     hist = 0
@@ -791,6 +825,7 @@ class _Workspaces(threading.local):
 
 
 _WORKSPACES = _Workspaces()
+_NO_LIMIT = 1 << 62
 
 
 class _Trials:
@@ -808,15 +843,27 @@ class _Trials:
         self.P = ws.P
         self._ws = ws
 
-    def code(self, x: np.ndarray, k: np.ndarray, order: int, look: int, coder: int) -> int:
-        """Bytes of x coded with one predictor and coder (the payload left in ``out``)."""
+    def code(self, x: np.ndarray, k: np.ndarray, order: int, look: int, coder: int, limit: int = _NO_LIMIT) -> int:
+        """Bytes of x coded with one predictor and coder (the payload left in ``out``); a trial
+        that reaches ``limit`` bytes stops and returns a count >= ``limit`` (no payload)."""
         self._ws.gen += 1
-        return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen))
+        return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen, limit))
 
     def estimate(self, x: np.ndarray, k: np.ndarray, order: int, look: int) -> tuple[float, float]:
         """Estimated bits of x with one predictor, ``(first, shaped)`` (:func:`_estimate_kernel`)."""
         first, shaped = _estimate_kernel(x, k, order, look, self._ws.est)
         return float(first), float(shaped)
+
+    def estimates(self, x: np.ndarray, kk: np.ndarray, cands) -> list[tuple[float, float, int, int]]:
+        """``(first, shaped, variant, predictor)`` of every ``(variant, predictor)`` in ``cands``,
+        the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`)."""
+        if not cands:
+            return []
+        ai = np.array([a for a, _ in cands], dtype=np.int64)
+        pred = np.array([PREDICTORS[p] for _, p in cands], dtype=np.int64)
+        out = np.empty((len(cands), 2), dtype=np.float64)
+        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out)
+        return [(float(f), float(s), a, p) for (f, s), (a, p) in zip(out.tolist(), cands)]
 
 
 def _aperture_changes(k: np.ndarray) -> np.ndarray:
@@ -929,12 +976,16 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     variants = _effective_apertures(x, k)
     probed = n > _ESTIMATE_WHOLE_SAMPLES
     xs = _stretches(x, _PROBE_SAMPLES) if probed else x
-    ranked = []  # (first, shaped, aperture variant, predictor)
-    for ai, k_eff in enumerate(variants):
-        ks = _stretches(k_eff, _PROBE_SAMPLES) if probed else k_eff
-        for pi in predictors:
-            order, look = PREDICTORS[pi]
-            ranked.append((*enc.estimate(xs, ks, order, look), ai, int(pi)))
+    kk = np.stack(variants)
+    kks = np.stack([_stretches(v, _PROBE_SAMPLES) for v in variants]) if probed else kk
+    preds = [int(pi) for pi in predictors]
+    # (first, shaped, aperture variant, predictor): every predictor at the given aperture; the
+    # reduced apertures try only its best few by each estimate (the aperture changes the cost,
+    # rarely the predictor's rank: issue 17, every fixture block's best pair is among them)
+    ranked = enc.estimates(xs, kks, [(0, pi) for pi in preds])
+    if len(variants) > 1:
+        top = {r[3] for r in _by_first(ranked)[:N_PER_APERTURE]} | {r[3] for r in _by_shaped(ranked)[:N_PER_APERTURE]}
+        ranked += enc.estimates(xs, kks, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top])
     if probed and not long_block:
         # the probes' best few by the first estimate (each variant's best two among them) and the
         # best few by the shaped one, re-estimated on the whole block
@@ -946,9 +997,9 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         for _, _, ai, pi in _by_shaped(ranked)[:N_SHAPED_PROBES]:
             if (ai, pi) not in keep:
                 keep.append((ai, pi))
-        ranked = [(*enc.estimate(x, variants[ai], *PREDICTORS[pi]), ai, pi) for ai, pi in keep]
+        ranked = enc.estimates(x, kk, keep)
     if long_block:
-        return _code_long(x, variants, ranked, xs, enc)
+        return _code_long(x, variants, kk, ranked, xs, enc)
     # Coded with the base coder: the best by the first estimate and the best few by the shaped one
     # (more where the payload is small: coding is cheap there and the estimates err most, CHIZ,
     # ZDS); equal estimates are, in practice, one predictor under two names and coded once.
@@ -971,7 +1022,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     kept = np.empty(0, dtype=np.uint8)
     for j, (ai, pi) in enumerate(finalists):
         # the finalists compete with the repeat flags off; the winner then tries them on
-        nb = enc.code(x, variants[ai], *PREDICTORS[pi], _BASE_CODER)
+        nb = enc.code(x, variants[ai], *PREDICTORS[pi], _BASE_CODER, best[0] + 2 if best else _NO_LIMIT)
         base.append((nb, j, j))
         if best is None or nb < best[0]:
             best = (nb, pi, _BASE_CODER, variants[ai])
@@ -990,7 +1041,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         for coder in (_BASE_CODER | 1, *_ALT_CODERS):
             if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2]:
                 break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
-            nb = enc.code(x, k_eff, order, look, coder)
+            nb = enc.code(x, k_eff, order, look, coder, best[0])
             if nb < top_nb:
                 top, top_nb = coder, nb
             if nb < best[0]:
@@ -1000,7 +1051,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     return best
 
 
-def _code_long(x, variants, ranked, xs, enc: _Trials) -> tuple[int, int, int, np.ndarray]:
+def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int, np.ndarray]:
     """:func:`_code_by_estimate` for a block longer than ``LONG_BLOCK_SAMPLES``: ``ranked`` holds
     the probes' estimates; the best few are re-ranked by coding the probes, one or two coded whole."""
     # the estimate misranks the window-fit ramps on short probes: the best few by estimate are
@@ -1020,19 +1071,14 @@ def _code_long(x, variants, ranked, xs, enc: _Trials) -> tuple[int, int, int, np
             seen.add(est)
             finalists.append((est, ai, pi))
             per_variant[ai] += 1
-    finalists = sorted(
-        (enc.estimate(x, variants[ai], *PREDICTORS[pi])[0], ai, pi) for _, ai, pi in finalists[:N_FINALISTS]
-    )
+    finalists = sorted((f, ai, pi) for f, _, ai, pi in enc.estimates(x, kk, [(ai, pi) for _, ai, pi in finalists[:N_FINALISTS]]))
     # on a small payload (coding whole is cheap there) the best by the shaped estimate competes too
     # (CHIZ@8000: the first estimate put the best predictor 13th); the probes of a sparse channel
     # may hold no change at all, so the shaped estimate's best few are re-estimated whole
     to_code = [(ai, pi) for est, ai, pi in finalists if est <= (1 + _NEAR_TIE) * finalists[0][0]]
     by_shaped = _by_shaped(ranked)
     if by_shaped[0][1] * x.shape[0] / xs.shape[0] < 8 * SMALL_PAYLOAD_BYTES:
-        whole = min(
-            (enc.estimate(x, variants[ai], *PREDICTORS[pi])[1], ai, pi)
-            for _, _, ai, pi in by_shaped[: 2 * N_SHAPED_PROBES]
-        )
+        whole = min((s, ai, pi) for _, s, ai, pi in enc.estimates(x, kk, [r[2:] for r in by_shaped[: 2 * N_SHAPED_PROBES]]))
         if whole[1:] not in to_code:
             to_code.append(whole[1:])
     coded: list[tuple[int, int, int, int, np.ndarray]] = []  # (bytes, alt probe, predictor, coder, apertures)
@@ -1043,7 +1089,7 @@ def _code_long(x, variants, ranked, xs, enc: _Trials) -> tuple[int, int, int, np
         kl = _stretches(variants[ai], _CODER_PROBE_SAMPLES)
         probe = {c: enc.code(xl, kl, order, look, c) for c in (_BASE_CODER, _BASE_CODER | 1)}
         base = min((_BASE_CODER, _BASE_CODER | 1), key=lambda c: probe[c])
-        nb = enc.code(x, variants[ai], order, look, base)
+        nb = enc.code(x, variants[ai], order, look, base, coded[0][0] if coded else _NO_LIMIT)
         if not coded or nb < coded[0][0]:
             kept = enc.out[:nb].copy()
             coded.insert(0, (nb, probe[base], pi, base, variants[ai]))
@@ -1053,7 +1099,7 @@ def _code_long(x, variants, ranked, xs, enc: _Trials) -> tuple[int, int, int, np
     probe = {c: enc.code(xl, kl, order, look, c) for c in _ALT_CODERS}
     alt = min(_ALT_CODERS, key=lambda c: probe[c])
     if probe[alt] < probe_base:
-        nb_alt = enc.code(x, k_used, order, look, alt)
+        nb_alt = enc.code(x, k_used, order, look, alt, nb)
         if nb_alt < nb:
             return nb_alt, pi, alt, k_used
     enc.out[:nb] = kept
