@@ -459,6 +459,28 @@ def _after(rec, i, order, look, pst, q, cs):
 
 
 @njit(cache=True, inline="always")
+def _after_scalars(order, look, i, q, s0, s1, s2, s3, s4, rec_i, rec_back, cs_i, cs_mid, cs_lo):
+    """:func:`_after` on the ramp state held in scalars ``s0..s4`` (``pst[0..4]``); returns the new
+    state. The caller loads ``rec_i = rec[i]``, ``rec_back = rec[i - min(look, i)]``, ``cs_i =
+    cs[i]``, ``cs_mid = cs[i - h]`` and ``cs_lo = cs[i - 2h]`` (0 before the block), ``h =
+    min(look // 2, (i + 1) // 2)``, and calls it when ``order >= 3`` and ``q != 0`` or the
+    anchor is ``_WINDOW_REBASE`` old. Issue 17: scalars in and out, because in numba a helper
+    that takes arrays pays reference counts on every call, inlined or not (order 3 and 4
+    estimates were 3-4x slower than the others on dense channels)."""
+    if order == 4:
+        h = min(look // 2, (i + 1) // 2)
+        if h == 0:
+            return i, rec_i, 0, 1, 0
+        sum1 = cs_mid - cs_lo
+        sum2 = cs_i - cs_mid
+        return i, (sum1 + sum2) * h, sum2 - sum1, 2 * h * h, h
+    if q != 0 or i - s0 >= _RAMP_REBASE:
+        ll = min(look, i)
+        return i, (rec_i - rec_back if ll > 0 else 0), max(ll, 1), s3, s4
+    return s0, s1, s2, s3, s4
+
+
+@njit(cache=True, inline="always")
 def _coder_switches(coder):
     """The coder switches of a block's flags: repeat flags on, context mode, adaptation shifts."""
     return (coder & 1) != 0, (coder >> 1) & 3, _RATES_ARR[(coder >> 3) & 3].copy()
@@ -474,6 +496,14 @@ def _loop_start(rec, n, order):
         pst[1] = rec[0]
         pst[2] = 0
     return pst, cs
+
+
+@njit(cache=True, inline="always")
+def _ramp_start(x0, order):
+    """The ramp state ``s0..s4`` of :func:`_loop_start`'s ``pst`` as scalars."""
+    if order == 4:
+        return 0, x0, 0, 1, 0
+    return 0, 0, 1, 1, 0
 
 
 @njit(cache=True, inline="always")
@@ -512,7 +542,9 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     rng = _MASK32
     rec = np.empty(n, dtype=np.int64)
     rec[0] = x[0]
-    pst, cs = _loop_start(rec, n, order)
+    cs = np.empty(n, dtype=np.int64)
+    cs[0] = rec[0]
+    s0, s1, s2, s3, s4 = _ramp_start(x[0], order)
     lsh = _log2_exact(look)
     q1 = 0
     q2 = 0
@@ -521,8 +553,8 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     key = 0
     for i in range(1, n):
         p = _predict(
-            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[pst[0]],
-            pst[0], pst[1], pst[2], pst[3], pst[4], i, order, look, lsh,
+            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[s0],
+            s0, s1, s2, s3, s4, i, order, look, lsh,
         )
         s = 2 * k[i] + 1
         q = (x[i] - p + k[i]) // s  # floor: x - (p + q s) lies in [-K, K]
@@ -557,8 +589,12 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
                 rng <<= 8
                 low = _shift_low_v(low, st, out)
         cs[i] = cs[i - 1] + rec[i]
-        if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _binarize)
-            _after(rec, i, order, look, pst, q, cs)
+        if order >= 3 and (q != 0 or i - s0 >= _WINDOW_REBASE):
+            h = min(look // 2, (i + 1) // 2)
+            s0, s1, s2, s3, s4 = _after_scalars(
+                order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)],
+                cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
+            )
         q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
         if st[4] >= limit:
             return st[4]
@@ -641,10 +677,7 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
     w = _EST_W
     rec[0] = x[0]
     cs[0] = x[0]
-    pst = np.array([0, 0, 1, 1, 0], dtype=np.int64)  # as _loop_start
-    if order == 4:
-        pst[1] = x[0]
-        pst[2] = 0
+    s0, s1, s2, s3, s4 = _ramp_start(x[0], order)
     lsh = _log2_exact(look)
     ctx = 0
     hist = 0
@@ -654,16 +687,20 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
     qhi = 0
     for i in range(1, n):
         p = _predict(
-            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[pst[0]],
-            pst[0], pst[1], pst[2], pst[3], pst[4], i, order, look, lsh,
+            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[s0],
+            s0, s1, s2, s3, s4, i, order, look, lsh,
         )
         s = 2 * k[i] + 1
         d = x[i] - p + k[i]
         q = 0 if 0 <= d < s else d // s  # most q are 0: no division for them
         rec[i] = p + q * s
         cs[i] = cs[i - 1] + rec[i]
-        if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _binarize)
-            _after(rec, i, order, look, pst, q, cs)
+        if order >= 3 and (q != 0 or i - s0 >= _WINDOW_REBASE):
+            h = min(look // 2, (i + 1) // 2)
+            s0, s1, s2, s3, s4 = _after_scalars(
+                order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)],
+                cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
+            )
         qc = min(max(q, -_EST_CLIP), _EST_CLIP)
         ws[ctx * w + qc + _EST_CLIP] += 1
         qlo = min(qlo, qc)
