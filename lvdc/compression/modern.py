@@ -290,59 +290,6 @@ def _hx(cm, key, d, ctx):
 
 
 @njit(cache=True, inline="always")
-def _binarize(cm, q, q1, q2, rep, hist, key, dc, db):
-    """The binary decisions of one q as (context, bit) into ``dc``, ``db``; returns their count.
-
-    ``rep`` is the last non-zero q (0 before the first): two flags say "q == rep" and
-    "q == -rep" first, so a repeated step (a resolver count, an APS pulse switching on and off)
-    costs a fraction of a bit instead of a full magnitude. Then the sign, the unary class c of
-    |q| and its c mantissa bits (:func:`_dec_symbol` reads them in this order). Issue 17: the
-    decisions are listed and then coded in :func:`_encode_kernel`'s own loop, because in numba
-    every call of a helper that takes arrays (the model, the output) pays reference counts.
-    """
-    zc, rc, sc = _contexts(cm, q1, q2, hist)
-    dc[0] = _hx(cm, key, 0, zc)
-    if q == 0:
-        db[0] = 0
-        return 1
-    db[0] = 1
-    m = 1
-    if rep != 0:
-        dc[m] = _hx(cm, key, 1, rc)
-        if q == rep:
-            db[m] = 1
-            return m + 1
-        db[m] = 0
-        m += 1
-        dc[m] = _hx(cm, key, 2, rc + 1)
-        if q == -rep:
-            db[m] = 1
-            return m + 1
-        db[m] = 0
-        m += 1
-    dc[m] = _hx(cm, key, 3, sc)
-    db[m] = 1 if q < 0 else 0
-    m += 1
-    mag = abs(q)
-    c = 0
-    while (mag >> (c + 1)) != 0:
-        c += 1
-    uc = _CTX_UNARY + min(abs(q1), 2) * _N_UNARY
-    for j in range(c + 1):
-        u = min(j, _N_UNARY - 1)
-        dc[m] = _hx(cm, key, _CTX_UNARY + u, uc + u)
-        db[m] = 1 if j < c else 0
-        m += 1
-    mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
-    for j in range(c):
-        slot = (mag >> (c - j)) if j < _TREE_BITS else (1 << _TREE_BITS) + j
-        dc[m] = _hx(cm, key, mc + slot, mc + slot)
-        db[m] = (mag >> (c - 1 - j)) & 1
-        m += 1
-    return m
-
-
-@njit(cache=True, inline="always")
 def _dec_symbol(st, buf, P, sh, cm, q1, q2, rep, hist, key):
     a1 = abs(q1)
     zc, rc, sc = _contexts(cm, q1, q2, hist)
@@ -559,7 +506,57 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
         s = 2 * k[i] + 1
         q = (x[i] - p + k[i]) // s  # floor: x - (p + q s) lies in [-K, K]
         rec[i] = p + q * s
-        m = _binarize(cm, q, q1, q2, rep, hist, key, dc, db)
+        # The binary decisions of q as (context, bit) into dc, db, in the order _dec_symbol reads
+        # them: the zero flag; where rep (the last non-zero q, 0 before the first) is set, "q ==
+        # rep" and "q == -rep" (a repeated step, a resolver count or an APS pulse switching on and
+        # off, costs a fraction of a bit); then the sign, the unary class c of |q| and its c
+        # mantissa bits. Written out here, not in a helper: in numba every call of a helper that
+        # takes arrays pays a reference-count pair, inlined or not (issue 17: 20-50 % of a trial).
+        zc, rc, sc = _contexts(cm, q1, q2, hist)
+        dc[0] = _hx(cm, key, 0, zc)
+        m = 1
+        if q == 0:
+            db[0] = 0
+        else:
+            db[0] = 1
+            done = False
+            if rep != 0:
+                # "q == rep" and "q == -rep" first: a repeated step costs a fraction of a bit
+                dc[1] = _hx(cm, key, 1, rc)
+                m = 2
+                if q == rep:
+                    db[1] = 1
+                    done = True
+                else:
+                    db[1] = 0
+                    dc[2] = _hx(cm, key, 2, rc + 1)
+                    m = 3
+                    if q == -rep:
+                        db[2] = 1
+                        done = True
+                    else:
+                        db[2] = 0
+            if not done:
+                # the sign, the unary class c of |q|, its c mantissa bits (a bit tree for the top bits)
+                dc[m] = _hx(cm, key, 3, sc)
+                db[m] = 1 if q < 0 else 0
+                m += 1
+                mag = abs(q)
+                c = 0
+                while (mag >> (c + 1)) != 0:
+                    c += 1
+                uc = _CTX_UNARY + min(abs(q1), 2) * _N_UNARY
+                for j in range(c + 1):
+                    u = min(j, _N_UNARY - 1)
+                    dc[m] = _hx(cm, key, _CTX_UNARY + u, uc + u)
+                    db[m] = 1 if j < c else 0
+                    m += 1
+                mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
+                for j in range(c):
+                    slot = (mag >> (c - j)) if j < _TREE_BITS else (1 << _TREE_BITS) + j
+                    dc[m] = _hx(cm, key, mc + slot, mc + slot)
+                    db[m] = (mag >> (c - 1 - j)) & 1
+                    m += 1
         for j in range(m):
             # one binary decision, the model set up lazily (see new_workspace) and updated as _adapt does
             ctx = dc[j]
@@ -662,7 +659,7 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
     * ``first``: the conditional entropy of q given the sign of the previous q, plus
       ``log2(n)/2`` bits for each (context, value) seen and the Exp-Golomb length of |q| > 1023
       (the coder's bit tree learns exact magnitudes, so a lattice's large q count as symbols).
-    * ``shaped``: the base coder's decisions (context mode 1, :func:`_binarize`): the zero flag
+    * ``shaped``: the base coder's decisions (context mode 1, as :func:`_encode_kernel` binarizes q): the zero flag
       and the sign given the signs of the last four q, and |q| given min(|q_prev|, 2) with a new
       magnitude charged the smaller of ``log2(n)/2`` and its Exp-Golomb length. It sees the
       serial structure mode 1 learns (limit cycles, alternating corrections), which ``first``
@@ -794,7 +791,7 @@ def _decode_kernel(n, x0, k, order, look, coder, buf):
         )
         rec[i] = p + q * (2 * k[i] + 1)
         cs[i] = cs[i - 1] + rec[i]
-        if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _binarize)
+        if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _after_scalars)
             _after(rec, i, order, look, pst, q, cs)
         q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
     return rec
