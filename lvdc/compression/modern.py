@@ -1112,7 +1112,15 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     to_code = [(ai, pi) for est, ai, pi in finalists if est <= (1 + _NEAR_TIE) * finalists[0][0]]
     by_shaped = _by_shaped(ranked)
     if by_shaped[0][1] * x.shape[0] / xs.shape[0] < 8 * SMALL_PAYLOAD_BYTES:
-        whole = min((s, ai, pi) for _, s, ai, pi in enc.estimates(x, kk, [r[2:] for r in by_shaped[: 2 * N_SHAPED_PROBES]]))
+        distinct: list[tuple[int, int]] = []
+        seen_est: set[tuple[float, float]] = set()
+        for f, s, ai, pi in by_shaped:
+            if len(distinct) == N_SHAPED_PROBES:
+                break
+            if (f, s) not in seen_est:  # one predictor under two names, estimated once
+                seen_est.add((f, s))
+                distinct.append((ai, pi))
+        whole = min((s, ai, pi) for _, s, ai, pi in enc.estimates(x, kk, distinct))
         if whole[1:] not in to_code:
             to_code.append(whole[1:])
     coded: list[tuple[int, int, int, int, np.ndarray]] = []  # (bytes, alt probe, predictor, coder, apertures)
