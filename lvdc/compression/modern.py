@@ -992,6 +992,19 @@ def _by_shaped(ranked):
     return sorted(ranked, key=lambda r: (r[1], r[2], r[3]))
 
 
+def _distinct(ranked, count: int) -> list[tuple[int, int]]:
+    """The first ``count`` (variant, predictor) pairs of ``ranked`` with distinct estimates."""
+    out: list[tuple[int, int]] = []
+    seen: set[tuple[float, float]] = set()
+    for f, s, ai, pi in ranked:
+        if len(out) == count:
+            break
+        if (f, s) not in seen:
+            seen.add((f, s))
+            out.append((ai, pi))
+    return out
+
+
 def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) -> tuple[int, int, int, np.ndarray]:
     """(bytes, predictor, coder, apertures) of a block, its payload left in ``enc.out[:bytes]``.
 
@@ -1036,21 +1049,14 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         return _code_long(x, variants, kk, ranked, xs, enc)
     # Coded with the base coder: the best by the first estimate and the best few by the shaped one
     # (more where the payload is small: coding is cheap there and the estimates err most, CHIZ,
-    # ZDS); equal estimates are, in practice, one predictor under two names and coded once.
-    finalists: list[tuple[int, int]] = []
-    seen: set[tuple[float, float]] = set()
+    # ZDS; on a dense channel the two estimates mostly agree on the best, coded once). Equal
+    # estimates are, in practice, one predictor under two names: counted and coded once.
     small = min(r[1] for r in ranked) < 8 * SMALL_PAYLOAD_BYTES
-    for order_by, count in ((_by_first, 1), (_by_shaped, N_SHAPED_SMALL if small else N_SHAPED)):
-        taken = 0
-        for f, s, ai, pi in order_by(ranked):
-            if taken == count:
-                break
-            if (f, s) in seen:
-                continue
-            seen.add((f, s))
-            taken += 1
-            if (ai, pi) not in finalists:
-                finalists.append((ai, pi))
+    est = {(ai, pi): (f, s) for f, s, ai, pi in ranked}
+    finalists = _distinct(_by_first(ranked), 1)
+    for pair in _distinct(_by_shaped(ranked), N_SHAPED_SMALL if small else N_SHAPED):
+        if est[pair] not in {est[p] for p in finalists}:
+            finalists.append(pair)
     base: list[tuple[int, int, int]] = []  # (bytes, order of coding, finalist)
     best: tuple[int, int, int, np.ndarray] | None = None
     kept = np.empty(0, dtype=np.uint8)
@@ -1112,15 +1118,7 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     to_code = [(ai, pi) for est, ai, pi in finalists if est <= (1 + _NEAR_TIE) * finalists[0][0]]
     by_shaped = _by_shaped(ranked)
     if by_shaped[0][1] * x.shape[0] / xs.shape[0] < 8 * SMALL_PAYLOAD_BYTES:
-        distinct: list[tuple[int, int]] = []
-        seen_est: set[tuple[float, float]] = set()
-        for f, s, ai, pi in by_shaped:
-            if len(distinct) == N_SHAPED_PROBES:
-                break
-            if (f, s) not in seen_est:  # one predictor under two names, estimated once
-                seen_est.add((f, s))
-                distinct.append((ai, pi))
-        whole = min((s, ai, pi) for _, s, ai, pi in enc.estimates(x, kk, distinct))
+        whole = min((s, ai, pi) for _, s, ai, pi in enc.estimates(x, kk, _distinct(by_shaped, N_SHAPED_PROBES)))
         if whole[1:] not in to_code:
             to_code.append(whole[1:])
     coded: list[tuple[int, int, int, int, np.ndarray]] = []  # (bytes, alt probe, predictor, coder, apertures)
