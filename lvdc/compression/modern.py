@@ -103,6 +103,9 @@ _CODER_PROBE_SAMPLES = 8192
 #: ``LONG_BLOCK_SAMPLES``), and how many by it are coded: ``N_SHAPED_SMALL`` when the best shaped
 #: estimate is under ``SMALL_PAYLOAD_BYTES`` (coding is cheap there and the estimates err most).
 N_SHAPED_PROBES = 4
+#: Blocks of ``_ESTIMATE_WHOLE_SAMPLES`` to ``LONG_BLOCK_SAMPLES``: the probes' best pairs by the
+#: first estimate re-estimated whole, with each aperture's best ``N_PER_VARIANT``.
+N_REESTIMATED = 4
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
 #: each estimate only.
 N_PER_APERTURE = 4
@@ -1036,14 +1039,11 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     if probed and not long_block:
         # the probes' best few by the first estimate (each variant's best two among them) and the
         # best few by the shaped one, re-estimated on the whole block
-        keep, per = [], [0] * len(variants)
-        for _, _, ai, pi in _by_first(ranked):
-            if len(keep) < N_PROBES_CODED or per[ai] < N_PER_VARIANT:
-                keep.append((ai, pi))
-                per[ai] += 1
-        for _, _, ai, pi in _by_shaped(ranked)[:N_SHAPED_PROBES]:
-            if (ai, pi) not in keep:
-                keep.append((ai, pi))
+        first = _by_first(ranked)
+        keep = _distinct(first, N_REESTIMATED)
+        for ai in range(len(variants)):
+            keep += [p for p in _distinct([r for r in first if r[2] == ai], N_PER_VARIANT) if p not in keep]
+        keep += [p for p in _distinct(_by_shaped(ranked), N_SHAPED_PROBES) if p not in keep]
         ranked = enc.estimates(x, kk, keep)
     if long_block:
         return _code_long(x, variants, kk, ranked, xs, enc)
