@@ -1127,7 +1127,9 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     for ai, pi in to_code:
         order, look = PREDICTORS[pi]
         kl = _stretches(variants[ai], _CODER_PROBE_SAMPLES)
-        probe = {c: enc.code(xl, kl, order, look, c) for c in (_BASE_CODER, _BASE_CODER | 1)}
+        probe = {_BASE_CODER: enc.code(xl, kl, order, look, _BASE_CODER)}
+        # the repeat flags win the probe only below the base coder's bytes (ties: the base coder)
+        probe[_BASE_CODER | 1] = enc.code(xl, kl, order, look, _BASE_CODER | 1, probe[_BASE_CODER])
         base = min((_BASE_CODER, _BASE_CODER | 1), key=lambda c: probe[c])
         nb = enc.code(x, variants[ai], order, look, base, coded[0][0] if coded else _NO_LIMIT)
         if not coded or nb < coded[0][0]:
@@ -1136,7 +1138,8 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     nb, probe_base, pi, base, k_used = coded[0]
     order, look = PREDICTORS[pi]
     kl = _stretches(k_used, _CODER_PROBE_SAMPLES)
-    probe = {c: enc.code(xl, kl, order, look, c) for c in _ALT_CODERS}
+    # an alternative coder is coded whole only if its probe beats the base coder's
+    probe = {c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS}
     alt = min(_ALT_CODERS, key=lambda c: probe[c])
     if probe[alt] < probe_base:
         nb_alt = enc.code(x, k_used, order, look, alt, nb)
