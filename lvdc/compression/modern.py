@@ -99,6 +99,9 @@ _ESTIMATE_WHOLE_SAMPLES = 6 * 2048
 #: within this fraction of the first's (the estimate misranks near-ties on sparse channels).
 _NEAR_TIE = 0.15
 _CODER_PROBE_SAMPLES = 8192
+#: Blocks of ``_ESTIMATE_WHOLE_SAMPLES`` to ``LONG_BLOCK_SAMPLES``: the other coders are tried on
+#: the probes first and coded whole only within this fraction of the base coder's probe bytes.
+_CODER_SCREEN_MARGIN = 0.10
 #: The probes' best pairs by the shaped estimate also re-estimated whole (blocks up to
 #: ``LONG_BLOCK_SAMPLES``), and how many by it are coded: ``N_SHAPED_SMALL`` when the best shaped
 #: estimate is under ``SMALL_PAYLOAD_BYTES`` (coding is cheap there and the estimates err most).
@@ -1078,9 +1081,20 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         order, look = PREDICTORS[pi]
         top = _BASE_CODER
         top_nb = base[j][0]
+        passed = None
+        if probed:
+            # on the probes first: a coder is coded whole only if its probe is within
+            # _CODER_SCREEN_MARGIN of the base coder's (the probes overstate the value-history
+            # modes' cost by up to ~15 %: they learn slowly; ERRP@2000 wins 10 % with mode 3
+            # whole at 1.04 on the probes, while THETX's 1.25-1.27 lose whole too)
+            cap = (1 + _CODER_SCREEN_MARGIN) * enc.code(xs, kks[ai], order, look, _BASE_CODER)
+            passed = {c for c in (_BASE_CODER | 1, *_ALT_CODERS[:2])
+                      if enc.code(xs, kks[ai], order, look, c, int(cap) + 1) < cap}
         for coder in (_BASE_CODER | 1, *_ALT_CODERS):
             if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2]:
                 break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
+            if passed is not None and coder in _ALT_CODERS[:2] + (_BASE_CODER | 1,) and coder not in passed:
+                continue
             nb = enc.code(x, k_eff, order, look, coder, best[0])
             if nb < top_nb:
                 top, top_nb = coder, nb
