@@ -200,3 +200,126 @@ def test_a_long_block_is_coded_whole_at_most_three_times(monkeypatch):
 def test_an_unknown_search_is_refused():
     with pytest.raises(CompressionError, match="search must be 'auto' or 'whole', found 'fast'"):
         dpcm_encode(np.arange(10), 1, search="fast")
+
+
+# ---- every fixture block at the whole search's bytes (issue 17) -------------------------------
+
+
+def _fixture_blocks(duration_s: float) -> dict[str, np.ndarray]:
+    """The section III.M quantities of the compression tests' synthetic run, one block each, as
+    bench/bench_dpcm.py codes them (the signed 26-bit words)."""
+    from compression_fixtures import make_truth
+
+    from lvdc.simulator.compression_buffer import III_M_QUANTITIES
+    from lvdc.telemetry.dictionary import default_dictionary
+
+    truth = make_truth(duration_s)
+    d = default_dictionary()
+    out = {}
+    for name in III_M_QUANTITIES:
+        if name in truth.columns and name in d:
+            v = truth[name].to_numpy()
+            raw = d[name].encode(v[np.isfinite(v)], saturate=True)[0].astype(np.int64)
+            out[name] = raw - ((raw >> 25) << 26)
+    return out
+
+
+_FIXTURE_2000 = _fixture_blocks(2000.0)
+_FIXTURE_8000 = _fixture_blocks(8000.0)
+# the 8,000 s blocks the estimate-ranked search missed by more than 1 % before the shaped
+# estimate: ZDS 488 -> 543 bytes, CHIZ 69 -> 88 (a long block), XDM 57 -> 56 (better), plus a
+# dense one
+_CASES = [(f"{q}@2000", x) for q, x in _FIXTURE_2000.items()] + [
+    (f"{q}@8000", _FIXTURE_8000[q]) for q in ("ZDS", "CHIZ", "XDM", "GX")
+]
+
+
+@pytest.mark.parametrize("name,x", _CASES, ids=[c[0] for c in _CASES])
+def test_every_fixture_block_is_within_one_percent_of_the_whole_search(name, x):
+    # issue 17: the default search must cost at most 1 % more payload than search="whole" on
+    # every block, not only in total (XDM@2000 was 21 bytes against 20, ZDS@8000 543 against 488)
+    fast = dpcm_encode(x, 4)
+    whole = dpcm_encode(x, 4, search="whole")
+    assert len(fast.payload) <= 1.01 * len(whole.payload), (len(fast.payload), len(whole.payload))
+    assert np.all(np.abs(dpcm_reconstruct(fast) - x) <= 4)
+
+
+# ---- trials stop once they cannot win; the workspaces are reused (issue 17) -------------------
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(x=lattice_signals(), k=st.sampled_from([0, 4]), predictor=st.integers(0, len(PREDICTORS) - 1),
+       coder=st.integers(0, N_CODERS - 1), cut=st.floats(0.0, 1.5))
+def test_a_trial_with_a_limit_is_exact_below_it_and_stops_at_it(x, k, predictor, coder, cut):
+    kk = np.full(x.size, k, dtype=np.int64)
+    order, look = PREDICTORS[predictor]
+    enc = _Trials(x.size)
+    full = enc.code(x, kk, order, look, coder)
+    payload = enc.out[:full].tobytes()
+    limit = int(cut * full)
+    got = enc.code(x, kk, order, look, coder, limit)
+    if full < limit:
+        assert got == full and enc.out[:got].tobytes() == payload
+    else:
+        assert got >= limit
+
+
+def test_reused_workspaces_give_the_same_bytes_in_any_order_and_thread():
+    from concurrent.futures import ThreadPoolExecutor
+
+    blocks = [_FIXTURE_2000[q] for q in ("THETX", "ERRP", "XDS", "CHIY", "APSY")]
+    alone = [dpcm_encode(x, 4).payload for x in blocks]
+    again = [dpcm_encode(x, 4).payload for x in reversed(blocks)][::-1]
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        threaded = list(pool.map(lambda x: dpcm_encode(x, 4).payload, blocks * 2))
+    assert again == alone
+    assert threaded == alone * 2
+
+
+# ---- the estimates (issue 17) -------------------------------------------------------------------
+
+
+def _entropy_bits(counts: np.ndarray) -> float:
+    counts = counts[counts > 0]
+    return float(np.sum(counts * np.log2(counts.sum() / counts))) if counts.size else 0.0
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 600), spread=st.sampled_from([1, 3, 40]))
+def test_the_estimates_follow_their_definition_on_a_lossless_hold(seed, n, spread):
+    # order 0 at K = 0: q is exactly the first difference, so both estimates can be counted
+    # independently here (modern._estimate_into's docstring defines them)
+    from lvdc.compression.modern import _estimate_all, new_estimate_workspace
+
+    x = np.cumsum(np.random.default_rng(seed).integers(-spread, spread + 1, n)).astype(np.int64)
+    q = np.diff(x)
+    ws = new_estimate_workspace()
+    out = np.empty((1, 2))
+    _estimate_all(x, np.zeros((1, n), dtype=np.int64), np.zeros(1, dtype=np.int64),
+                  np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), ws, out)
+    assert not ws.any()  # left zeroed for the next call
+    learn = 0.5 * np.log2(n)
+    sign = np.sign(q)
+    prev = np.concatenate([[0], sign[:-1]])  # context: the sign of the previous q
+    first = 0.0
+    for c in (-1, 0, 1):
+        vals, counts = np.unique(q[prev == c], return_counts=True)
+        first += _entropy_bits(counts) + learn * vals.size
+    hist = np.zeros(q.size, dtype=np.int64)  # signs of the last four q, base 3
+    for i in range(1, q.size):
+        hist[i] = (hist[i - 1] * 3 + {0: 0, 1: 1, -1: 2}[int(sign[i - 1])]) % 81
+    shaped = 0.0
+    for h in range(81):
+        for bits in ((q[hist == h] != 0), (q[(hist == h) & (q != 0)] < 0)):
+            c1 = int(bits.sum())
+            c0 = bits.size - c1
+            if c0 and c1:
+                shaped += _entropy_bits(np.array([c0, c1])) + 0.5 * np.log2(c0 + c1)
+    mag = np.abs(q)
+    a1 = np.minimum(np.concatenate([[0], mag[:-1]]), 2)
+    for c in range(3):
+        vals, counts = np.unique(mag[(a1 == c) & (mag > 0)], return_counts=True)
+        eg = 2.0 * np.floor(np.log2(np.maximum(vals, 1))) + 1.0
+        shaped += _entropy_bits(counts) + float(np.sum(np.minimum(learn, eg)))
+    assert out[0, 0] == pytest.approx(first, rel=1e-9, abs=1e-9)
+    assert out[0, 1] == pytest.approx(shaped, rel=1e-9, abs=1e-9)
