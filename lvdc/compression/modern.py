@@ -609,7 +609,7 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
 
 
 _EST_CLIP = 1023  # the estimate counts |q| <= 1023 exactly; larger q cost their Exp-Golomb length
-# workspace of _estimate_kernel (int64, zero between calls): the first-order counts (3 x 2047), the
+# workspace of _estimate_into (int64, zero between calls): the first-order counts (3 x 2047), the
 # magnitude counts of the coder-shaped estimate (3 x 1024), its zero-flag and sign counts (81 x 2 each)
 _EST_W = 2 * _EST_CLIP + 1
 _EST_MAG = 3 * _EST_W
@@ -619,7 +619,7 @@ _EST_WORDS = _EST_SIGN + 2 * _N_HIST
 
 
 def new_estimate_workspace() -> np.ndarray:
-    """The zeroed counts :func:`_estimate_kernel` works in (it leaves them zeroed again)."""
+    """The zeroed counts :func:`_estimate_into` works in (it leaves them zeroed again)."""
     return np.zeros(_EST_WORDS, dtype=np.int64)
 
 
@@ -631,13 +631,6 @@ def _binary_bits(c0, c1):
         return 0.0
     t = c0 + c1
     return c0 * np.log2(t / c0) + c1 * np.log2(t / c1) + 0.5 * np.log2(t)
-
-
-@njit(cache=True)
-def _estimate_kernel(x, k, order, look, ws):
-    """:func:`_estimate_into` with its own reconstruction buffers."""
-    n = x.shape[0]
-    return _estimate_into(x, k, order, look, ws, np.empty(max(n, 1), dtype=np.int64), np.empty(max(n, 1), dtype=np.int64))
 
 
 @njit(cache=True)
@@ -889,11 +882,6 @@ class _Trials:
         self._ws.gen += 1
         return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen, limit))
 
-    def estimate(self, x: np.ndarray, k: np.ndarray, order: int, look: int) -> tuple[float, float]:
-        """Estimated bits of x with one predictor, ``(first, shaped)`` (:func:`_estimate_kernel`)."""
-        first, shaped = _estimate_kernel(x, k, order, look, self._ws.est)
-        return float(first), float(shaped)
-
     def estimates(self, x: np.ndarray, kk: np.ndarray, cands) -> list[tuple[float, float, int, int]]:
         """``(first, shaped, variant, predictor)`` of every ``(variant, predictor)`` in ``cands``,
         the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`)."""
@@ -1017,7 +1005,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     Issue 17: the whole-block search coded a block about 245 times (THETX, 20,300 samples) and a
     long block whole about 29 times, which made dpcm 150x slower than SZ3. Here every
     (aperture variant, predictor) pair is ranked by the two estimates of
-    :func:`_estimate_kernel` (the closed loop without the coder), on the whole block up to
+    :func:`_estimate_all` (the closed loop without the coder), on the whole block up to
     ``_ESTIMATE_WHOLE_SAMPLES``, else on three stretches of ``_PROBE_SAMPLES`` (start, middle,
     end) with the best re-estimated whole; the best few by each estimate are coded.
     docs/compression.md section 3, "Search by estimate", gives each step and the channel that
