@@ -924,7 +924,7 @@ def _effective_apertures(x: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
     d = d[d > 0]
     if d.size == 0:
         return out
-    if d.max() < 1 << 20:  # the distinct steps and their counts, ascending (as np.unique), without a sort
+    if d.max() < 4 * d.size + 1024:  # the distinct steps and their counts, ascending (as np.unique), without a sort
         counts = np.bincount(d)
         vals = np.flatnonzero(counts)
         counts = counts[vals]
