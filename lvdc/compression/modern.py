@@ -1140,9 +1140,12 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     nb, probe_base, pi, base, k_used = coded[0]
     order, look = PREDICTORS[pi]
     kl = _stretches(k_used, _CODER_PROBE_SAMPLES)
-    # an alternative coder is coded whole only if its probe beats the base coder's
-    probe = {c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS}
-    alt = min(_ALT_CODERS, key=lambda c: probe[c])
+    # an alternative coder is coded whole only if its probe beats the base coder's; three-value
+    # histories (mode 3) are probed only where two-value ones (mode 2) beat it, as on short blocks
+    probe = {c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS[:2]}
+    if min(probe.values()) < probe_base:
+        probe.update({c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS[2:]})
+    alt = min(probe, key=lambda c: (probe[c], _ALT_CODERS.index(c)))
     if probe[alt] < probe_base:
         nb_alt = enc.code(x, k_used, order, look, alt, nb)
         if nb_alt < nb:
