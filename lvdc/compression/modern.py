@@ -493,6 +493,9 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     st = np.array([0, _MASK32, 0, 1, 0], dtype=np.int64)
     low = 0
     rng = _MASK32
+    cache = 0  # st[2..4] of _shift_low: the byte held back for a carry, the bytes pending, bytes out
+    pending = 1
+    pos = 0
     rec = np.empty(n, dtype=np.int64)
     rec[0] = x[0]
     cs = np.empty(n, dtype=np.int64)
@@ -589,8 +592,22 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
                 P[ctx, 0] = p0 - ((p0 * rf) >> 16)
                 P[ctx, 1] = p1 - ((p1 * rs) >> 16)
             while rng < _TOP:
+                # _shift_low_v written out, its state in locals (a call taking arrays pays
+                # reference counts)
                 rng <<= 8
-                low = _shift_low_v(low, st, out)
+                if low < 0xFF000000 or low >= (1 << 32):
+                    carry = low >> 32
+                    temp = cache
+                    while True:
+                        out[pos] = (temp + carry) & 0xFF
+                        pos += 1
+                        temp = 0xFF
+                        pending -= 1
+                        if pending == 0:
+                            break
+                    cache = (low >> 24) & 0xFF
+                pending += 1
+                low = (low & 0x00FFFFFF) << 8
         cs[i] = cs[i - 1] + rec[i]
         if order >= 3 and (q != 0 or i - s0 >= _WINDOW_REBASE):
             h = min(look // 2, (i + 1) // 2)
@@ -599,10 +616,13 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
                 cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
             )
         q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
-        if st[4] >= limit:
-            return st[4]
+        if pos >= limit:
+            return pos
     st[0] = low
     st[1] = rng
+    st[2] = cache
+    st[3] = pending
+    st[4] = pos
     for _ in range(5):
         _shift_low(st, out)
     return st[4]
