@@ -1153,6 +1153,8 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
         # the repeat flags win the probe only below the base coder's bytes (ties: the base coder)
         probe[_BASE_CODER | 1] = enc.code(xl, kl, order, look, _BASE_CODER | 1, probe[_BASE_CODER])
         base = min((_BASE_CODER, _BASE_CODER | 1), key=lambda c: probe[c])
+        if coded and probe[base] > (1 + _CODER_SCREEN_MARGIN) * coded[0][1]:
+            continue  # clearly behind the leader on the probe too (THETX@8000: +21 %): not coded whole
         nb = enc.code(x, variants[ai], order, look, base, coded[0][0] if coded else _NO_LIMIT)
         if not coded or nb < coded[0][0]:
             kept = enc.out[:nb].copy()
