@@ -53,6 +53,7 @@ words.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,6 +99,22 @@ _ESTIMATE_WHOLE_SAMPLES = 6 * 2048
 #: within this fraction of the first's (the estimate misranks near-ties on sparse channels).
 _NEAR_TIE = 0.15
 _CODER_PROBE_SAMPLES = 8192
+#: Blocks of ``_ESTIMATE_WHOLE_SAMPLES`` to ``LONG_BLOCK_SAMPLES``: the other coders are tried on
+#: the probes first and coded whole only within this fraction of the base coder's probe bytes.
+_CODER_SCREEN_MARGIN = 0.10
+#: The probes' best pairs by the shaped estimate also re-estimated whole (blocks up to
+#: ``LONG_BLOCK_SAMPLES``), and how many by it are coded: ``N_SHAPED_SMALL`` when the best shaped
+#: estimate is under ``SMALL_PAYLOAD_BYTES`` (coding is cheap there and the estimates err most).
+N_SHAPED_PROBES = 4
+#: Blocks of ``_ESTIMATE_WHOLE_SAMPLES`` to ``LONG_BLOCK_SAMPLES``: the probes' best pairs by the
+#: first estimate re-estimated whole, with each aperture's best ``N_PER_VARIANT``.
+N_REESTIMATED = 4
+#: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
+#: each estimate only.
+N_PER_APERTURE = 4
+N_SHAPED = 2
+N_SHAPED_SMALL = 4
+SMALL_PAYLOAD_BYTES = 1000
 
 _PROB_BITS = 15  # probabilities of a 0 bit, in 1/32768
 _PROB_ONE = 1 << _PROB_BITS
@@ -279,59 +296,6 @@ def _hx(cm, key, d, ctx):
 
 
 @njit(cache=True, inline="always")
-def _binarize(cm, q, q1, q2, rep, hist, key, dc, db):
-    """The binary decisions of one q as (context, bit) into ``dc``, ``db``; returns their count.
-
-    ``rep`` is the last non-zero q (0 before the first): two flags say "q == rep" and
-    "q == -rep" first, so a repeated step (a resolver count, an APS pulse switching on and off)
-    costs a fraction of a bit instead of a full magnitude. Then the sign, the unary class c of
-    |q| and its c mantissa bits (:func:`_dec_symbol` reads them in this order). Issue 17: the
-    decisions are listed and then coded in :func:`_encode_kernel`'s own loop, because in numba
-    every call of a helper that takes arrays (the model, the output) pays reference counts.
-    """
-    zc, rc, sc = _contexts(cm, q1, q2, hist)
-    dc[0] = _hx(cm, key, 0, zc)
-    if q == 0:
-        db[0] = 0
-        return 1
-    db[0] = 1
-    m = 1
-    if rep != 0:
-        dc[m] = _hx(cm, key, 1, rc)
-        if q == rep:
-            db[m] = 1
-            return m + 1
-        db[m] = 0
-        m += 1
-        dc[m] = _hx(cm, key, 2, rc + 1)
-        if q == -rep:
-            db[m] = 1
-            return m + 1
-        db[m] = 0
-        m += 1
-    dc[m] = _hx(cm, key, 3, sc)
-    db[m] = 1 if q < 0 else 0
-    m += 1
-    mag = abs(q)
-    c = 0
-    while (mag >> (c + 1)) != 0:
-        c += 1
-    uc = _CTX_UNARY + min(abs(q1), 2) * _N_UNARY
-    for j in range(c + 1):
-        u = min(j, _N_UNARY - 1)
-        dc[m] = _hx(cm, key, _CTX_UNARY + u, uc + u)
-        db[m] = 1 if j < c else 0
-        m += 1
-    mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
-    for j in range(c):
-        slot = (mag >> (c - j)) if j < _TREE_BITS else (1 << _TREE_BITS) + j
-        dc[m] = _hx(cm, key, mc + slot, mc + slot)
-        db[m] = (mag >> (c - 1 - j)) & 1
-        m += 1
-    return m
-
-
-@njit(cache=True, inline="always")
 def _dec_symbol(st, buf, P, sh, cm, q1, q2, rep, hist, key):
     a1 = abs(q1)
     zc, rc, sc = _contexts(cm, q1, q2, hist)
@@ -448,6 +412,28 @@ def _after(rec, i, order, look, pst, q, cs):
 
 
 @njit(cache=True, inline="always")
+def _after_scalars(order, look, i, q, s0, s1, s2, s3, s4, rec_i, rec_back, cs_i, cs_mid, cs_lo):
+    """:func:`_after` on the ramp state held in scalars ``s0..s4`` (``pst[0..4]``); returns the new
+    state. The caller loads ``rec_i = rec[i]``, ``rec_back = rec[i - min(look, i)]``, ``cs_i =
+    cs[i]``, ``cs_mid = cs[i - h]`` and ``cs_lo = cs[i - 2h]`` (0 before the block), ``h =
+    min(look // 2, (i + 1) // 2)``, and calls it when ``order >= 3`` and ``q != 0`` or the
+    anchor is ``_WINDOW_REBASE`` old. Issue 17: scalars in and out, because in numba a helper
+    that takes arrays pays reference counts on every call, inlined or not (order 3 and 4
+    estimates were 3-4x slower than the others on dense channels)."""
+    if order == 4:
+        h = min(look // 2, (i + 1) // 2)
+        if h == 0:
+            return i, rec_i, 0, 1, 0
+        sum1 = cs_mid - cs_lo
+        sum2 = cs_i - cs_mid
+        return i, (sum1 + sum2) * h, sum2 - sum1, 2 * h * h, h
+    if q != 0 or i - s0 >= _RAMP_REBASE:
+        ll = min(look, i)
+        return i, (rec_i - rec_back if ll > 0 else 0), max(ll, 1), s3, s4
+    return s0, s1, s2, s3, s4
+
+
+@njit(cache=True, inline="always")
 def _coder_switches(coder):
     """The coder switches of a block's flags: repeat flags on, context mode, adaptation shifts."""
     return (coder & 1) != 0, (coder >> 1) & 3, _RATES_ARR[(coder >> 3) & 3].copy()
@@ -466,6 +452,14 @@ def _loop_start(rec, n, order):
 
 
 @njit(cache=True, inline="always")
+def _ramp_start(x0, order):
+    """The ramp state ``s0..s4`` of :func:`_loop_start`'s ``pst`` as scalars."""
+    if order == 4:
+        return 0, x0, 0, 1, 0
+    return 0, 0, 1, 1, 0
+
+
+@njit(cache=True, inline="always")
 def _next_context(q, q1, rep, hist, key, use_rep, cm):
     """The coder's context after symbol q: (q1, q2, rep, hist, key) for the next symbol."""
     if q != 0 and use_rep:
@@ -477,8 +471,12 @@ def _next_context(q, q1, rep, hist, key, use_rep, cm):
 
 
 @njit(cache=True)
-def _encode_kernel(x, k, order, look, coder, out, P, gen):
+def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     """Quantize closed-loop and range-code; returns the number of bytes written into ``out``.
+
+    A trial that has written ``limit`` bytes stops there and returns what it wrote (>= ``limit``;
+    ``out`` is then not a payload): the search passes the best trial's bytes, which a trial that
+    reached them can no longer beat (issue 17), so its choice is the same as with no limit.
 
     ``coder`` packs the coder switches as in the block's flags: bit 0 repeat flags, bits 1-2 the
     context mode, bits 3-4 the index into :data:`RATES`. ``P`` is the model workspace
@@ -495,9 +493,14 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen):
     st = np.array([0, _MASK32, 0, 1, 0], dtype=np.int64)
     low = 0
     rng = _MASK32
+    cache = 0  # st[2..4] of _shift_low: the byte held back for a carry, the bytes pending, bytes out
+    pending = 1
+    pos = 0
     rec = np.empty(n, dtype=np.int64)
     rec[0] = x[0]
-    pst, cs = _loop_start(rec, n, order)
+    cs = np.empty(n, dtype=np.int64)
+    cs[0] = rec[0]
+    s0, s1, s2, s3, s4 = _ramp_start(x[0], order)
     lsh = _log2_exact(look)
     q1 = 0
     q2 = 0
@@ -506,13 +509,63 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen):
     key = 0
     for i in range(1, n):
         p = _predict(
-            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[pst[0]],
-            pst[0], pst[1], pst[2], pst[3], pst[4], i, order, look, lsh,
+            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[s0],
+            s0, s1, s2, s3, s4, i, order, look, lsh,
         )
         s = 2 * k[i] + 1
         q = (x[i] - p + k[i]) // s  # floor: x - (p + q s) lies in [-K, K]
         rec[i] = p + q * s
-        m = _binarize(cm, q, q1, q2, rep, hist, key, dc, db)
+        # The binary decisions of q as (context, bit) into dc, db, in the order _dec_symbol reads
+        # them: the zero flag; where rep (the last non-zero q, 0 before the first) is set, "q ==
+        # rep" and "q == -rep" (a repeated step, a resolver count or an APS pulse switching on and
+        # off, costs a fraction of a bit); then the sign, the unary class c of |q| and its c
+        # mantissa bits. Written out here, not in a helper: in numba every call of a helper that
+        # takes arrays pays a reference-count pair, inlined or not (issue 17: 20-50 % of a trial).
+        zc, rc, sc = _contexts(cm, q1, q2, hist)
+        dc[0] = _hx(cm, key, 0, zc)
+        m = 1
+        if q == 0:
+            db[0] = 0
+        else:
+            db[0] = 1
+            done = False
+            if rep != 0:
+                # "q == rep" and "q == -rep" first: a repeated step costs a fraction of a bit
+                dc[1] = _hx(cm, key, 1, rc)
+                m = 2
+                if q == rep:
+                    db[1] = 1
+                    done = True
+                else:
+                    db[1] = 0
+                    dc[2] = _hx(cm, key, 2, rc + 1)
+                    m = 3
+                    if q == -rep:
+                        db[2] = 1
+                        done = True
+                    else:
+                        db[2] = 0
+            if not done:
+                # the sign, the unary class c of |q|, its c mantissa bits (a bit tree for the top bits)
+                dc[m] = _hx(cm, key, 3, sc)
+                db[m] = 1 if q < 0 else 0
+                m += 1
+                mag = abs(q)
+                c = 0
+                while (mag >> (c + 1)) != 0:
+                    c += 1
+                uc = _CTX_UNARY + min(abs(q1), 2) * _N_UNARY
+                for j in range(c + 1):
+                    u = min(j, _N_UNARY - 1)
+                    dc[m] = _hx(cm, key, _CTX_UNARY + u, uc + u)
+                    db[m] = 1 if j < c else 0
+                    m += 1
+                mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
+                for j in range(c):
+                    slot = (mag >> (c - j)) if j < _TREE_BITS else (1 << _TREE_BITS) + j
+                    dc[m] = _hx(cm, key, mc + slot, mc + slot)
+                    db[m] = (mag >> (c - 1 - j)) & 1
+                    m += 1
         for j in range(m):
             # one binary decision, the model set up lazily (see new_workspace) and updated as _adapt does
             ctx = dc[j]
@@ -539,74 +592,193 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen):
                 P[ctx, 0] = p0 - ((p0 * rf) >> 16)
                 P[ctx, 1] = p1 - ((p1 * rs) >> 16)
             while rng < _TOP:
+                # _shift_low_v written out, its state in locals (a call taking arrays pays
+                # reference counts)
                 rng <<= 8
-                low = _shift_low_v(low, st, out)
+                if low < 0xFF000000 or low >= (1 << 32):
+                    carry = low >> 32
+                    temp = cache
+                    while True:
+                        out[pos] = (temp + carry) & 0xFF
+                        pos += 1
+                        temp = 0xFF
+                        pending -= 1
+                        if pending == 0:
+                            break
+                    cache = (low >> 24) & 0xFF
+                pending += 1
+                low = (low & 0x00FFFFFF) << 8
         cs[i] = cs[i - 1] + rec[i]
-        if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _binarize)
-            _after(rec, i, order, look, pst, q, cs)
+        if order >= 3 and (q != 0 or i - s0 >= _WINDOW_REBASE):
+            h = min(look // 2, (i + 1) // 2)
+            s0, s1, s2, s3, s4 = _after_scalars(
+                order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)],
+                cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
+            )
         q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
+        if pos >= limit:
+            return pos
     st[0] = low
     st[1] = rng
+    st[2] = cache
+    st[3] = pending
+    st[4] = pos
     for _ in range(5):
         _shift_low(st, out)
     return st[4]
 
 
 _EST_CLIP = 1023  # the estimate counts |q| <= 1023 exactly; larger q cost their Exp-Golomb length
+# workspace of _estimate_into (int64, zero between calls): the first-order counts (3 x 2047), the
+# magnitude counts of the coder-shaped estimate (3 x 1024), its zero-flag and sign counts (81 x 2 each)
+_EST_W = 2 * _EST_CLIP + 1
+_EST_MAG = 3 * _EST_W
+_EST_ZERO = _EST_MAG + 3 * (_EST_CLIP + 1)
+_EST_SIGN = _EST_ZERO + 2 * _N_HIST
+_EST_WORDS = _EST_SIGN + 2 * _N_HIST
+
+
+def new_estimate_workspace() -> np.ndarray:
+    """The zeroed counts :func:`_estimate_into` works in (it leaves them zeroed again)."""
+    return np.zeros(_EST_WORDS, dtype=np.int64)
+
+
+@njit(cache=True, inline="always")
+def _binary_bits(c0, c1):
+    """Static cost of a binary context seen c0 and c1 times: its entropy plus 1/2 log2 of its count
+    (the adaptive coder's cost of learning the probability); nothing when it is certain."""
+    if c0 == 0 or c1 == 0:
+        return 0.0
+    t = c0 + c1
+    return c0 * np.log2(t / c0) + c1 * np.log2(t / c1) + 0.5 * np.log2(t)
 
 
 @njit(cache=True)
-def _estimate_kernel(x, k, order, look):
-    """A cheap first-order estimate, in bits, of coding x with one predictor (issue 17).
+def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out):
+    """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
+    ``(cand_order[j], cand_look[j])``) into ``out[j]``: one compiled call per block (issue 17: the
+    search's Python loop over some 50 candidates dominated blocks of a few thousand samples)."""
+    n = x.shape[0]
+    rec = np.empty(max(n, 1), dtype=np.int64)
+    cs = np.empty(max(n, 1), dtype=np.int64)
+    for j in range(cand_ai.shape[0]):
+        f, s = _estimate_into(x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs)
+        out[j, 0] = f
+        out[j, 1] = s
 
-    The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q), but
-    instead of range coding, the q are counted per context (the sign of the previous q) and the estimate is the conditional
-    entropy of q given that context, plus ``log2(n)/2`` bits for each (context, value) seen (the
-    adaptive coder's cost of learning it) and the Exp-Golomb length of |q| > 1023 (the coder's
-    bit tree learns exact magnitudes, so a lattice's large q must count as symbols). It ranks
-    candidates several times faster than coding them; the best few are then coded.
+
+@njit(cache=True)
+def _estimate_into(x, k, order, look, ws, rec, cs):
+    """Two cheap estimates, in bits, of coding x with one predictor (issue 17); nothing is coded.
+
+    The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q), in
+    ``rec`` and ``cs`` (n each); the q are only counted, in ``ws``
+    (:func:`new_estimate_workspace`, left zeroed on return).
+
+    * ``first``: the conditional entropy of q given the sign of the previous q, plus
+      ``log2(n)/2`` bits for each (context, value) seen and the Exp-Golomb length of |q| > 1023
+      (the coder's bit tree learns exact magnitudes, so a lattice's large q count as symbols).
+    * ``shaped``: the base coder's decisions (context mode 1, as :func:`_encode_kernel` binarizes q): the zero flag
+      and the sign given the signs of the last four q, and |q| given min(|q_prev|, 2) with a new
+      magnitude charged the smaller of ``log2(n)/2`` and its Exp-Golomb length. It sees the
+      serial structure mode 1 learns (limit cycles, alternating corrections), which ``first``
+      misses on small payloads (ZDS@8000: ``first`` ranked the best predictor 10th; this, 3rd),
+      while ``first`` ranks the dense channels better where the value-history coders win (ERRP).
+
+    Returns ``(first, shaped)``. The search codes the best few by each.
     """
     n = x.shape[0]
     if n < 2:
-        return 0.0
-    w = 2 * _EST_CLIP + 1
-    counts = np.zeros((3, w), dtype=np.int64)
-    rec = np.empty(n, dtype=np.int64)
+        return 0.0, 0.0
+    w = _EST_W
     rec[0] = x[0]
-    pst, cs = _loop_start(rec, n, order)
+    cs[0] = x[0]
+    s0, s1, s2, s3, s4 = _ramp_start(x[0], order)
     lsh = _log2_exact(look)
     ctx = 0
+    hist = 0
+    a1 = 0
     extra = 0.0
+    qlo = 0
+    qhi = 0
     for i in range(1, n):
         p = _predict(
-            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[pst[0]],
-            pst[0], pst[1], pst[2], pst[3], pst[4], i, order, look, lsh,
+            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[s0],
+            s0, s1, s2, s3, s4, i, order, look, lsh,
         )
         s = 2 * k[i] + 1
-        q = (x[i] - p + k[i]) // s
+        d = x[i] - p + k[i]
+        q = 0 if 0 <= d < s else d // s  # most q are 0: no division for them
         rec[i] = p + q * s
         cs[i] = cs[i - 1] + rec[i]
-        if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _binarize)
-            _after(rec, i, order, look, pst, q, cs)
+        if order >= 3 and (q != 0 or i - s0 >= _WINDOW_REBASE):
+            h = min(look // 2, (i + 1) // 2)
+            s0, s1, s2, s3, s4 = _after_scalars(
+                order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)],
+                cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
+            )
         qc = min(max(q, -_EST_CLIP), _EST_CLIP)
-        counts[ctx, qc + _EST_CLIP] += 1
-        if qc != q:
-            extra += 2.0 * np.log2(abs(q)) + 1.0
-        ctx = 1 if q > 0 else (2 if q < 0 else 0)
+        ws[ctx * w + qc + _EST_CLIP] += 1
+        qlo = min(qlo, qc)
+        qhi = max(qhi, qc)
+        if q == 0:
+            ws[_EST_ZERO + 2 * hist] += 1
+            hist = (hist * 3) % _N_HIST
+            ctx = 0
+        else:
+            extra_q = 0.0
+            if qc != q:
+                extra_q = 2.0 * np.log2(abs(q)) + 1.0
+            extra += extra_q
+            ws[_EST_ZERO + 2 * hist + 1] += 1
+            mag = abs(qc)
+            ws[_EST_MAG + min(a1, 2) * (_EST_CLIP + 1) + mag] += 1
+            if q > 0:
+                ws[_EST_SIGN + 2 * hist] += 1
+                hist = (hist * 3 + 1) % _N_HIST
+                ctx = 1
+            else:
+                ws[_EST_SIGN + 2 * hist + 1] += 1
+                hist = (hist * 3 + 2) % _N_HIST
+                ctx = 2
+        a1 = abs(q)
     learn = 0.5 * np.log2(n)
-    bits = extra
+    first = extra
     for c in range(3):
         tot = 0
-        for j in range(w):
-            tot += counts[c, j]
+        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
+            tot += ws[c * w + j]
         if tot == 0:
             continue
         lt = np.log2(tot)
-        for j in range(w):
-            v = counts[c, j]
+        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
+            v = ws[c * w + j]
             if v > 0:
-                bits += v * (lt - np.log2(v)) + learn
-    return bits
+                first += v * (lt - np.log2(v)) + learn
+                ws[c * w + j] = 0
+    shaped = extra
+    for h in range(_N_HIST):
+        shaped += _binary_bits(ws[_EST_ZERO + 2 * h], ws[_EST_ZERO + 2 * h + 1])
+        shaped += _binary_bits(ws[_EST_SIGN + 2 * h], ws[_EST_SIGN + 2 * h + 1])
+        ws[_EST_ZERO + 2 * h] = 0
+        ws[_EST_ZERO + 2 * h + 1] = 0
+        ws[_EST_SIGN + 2 * h] = 0
+        ws[_EST_SIGN + 2 * h + 1] = 0
+    mmax = max(-qlo, qhi)
+    for c in range(3):
+        base = _EST_MAG + c * (_EST_CLIP + 1)
+        tot = 0
+        for j in range(1, mmax + 1):
+            tot += ws[base + j]
+        if tot == 0:
+            continue
+        lt = np.log2(tot)
+        for j in range(1, mmax + 1):
+            v = ws[base + j]
+            if v > 0:
+                shaped += v * (lt - np.log2(v)) + min(learn, 2.0 * np.floor(np.log2(j)) + 1.0)
+                ws[base + j] = 0
+    return first, shaped
 
 
 @njit(cache=True)
@@ -638,7 +810,7 @@ def _decode_kernel(n, x0, k, order, look, coder, buf):
         )
         rec[i] = p + q * (2 * k[i] + 1)
         cs[i] = cs[i - 1] + rec[i]
-        if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _binarize)
+        if order >= 3 and (q != 0 or i - pst[0] >= _WINDOW_REBASE):  # the call alone costs (see _after_scalars)
             _after(rec, i, order, look, pst, q, cs)
         q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
     return rec
@@ -694,6 +866,21 @@ class DpcmCompressed:
         return N_HEADER_WORDS + 1 + 2 * int(self.aperture_changes.shape[0]) + 1 + payload_words
 
 
+class _Workspaces(threading.local):
+    """One model workspace, estimate workspace and generation counter per thread, kept between
+    blocks (issue 17: a fresh 10 MB workspace per block cost page faults on every block; the
+    generation stamps make reuse exact, and a thread of its own keeps concurrent encoders apart)."""
+
+    def __init__(self) -> None:
+        self.P: np.ndarray | None = None
+        self.est = new_estimate_workspace()
+        self.gen = 0
+
+
+_WORKSPACES = _Workspaces()
+_NO_LIMIT = 1 << 62
+
+
 class _Trials:
     """The encoder's trials of one block: one output buffer and one model workspace for all of
     them, each trial with a new generation (:func:`new_workspace`), so a trial costs its samples only."""
@@ -703,18 +890,28 @@ class _Trials:
         # mantissa), each at probability >= _PROB_MIN/32768 (<= 9 bits): < 80 bytes. The buffer
         # never overflows.
         self.out = np.empty(n * 96 + 64, dtype=np.uint8)
-        self.P = new_workspace()
-        self.gen = 0
+        ws = _WORKSPACES
+        if ws.P is None:
+            ws.P = new_workspace()
+        self.P = ws.P
+        self._ws = ws
 
-    def code(self, x: np.ndarray, k: np.ndarray, order: int, look: int, coder: int) -> int:
-        """Bytes of x coded with one predictor and coder (the payload left in ``out``)."""
-        self.gen += 1
-        return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self.gen))
+    def code(self, x: np.ndarray, k: np.ndarray, order: int, look: int, coder: int, limit: int = _NO_LIMIT) -> int:
+        """Bytes of x coded with one predictor and coder (the payload left in ``out``); a trial
+        that reaches ``limit`` bytes stops and returns a count >= ``limit`` (no payload)."""
+        self._ws.gen += 1
+        return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen, limit))
 
-    @staticmethod
-    def estimate(x: np.ndarray, k: np.ndarray, order: int, look: int) -> float:
-        """Estimated bits of x with one predictor (:func:`_estimate_kernel`), nothing coded."""
-        return float(_estimate_kernel(x, k, order, look))
+    def estimates(self, x: np.ndarray, kk: np.ndarray, cands) -> list[tuple[float, float, int, int]]:
+        """``(first, shaped, variant, predictor)`` of every ``(variant, predictor)`` in ``cands``,
+        the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`)."""
+        if not cands:
+            return []
+        ai = np.array([a for a, _ in cands], dtype=np.int64)
+        pred = np.array([PREDICTORS[p] for _, p in cands], dtype=np.int64)
+        out = np.empty((len(cands), 2), dtype=np.float64)
+        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out)
+        return [(float(f), float(s), a, p) for (f, s), (a, p) in zip(out.tolist(), cands)]
 
 
 def _aperture_changes(k: np.ndarray) -> np.ndarray:
@@ -747,7 +944,7 @@ def _effective_apertures(x: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
     d = d[d > 0]
     if d.size == 0:
         return out
-    if d.max() < 1 << 20:  # the distinct steps and their counts, ascending (as np.unique), without a sort
+    if d.max() < 4 * d.size + 1024:  # the distinct steps and their counts, ascending (as np.unique), without a sort
         counts = np.bincount(d)
         vals = np.flatnonzero(counts)
         counts = counts[vals]
@@ -798,16 +995,41 @@ def _stretches(a: np.ndarray, size: int) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([a[s0 : s0 + size] for s0 in (0, (n - size) // 2, n - size)]))
 
 
+def _by_first(ranked):
+    """(first, shaped, variant, predictor) tuples by the first-order estimate; ties to the given
+    aperture, then the earlier predictor."""
+    return sorted(ranked, key=lambda r: (r[0], r[2], r[3]))
+
+
+def _by_shaped(ranked):
+    """The same by the coder-shaped estimate."""
+    return sorted(ranked, key=lambda r: (r[1], r[2], r[3]))
+
+
+def _distinct(ranked, count: int) -> list[tuple[int, int]]:
+    """The first ``count`` (variant, predictor) pairs of ``ranked`` with distinct estimates."""
+    out: list[tuple[int, int]] = []
+    seen: set[tuple[float, float]] = set()
+    for f, s, ai, pi in ranked:
+        if len(out) == count:
+            break
+        if (f, s) not in seen:
+            seen.add((f, s))
+            out.append((ai, pi))
+    return out
+
+
 def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) -> tuple[int, int, int, np.ndarray]:
     """(bytes, predictor, coder, apertures) of a block, its payload left in ``enc.out[:bytes]``.
 
     Issue 17: the whole-block search coded a block about 245 times (THETX, 20,300 samples) and a
     long block whole about 29 times, which made dpcm 150x slower than SZ3. Here every
-    (aperture variant, predictor) pair is ranked by :func:`_estimate_kernel` (the closed loop
-    without the coder), on the whole block up to ``_ESTIMATE_WHOLE_SAMPLES``, else on three
-    stretches of ``_PROBE_SAMPLES`` (start, middle, end) with the best re-estimated whole; the
-    best few are coded. docs/compression.md section 3, "Search by estimate", gives each step
-    and the channel that asked for it; ``bench/bench_dpcm.py`` measures the bits against
+    (aperture variant, predictor) pair is ranked by the two estimates of
+    :func:`_estimate_all` (the closed loop without the coder), on the whole block up to
+    ``_ESTIMATE_WHOLE_SAMPLES``, else on three stretches of ``_PROBE_SAMPLES`` (start, middle,
+    end) with the best re-estimated whole; the best few by each estimate are coded.
+    docs/compression.md section 3, "Search by estimate", gives each step and the channel that
+    asked for it; ``bench/bench_dpcm.py`` measures the bytes of every block against
     ``search="whole"``.
     """
     n = x.shape[0]
@@ -815,86 +1037,143 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     variants = _effective_apertures(x, k)
     probed = n > _ESTIMATE_WHOLE_SAMPLES
     xs = _stretches(x, _PROBE_SAMPLES) if probed else x
-    ranked = []  # (cost, aperture variant, predictor): ties to the given aperture, the earlier predictor
-    for ai, k_eff in enumerate(variants):
-        ks = _stretches(k_eff, _PROBE_SAMPLES) if probed else k_eff
-        for pi in predictors:
-            order, look = PREDICTORS[pi]
-            ranked.append((enc.estimate(xs, ks, order, look), ai, int(pi)))
+    kk = np.stack(variants)
+    kks = np.stack([_stretches(v, _PROBE_SAMPLES) for v in variants]) if probed else kk
+    preds = [int(pi) for pi in predictors]
+    # (first, shaped, aperture variant, predictor): every predictor at the given aperture; the
+    # reduced apertures try only its best few by each estimate (the aperture changes the cost,
+    # rarely the predictor's rank: issue 17, every fixture block's best pair is among them)
+    ranked = enc.estimates(xs, kks, [(0, pi) for pi in preds])
+    if len(variants) > 1:
+        top = {r[3] for r in _by_first(ranked)[:N_PER_APERTURE]} | {r[3] for r in _by_shaped(ranked)[:N_PER_APERTURE]}
+        ranked += enc.estimates(xs, kks, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top])
     if probed and not long_block:
-        # the probes' best few (each variant's best two among them) re-estimated on the whole block
-        keep, per = [], [0] * len(variants)
-        for est, ai, pi in sorted(ranked):
-            if len(keep) < N_PROBES_CODED or per[ai] < N_PER_VARIANT:
-                keep.append((ai, pi))
-                per[ai] += 1
-        ranked = [(enc.estimate(x, variants[ai], *PREDICTORS[pi]), ai, pi) for ai, pi in keep]
+        # the probes' best few by the first estimate (each variant's best two among them) and the
+        # best few by the shaped one, re-estimated on the whole block
+        first = _by_first(ranked)
+        keep = _distinct(first, N_REESTIMATED)
+        for ai in range(len(variants)):
+            keep += [p for p in _distinct([r for r in first if r[2] == ai], N_PER_VARIANT) if p not in keep]
+        keep += [p for p in _distinct(_by_shaped(ranked), N_SHAPED_PROBES) if p not in keep]
+        ranked = enc.estimates(x, kk, keep)
     if long_block:
-        # the estimate misranks the window-fit ramps on short probes: the best few by estimate are
-        # re-ranked by coding the probes
-        ranked = sorted(
-            (enc.code(xs, _stretches(variants[ai], _PROBE_SAMPLES), *PREDICTORS[pi], 0), ai, pi)
-            for _, ai, pi in sorted(ranked)[:N_PROBES_CODED]
-        )
+        return _code_long(x, variants, kk, ranked, xs, enc)
+    # Coded with the base coder: the best by the first estimate and the best few by the shaped one
+    # (more where the payload is small: coding is cheap there and the estimates err most, CHIZ,
+    # ZDS; on a dense channel the two estimates mostly agree on the best, coded once). Equal
+    # estimates are, in practice, one predictor under two names: counted and coded once.
+    small = min(r[1] for r in ranked) < 8 * SMALL_PAYLOAD_BYTES
+    est = {(ai, pi): (f, s) for f, s, ai, pi in ranked}
+    finalists = _distinct(_by_first(ranked), 1)
+    for pair in _distinct(_by_shaped(ranked), N_SHAPED_SMALL if small else N_SHAPED):
+        if est[pair] not in {est[p] for p in finalists}:
+            finalists.append(pair)
+    base: list[tuple[int, int, int]] = []  # (bytes, order of coding, finalist)
+    best: tuple[int, int, int, np.ndarray] | None = None
+    kept = np.empty(0, dtype=np.uint8)
+    for j, (ai, pi) in enumerate(finalists):
+        # the finalists compete with the repeat flags off; the winner then tries them on
+        nb = enc.code(x, variants[ai], *PREDICTORS[pi], _BASE_CODER, best[0] + 2 if best else _NO_LIMIT)
+        base.append((nb, j, j))
+        if best is None or nb < best[0]:
+            best = (nb, pi, _BASE_CODER, variants[ai])
+            kept = enc.out[:nb].copy()
+    assert best is not None
+    # the winner tries the other coders; on a small payload, so does every finalist within a byte
+    # of it (XDM@2000: two apertures tie at 21 bytes and only the second reaches 20 with mode 2)
+    b0 = min(base)[0]
+    tries = [j for nb, _, j in sorted(base) if nb == b0 or (small and nb <= b0 + 1)]
+    for j in tries:
+        ai, pi = finalists[j]
+        k_eff = variants[ai]
+        order, look = PREDICTORS[pi]
+        top = _BASE_CODER
+        top_nb = base[j][0]
+        passed = None
+        if probed:
+            # on the probes first: a coder is coded whole only if its probe is within
+            # _CODER_SCREEN_MARGIN of the base coder's (the probes overstate the value-history
+            # modes' cost by up to ~15 %: they learn slowly; ERRP@2000 wins 10 % with mode 3
+            # whole at 1.04 on the probes, while THETX's 1.25-1.27 lose whole too)
+            cap = (1 + _CODER_SCREEN_MARGIN) * enc.code(xs, kks[ai], order, look, _BASE_CODER)
+            passed = {c for c in (_BASE_CODER | 1, *_ALT_CODERS[:2])
+                      if enc.code(xs, kks[ai], order, look, c, int(cap) + 1) < cap}
+        for coder in (_BASE_CODER | 1, *_ALT_CODERS):
+            if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2]:
+                break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
+            if passed is not None and coder in _ALT_CODERS[:2] + (_BASE_CODER | 1,) and coder not in passed:
+                continue
+            nb = enc.code(x, k_eff, order, look, coder, best[0])
+            if nb < top_nb:
+                top, top_nb = coder, nb
+            if nb < best[0]:
+                best = (nb, pi, coder, k_eff)
+                kept = enc.out[:nb].copy()
+    enc.out[: best[0]] = kept
+    return best
+
+
+def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int, np.ndarray]:
+    """:func:`_code_by_estimate` for a block longer than ``LONG_BLOCK_SAMPLES``: ``ranked`` holds
+    the probes' estimates; the best few are re-ranked by coding the probes, one or two coded whole."""
+    # the estimate misranks the window-fit ramps on short probes: the best few by estimate are
+    # re-ranked by coding the probes
+    by_first = [(ai, pi) for _, _, ai, pi in _by_first(ranked)]
+    coded_probes = sorted(
+        (enc.code(xs, _stretches(variants[ai], _PROBE_SAMPLES), *PREDICTORS[pi], 0), ai, pi)
+        for ai, pi in by_first[:N_PROBES_CODED]
+    )
     finalists: list[tuple[float, int, int]] = []
     seen: set[float] = set()
     per_variant = [0] * len(variants)
-    for est, ai, pi in sorted(ranked):
+    for est, ai, pi in coded_probes:
         # equal costs are, in practice, the same predictor under two names; the estimate misjudges
         # how much an aligned aperture saves, so each variant keeps its best few
         if est not in seen and (len(finalists) < N_FINALISTS or per_variant[ai] < N_PER_VARIANT):
             seen.add(est)
             finalists.append((est, ai, pi))
             per_variant[ai] += 1
-    if long_block:
-        finalists = sorted(
-            (enc.estimate(x, variants[ai], *PREDICTORS[pi]), ai, pi) for _, ai, pi in finalists[:N_FINALISTS]
-        )
-    if long_block:
-        coded: list[tuple[int, int, int, int, np.ndarray]] = []  # (bytes, alt probe, predictor, coder, apertures)
-        for est, ai, pi in finalists:
-            if coded and est > (1 + _NEAR_TIE) * finalists[0][0]:
-                break
-            order, look = PREDICTORS[pi]
-            xl = _stretches(x, _CODER_PROBE_SAMPLES)
-            kl = _stretches(variants[ai], _CODER_PROBE_SAMPLES)
-            probe = {c: enc.code(xl, kl, order, look, c) for c in (_BASE_CODER, _BASE_CODER | 1)}
-            base = min((_BASE_CODER, _BASE_CODER | 1), key=lambda c: probe[c])
-            nb = enc.code(x, variants[ai], order, look, base)
-            if not coded or nb < coded[0][0]:
-                kept = enc.out[:nb].copy()
-                coded.insert(0, (nb, probe[base], pi, base, variants[ai]))
-        nb, probe_base, pi, base, k_used = coded[0]
-        order, look = PREDICTORS[pi]
-        xl = _stretches(x, _CODER_PROBE_SAMPLES)
-        kl = _stretches(k_used, _CODER_PROBE_SAMPLES)
-        probe = {c: enc.code(xl, kl, order, look, c) for c in _ALT_CODERS}
-        alt = min(_ALT_CODERS, key=lambda c: probe[c])
-        if probe[alt] < probe_base:
-            nb_alt = enc.code(x, k_used, order, look, alt)
-            if nb_alt < nb:
-                return nb_alt, pi, alt, k_used
-        enc.out[:nb] = kept
-        return nb, pi, base, k_used
-    best: tuple[int, int, int, np.ndarray] | None = None
+    finalists = sorted((f, ai, pi) for f, _, ai, pi in enc.estimates(x, kk, [(ai, pi) for _, ai, pi in finalists[:N_FINALISTS]]))
+    # on a small payload (coding whole is cheap there) the best by the shaped estimate competes too
+    # (CHIZ@8000: the first estimate put the best predictor 13th); the probes of a sparse channel
+    # may hold no change at all, so the shaped estimate's best few are re-estimated whole
+    to_code = [(ai, pi) for est, ai, pi in finalists if est <= (1 + _NEAR_TIE) * finalists[0][0]]
+    by_shaped = _by_shaped(ranked)
+    if by_shaped[0][1] * x.shape[0] / xs.shape[0] < 8 * SMALL_PAYLOAD_BYTES:
+        whole = min((s, ai, pi) for _, s, ai, pi in enc.estimates(x, kk, _distinct(by_shaped, N_SHAPED_PROBES)))
+        if whole[1:] not in to_code:
+            to_code.append(whole[1:])
+    coded: list[tuple[int, int, int, int, np.ndarray]] = []  # (bytes, alt probe, predictor, coder, apertures)
     kept = np.empty(0, dtype=np.uint8)
-    for _, ai, pi in finalists:
-        # the finalists compete with the repeat flags off; the winner then tries them on
-        nb = enc.code(x, variants[ai], *PREDICTORS[pi], _BASE_CODER)
-        if best is None or nb < best[0]:
-            best = (nb, pi, _BASE_CODER, variants[ai])
+    xl = _stretches(x, _CODER_PROBE_SAMPLES)
+    for ai, pi in to_code:
+        order, look = PREDICTORS[pi]
+        kl = _stretches(variants[ai], _CODER_PROBE_SAMPLES)
+        probe = {_BASE_CODER: enc.code(xl, kl, order, look, _BASE_CODER)}
+        # the repeat flags win the probe only below the base coder's bytes (ties: the base coder)
+        probe[_BASE_CODER | 1] = enc.code(xl, kl, order, look, _BASE_CODER | 1, probe[_BASE_CODER])
+        base = min((_BASE_CODER, _BASE_CODER | 1), key=lambda c: probe[c])
+        if coded and probe[base] > (1 + _CODER_SCREEN_MARGIN) * coded[0][1]:
+            continue  # clearly behind the leader on the probe too (THETX@8000: +21 %): not coded whole
+        nb = enc.code(x, variants[ai], order, look, base, coded[0][0] if coded else _NO_LIMIT)
+        if not coded or nb < coded[0][0]:
             kept = enc.out[:nb].copy()
-    assert best is not None
-    order, look = PREDICTORS[best[1]]
-    for coder in (_BASE_CODER | 1, *_ALT_CODERS):
-        if coder == _ALT_CODERS[2] and best[2] not in _ALT_CODERS[:2]:
-            break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
-        nb = enc.code(x, best[3], order, look, coder)
-        if nb < best[0]:
-            best = (nb, best[1], coder, best[3])
-            kept = enc.out[:nb].copy()
-    enc.out[: best[0]] = kept
-    return best
+            coded.insert(0, (nb, probe[base], pi, base, variants[ai]))
+    nb, probe_base, pi, base, k_used = coded[0]
+    order, look = PREDICTORS[pi]
+    kl = _stretches(k_used, _CODER_PROBE_SAMPLES)
+    # an alternative coder is coded whole only if its probe beats the base coder's; three-value
+    # histories (mode 3) are probed only where two-value ones (mode 2) beat it, as on short blocks
+    probe = {c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS[:2]}
+    if min(probe.values()) < probe_base:
+        probe.update({c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS[2:]})
+    alt = min(probe, key=lambda c: (probe[c], _ALT_CODERS.index(c)))
+    if probe[alt] < probe_base:
+        nb_alt = enc.code(x, k_used, order, look, alt, nb)
+        if nb_alt < nb:
+            return nb_alt, pi, alt, k_used
+    enc.out[:nb] = kept
+    return nb, pi, base, k_used
 
 
 def dpcm_encode(
