@@ -252,23 +252,72 @@ class SamplesWriter:
 
 
 @njit(cache=True, nogil=True)
-def _runs(col, cyc, n_cols):  # pragma: no cover - compiled
-    """Row of each sample: a new row starts where a quantity repeats or a telemetry cycle begins.
+def _assign_rows(ids, cyc, group_of, col_base, col_of, stamp, g_row, g_cur, g_started):  # pragma: no cover - compiled
+    """Row of each sample within its group's wide table (-1: in no group), continuing the state of
+    the batches before (``stamp[base + col]``: the last row holding that quantity; ``g_row``: the
+    group's open row; ``g_cur``: its telemetry cycle).
 
-    Sequential by nature (a row ends where its own content says), so compiled rather than looped
-    in Python; ``stamp[c]`` is the last row that holds quantity ``c``."""
-    out = np.empty(col.size, np.int64)
-    stamp = np.full(n_cols, -1, np.int64)
-    row = 0
-    cur = cyc[0] if col.size else 0
-    for k in range(col.size):
-        c = col[k]
-        if stamp[c] == row or cyc[k] != cur:
-            row += 1
-            cur = cyc[k]
-        stamp[c] = row
-        out[k] = row
-    return out
+    A new row starts where a quantity repeats or a telemetry cycle begins. Sequential by nature (a
+    row ends where its own content says), so compiled rather than looped in Python; one walk over
+    the batch for every group at once (issue 17: a walk per group, and the split before it, were
+    most of the wide tables' cost)."""
+    n = ids.size
+    rows = np.empty(n, np.int64)
+    flat = np.empty(n, np.int64)
+    for k in range(n):
+        g = group_of[ids[k]]
+        if g < 0:
+            rows[k] = -1
+            flat[k] = -1
+            continue
+        f = col_base[g] + col_of[ids[k]]
+        if not g_started[g]:
+            g_started[g] = True
+            g_cur[g] = cyc[k]
+        elif stamp[f] == g_row[g] or cyc[k] != g_cur[g]:
+            g_row[g] += 1
+            g_cur[g] = cyc[k]
+        stamp[f] = g_row[g]
+        rows[k] = g_row[g]
+        flat[k] = f
+    return rows, flat
+
+
+@njit(cache=True, nogil=True)
+def _fill_rows(group_of, ids, rows, flat, val, t, tg, cyc, lo, hi, col_base, n_cols, cell0, byte0, row0,
+               v, tt, tgg, bits, count, first_cyc, first_t, first_tg, seen):  # pragma: no cover - compiled
+    """Scatter samples into their groups' rows ``lo[g] <= row < hi[g]``: value, time and mission
+    time grids (column ``c`` of group ``g`` at ``cell0[g] + c * (hi - lo)``), validity bitmaps (LSB
+    first, ``byte0[g] + c * ceil((hi - lo) / 8)``), per-column counts and each row's first sample.
+    Returns the mask of the samples in rows at or past ``hi``: the open rows, carried on."""
+    n = ids.size
+    later = np.zeros(n, np.bool_)
+    for k in range(n):
+        f = flat[k]
+        if f < 0:
+            continue
+        g = group_of[ids[k]]
+        r = rows[k]
+        if r >= hi[g]:
+            later[k] = True
+            continue
+        i = r - lo[g]
+        nr = hi[g] - lo[g]
+        c = f - col_base[g]
+        cell = cell0[g] + c * nr + i
+        v[cell] = val[k]
+        tt[cell] = t[k]
+        tgg[cell] = tg[k]
+        b = byte0[g] + c * ((nr + 7) // 8) + (i >> 3)
+        bits[b] |= np.uint8(1 << (i & 7))
+        count[f] += 1
+        j = row0[g] + i
+        if not seen[j]:
+            seen[j] = True
+            first_cyc[j] = cyc[k]
+            first_t[j] = t[k]
+            first_tg[j] = tg[k]
+    return later
 
 
 class WideWriter:
@@ -306,9 +355,18 @@ class WideWriter:
                 self.group_of[m.id_code] = gi
                 self.col_of[m.id_code] = ci
         self.btc = dictionary["BTC"].id_code if "BTC" in dictionary else -1
+        self.n_cols = np.array([len(self.groups[g]) for g in self.group_names], np.int64)
+        self.col_base = np.concatenate(([0], np.cumsum(self.n_cols)[:-1])).astype(np.int64)
+        n_groups = len(self.group_names)
         self._cycle = 0
-        self._carry: dict[int, tuple] = {}  # group index -> (cycle, col, value, time_ns, t_grr_s) of its open row
-        self._next_row: dict[int, int] = {}
+        # the rows' state across batches (_assign_rows): each group's open row and its cycle, and
+        # the last row of every quantity; rows below _emitted are written, the open one is carried
+        self._stamp = np.full(int(self.n_cols.sum()), -1, np.int64)
+        self._g_row = np.zeros(n_groups, np.int64)
+        self._g_cur = np.zeros(n_groups, np.int64)
+        self._g_started = np.zeros(n_groups, bool)
+        self._emitted = np.zeros(n_groups, np.int64)
+        self._carry: tuple | None = None  # (ids, rows, flat, val, t, tg, cyc) of the open rows' samples
         self._writers: dict[int, tuple] = {}  # group index -> (ParquetWriter, schema, tmp, path)
         self._schemas: dict[int, pa.Schema] = {}
         self._pending: dict[int, list] = {}  # group index -> row batches not yet written
@@ -322,66 +380,61 @@ class WideWriter:
         else:
             order = np.argsort(t, kind="stable")
             ids, val, t, tg = s.id_code[order], s.value[order], t[order], s.t_grr_s[order]
-        cyc = self._cycle + np.cumsum(ids == self.btc)
+        cyc = self._cycle + np.cumsum(ids == self.btc, dtype=np.int64)
         self._cycle = int(cyc[-1])
-        self._split(cyc, ids, val, t, tg, final=False)
+        rows, flat = _assign_rows(ids, cyc, self.group_of, self.col_base, self.col_of, self._stamp, self._g_row,
+                                  self._g_cur, self._g_started)
+        self._emit((ids, rows, flat, val, t, tg, cyc), final=False)
 
-    def _split(self, cyc, ids, val, t, tg, final: bool) -> None:
-        g = self.group_of[ids]
-        order = np.argsort(g, kind="stable")  # one pass splits the samples by group, keeping time order
-        gs = g[order]
-        bounds = np.searchsorted(gs, np.arange(len(self.group_names) + 1, dtype=np.int8))
-        for gi in range(len(self.group_names)):
-            a, b = bounds[gi], bounds[gi + 1]
-            if a == b and gi not in self._carry:
-                continue
-            sel = order[a:b]
-            parts = (cyc[sel], self.col_of[ids[sel]], val[sel], t[sel], tg[sel])
-            if gi in self._carry:
-                parts = tuple(np.concatenate((c, p)) for c, p in zip(self._carry.pop(gi), parts))
-            self._rows(gi, *parts, final=final)
-
-    def _rows(self, gi, cyc, col, val, t, tg, final: bool) -> None:
-        if not cyc.size:
+    def _emit(self, new: tuple, final: bool) -> None:
+        """Write the rows the samples so far complete (all of them if ``final``), every group at
+        once; the samples of the groups' open rows are carried to the next batch."""
+        parts = new if self._carry is None else tuple(np.concatenate(p) for p in zip(self._carry, new))
+        self._carry = None
+        ids, rows, flat, val, t, tg, cyc = parts
+        lo = self._emitted
+        hi = np.where(self._g_started, self._g_row + (1 if final else 0), 0)
+        n_rows = hi - lo
+        if not n_rows.any():  # every sample so far is in an open row
+            keep = flat >= 0
+            self._carry = tuple(p[keep] for p in parts) if keep.any() else None
             return
-        row = _runs(col, cyc.astype(np.int64), len(self.groups[self.group_names[gi]]))
-        if not final:  # the last row may continue in the next batch: carry it
-            k = int(np.searchsorted(row, row[-1]))
-            self._carry[gi] = (cyc[k:], col[k:], val[k:], t[k:], tg[k:])
-            cyc, col, val, t, tg, row = cyc[:k], col[:k], val[:k], t[:k], tg[:k], row[:k]
-            if not row.size:
-                return
-        row = row - row[0]
-        n_rows = int(row[-1]) + 1
-        n_cols = len(self.groups[self.group_names[gi]])
-        first = np.flatnonzero(np.concatenate(([True], row[1:] != row[:-1])))
-        v_grid = np.zeros((n_cols, n_rows))
-        t_grid = np.zeros((n_cols, n_rows), np.int64)
-        tg_grid = np.zeros((n_cols, n_rows))
-        have = np.zeros((n_cols, n_rows), bool)
-        v_grid[col, row] = val  # a row holds each quantity at most once: nothing is overwritten
-        t_grid[col, row] = t
-        tg_grid[col, row] = tg
-        have[col, row] = True
-        schema = self._schema(gi)
-        r0 = self._next_row.get(gi, 0)
-        self._next_row[gi] = r0 + n_rows
-        arrays = [pa.array(np.arange(r0, r0 + n_rows, dtype=np.int64)), pa.array(cyc[first].astype(np.int64)),
-                  pa.array(t[first], _TS), pa.array(tg[first])]
-        # one validity bitmap per quantity, shared by its three columns, all packed at once: three
-        # pa.array(..., mask=) calls per quantity each packed it again (issue 17, per-pass overhead)
-        bitmaps = np.packbits(have, axis=1, bitorder="little")
-        nulls = (n_rows - have.sum(axis=1)).tolist()
+        n_bytes = (n_rows + 7) // 8
+        cells = self.n_cols * n_rows
+        cell0 = np.concatenate(([0], np.cumsum(cells)[:-1]))
+        byte0 = np.concatenate(([0], np.cumsum(self.n_cols * n_bytes)[:-1]))
+        row0 = np.concatenate(([0], np.cumsum(n_rows)[:-1]))
+        total, total_rows = int(cells.sum()), int(n_rows.sum())
+        v, tgg = np.zeros(total), np.zeros(total)
+        tt = np.zeros(total, np.int64)
+        bits = np.zeros(int((self.n_cols * n_bytes).sum()), np.uint8)
+        count = np.zeros(self._stamp.size, np.int64)
+        first_cyc, first_t = np.zeros(total_rows, np.int64), np.zeros(total_rows, np.int64)
+        first_tg, seen = np.zeros(total_rows), np.zeros(total_rows, bool)
+        later = _fill_rows(self.group_of, ids, rows, flat, val, t, tg, cyc, lo, hi, self.col_base, self.n_cols,
+                           cell0, byte0, row0, v, tt, tgg, bits, count, first_cyc, first_t, first_tg, seen)
+        if later.any():
+            self._carry = tuple(p[later] for p in parts)
+        self._emitted = hi
         f64 = pa.float64()
-        for k in range(n_cols):
-            valid = None if nulls[k] == 0 else pa.py_buffer(bitmaps[k])
-            arrays += [pa.Array.from_buffers(f64, n_rows, [valid, pa.py_buffer(v_grid[k])], nulls[k]),
-                       pa.Array.from_buffers(_TS, n_rows, [valid, pa.py_buffer(t_grid[k])], nulls[k]),
-                       pa.Array.from_buffers(f64, n_rows, [valid, pa.py_buffer(tg_grid[k])], nulls[k])]
-        pend = self._pending.setdefault(gi, [])
-        pend.append(pa.Table.from_arrays(arrays, schema=schema))
-        if sum(x.num_rows for x in pend) >= self.ROW_GROUP_ROWS:  # row groups of >= 128 k rows
-            self._flush(gi)
+        for gi in np.flatnonzero(n_rows).tolist():
+            nr, r_lo, c0, b0, j0 = int(n_rows[gi]), int(lo[gi]), int(cell0[gi]), int(byte0[gi]), int(row0[gi])
+            nb = int(n_bytes[gi])
+            arrays = [pa.array(np.arange(r_lo, r_lo + nr, dtype=np.int64)), pa.array(first_cyc[j0:j0 + nr]),
+                      pa.array(first_t[j0:j0 + nr], _TS), pa.array(first_tg[j0:j0 + nr])]
+            # one validity bitmap per quantity, shared by its three columns (issue 17, per-pass overhead)
+            base = int(self.col_base[gi])
+            nulls = (nr - count[base:base + int(self.n_cols[gi])]).tolist()
+            for k in range(int(self.n_cols[gi])):
+                a, b = c0 + k * nr, c0 + (k + 1) * nr
+                valid = None if nulls[k] == 0 else pa.py_buffer(bits[b0 + k * nb:b0 + (k + 1) * nb])
+                arrays += [pa.Array.from_buffers(f64, nr, [valid, pa.py_buffer(v[a:b])], nulls[k]),
+                           pa.Array.from_buffers(_TS, nr, [valid, pa.py_buffer(tt[a:b])], nulls[k]),
+                           pa.Array.from_buffers(f64, nr, [valid, pa.py_buffer(tgg[a:b])], nulls[k])]
+            pend = self._pending.setdefault(gi, [])
+            pend.append(pa.Table.from_arrays(arrays, schema=self._schema(gi)))
+            if sum(x.num_rows for x in pend) >= self.ROW_GROUP_ROWS:  # row groups of >= 128 k rows
+                self._flush(gi)
 
     def _flush(self, gi: int) -> None:
         pend = self._pending.pop(gi, [])
@@ -431,10 +484,9 @@ class WideWriter:
         return schema, _columns_meta(schema)
 
     def close(self) -> list[Path]:
-        carry = self._carry
-        self._carry = {}
-        for gi in sorted(carry):
-            self._rows(gi, *carry[gi], final=True)
+        empty = (np.empty(0, np.uint16), *(np.empty(0, np.int64),) * 2, np.empty(0), np.empty(0, np.int64),
+                 np.empty(0), np.empty(0, np.int64))
+        self._emit(empty, final=True)
         out = []
         for gi in sorted(set(self._writers) | set(self._pending)):  # a file opens at its first flush
             self._flush(gi)

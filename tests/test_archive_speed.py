@@ -1,0 +1,88 @@
+"""Archive speed (issue 17) without changing what is written: the wide tables' compiled row walk
+against the rule it implements, however the samples are cut into batches."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from decode_fixtures import D
+from lvdc.archive.parquet import WideWriter
+from lvdc.decoders.decode import SampleBatch
+
+INFO = SimpleNamespace(station="BDA", index=0, pass_id="BDA-00")
+
+
+def _reference_rows(names: list[str]) -> dict[str, list[dict]]:
+    """The wide tables' row rule, one sample at a time (docs/archive.md, WideWriter): within a
+    group, a new row starts where a quantity repeats or a telemetry cycle begins (at each BTC);
+    each row maps a quantity to its sample's index."""
+    cycle = 0
+    out: dict[str, list[dict]] = {}
+    cur: dict[str, int] = {}
+    for k, n in enumerate(names):
+        if n == "BTC":
+            cycle += 1
+        g = D[n].group
+        rows = out.setdefault(g, [])
+        if not rows or n in rows[-1]["cells"] or cur[g] != cycle:
+            rows.append({"cycle": cycle, "cells": {}})
+            cur[g] = cycle
+        rows[-1]["cells"][n] = k
+    return out
+
+
+def _batch(idx: np.ndarray, names: list[str]) -> SampleBatch:
+    ids = np.array([D[names[k]].id_code for k in idx], np.uint16)
+    t = 1_000_000_000 + idx.astype(np.int64) * 10_000_000
+    n = idx.size
+    return SampleBatch(info=INFO, time_ns=t, t_grr_s=idx * 0.01, id_code=ids, data_bits=np.zeros(n, np.uint32),
+                       value=idx.astype(np.float64) + 0.5, quality=np.zeros(n, np.uint8),
+                       frame=np.zeros(n, np.int64), byte_offset=idx.astype(np.int64))
+
+
+# a few groups' quantities and BTC, so that rows repeat, end at cycles and span batches
+_NAMES = ["BTC", "XS", "YS", "ZS", "XDS"] + [m.name for m in D if m.group != D["XS"].group][:6]
+
+
+@settings(max_examples=60, deadline=None)
+@given(picks=st.lists(st.sampled_from(_NAMES), min_size=1, max_size=120),
+       cuts=st.lists(st.integers(0, 120), max_size=6))
+def test_wide_rows_follow_the_rule_in_any_batching(tmp_path_factory, picks, cuts):
+    root = tmp_path_factory.mktemp("wide")
+    ref = _reference_rows(picks)
+    w = WideWriter(root, "SA-203", INFO, D)
+    bounds = sorted({0, len(picks), *[c for c in cuts if c < len(picks)]})
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        w.add(_batch(np.arange(a, b), picks))
+    written = {p.parent.parent.parent.name: pq.read_table(p) for p in w.close()}
+    assert set(written) == set(ref)
+    for g, rows in ref.items():
+        tab = written[g]
+        assert tab.column("row").to_pylist() == list(range(len(rows)))
+        assert tab.column("cycle").to_pylist() == [r["cycle"] for r in rows]
+        first = [min(r["cells"].values()) for r in rows]
+        assert tab.column("row_t_grr_s").to_pylist() == [k * 0.01 for k in first]
+        for m in (m for m in D if m.group == g):
+            want = [r["cells"].get(m.name) for r in rows]
+            assert tab.column(m.name).to_pylist() == [None if k is None else k + 0.5 for k in want]
+            assert tab.column(f"{m.name}_t_grr_s").to_pylist() == [None if k is None else k * 0.01 for k in want]
+            times = tab.column(f"{m.name}_time").cast(pa.int64()).to_pylist()
+            assert times == [None if k is None else 1_000_000_000 + k * 10_000_000 for k in want]
+
+
+def test_wide_rows_carry_across_a_batch_that_holds_none_of_the_group(tmp_path):
+    """A group's open row waits through a batch without its quantities and closes in the next."""
+    names = ["BTC", "XS", "YS", "XS"]
+    w = WideWriter(tmp_path, "SA-203", INFO, D)
+    w.add(_batch(np.array([0, 1, 2]), names))
+    w.add(_batch(np.array([], dtype=np.int64), names))
+    w.add(_batch(np.array([3]), names))
+    (nav,) = [pq.read_table(p) for p in w.close() if D["XS"].group in str(p)]
+    assert nav.column("XS").to_pylist() == [1.5, 3.5]
+    assert nav.column("YS").to_pylist() == [2.5, None]
