@@ -33,6 +33,7 @@ import pyarrow as pa
 
 from lvdc import __version__
 from lvdc._files import TEMPORARY_SUFFIX, atomic_write_text, sync_at_end
+from lvdc._heap import keep_freed_memory
 from lvdc.archive.mcap_export import check_layout_path, write_mcap
 from lvdc.archive.parquet import (
     QuarantineWriter,
@@ -399,7 +400,8 @@ def _build(session: DecodeSession, target: _Target, mcap_path, report) -> dict:
     with target:
         try:
             # the staging folder is synced once, before it is moved into place (lvdc._files.sync_at_end)
-            with sync_at_end(target.staging):
+            # freed batch arrays reused, not faulted in anew each batch (lvdc._heap, issue 17)
+            with sync_at_end(target.staging), keep_freed_memory():
                 manifest = _write(session, target.staging, mcap_path, report)
         except LvdcError:
             raise

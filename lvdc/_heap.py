@@ -1,0 +1,72 @@
+"""Freed memory kept for reuse during a large decode (issue 17): :func:`keep_freed_memory`.
+
+A decode works through batches of about a million words, and every NumPy step over a batch
+allocates and frees arrays of 1-40 MB. glibc's ``malloc`` serves such sizes with fresh ``mmap``
+pages (above its mmap threshold) and gives freed heap tops back to the kernel (above its trim
+threshold), so each batch's arrays are faulted in anew, page by page. On the development machine
+(a VM, where a page fault is dear) that was 4-6 s of system time in a 50 M-word archive build
+whose CPU is 19-21 s (``bench/bench_archive.py``; the same build with the two thresholds raised
+by environment variables: 14 s CPU, peak memory 705 MB against 681 MB).
+
+Inside :func:`keep_freed_memory` blocks of up to 32 MB (glibc's largest mmap threshold on 64-bit)
+come from the heap and freed memory stays there for the next batch; when the block ends the trim
+threshold is set to 64 MB (what glibc's own adjustment sets once its mmap threshold has reached 32
+MB) and ``malloc_trim(0)`` hands what was freed back to the kernel. The mmap threshold stays at 32
+MB: glibc cannot be told to adjust it again. Nothing happens where the C library has no
+``mallopt`` (macOS, musl): the thresholds are an optimisation, never needed for a correct result.
+
+Process-wide by nature (the heap is the process's): the first block to enter sets the
+thresholds, the last to leave restores them. This module sits at the bottom of the arrows: it
+imports nothing from lvdc.
+"""
+
+from __future__ import annotations
+
+import threading
+from contextlib import contextmanager
+from typing import Iterator
+
+__all__ = ["keep_freed_memory"]
+
+# glibc <malloc.h>
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+_MMAP_THRESHOLD_BYTES = 32 << 20  # DEFAULT_MMAP_THRESHOLD_MAX on 64-bit: the largest glibc accepts
+_TRIM_DURING_BYTES = 2**31 - 1  # (mallopt takes a C int) in effect never: no trim while a decode runs
+_TRIM_AFTER_BYTES = 2 * _MMAP_THRESHOLD_BYTES  # glibc's own rule: twice the mmap threshold
+
+_lock = threading.Lock()
+_depth = [0]
+
+
+def _libc():
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
+    except (OSError, AttributeError):
+        return None
+
+
+@contextmanager
+def keep_freed_memory() -> Iterator[bool]:
+    """Within this block freed memory stays in the process for reuse (see the module's text);
+    yields whether the C library took the setting (glibc) or nothing changed."""
+    libc = _libc()
+    if libc is None:
+        yield False
+        return
+    with _lock:
+        if _depth[0] == 0:
+            libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)
+            libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_DURING_BYTES)
+        _depth[0] += 1
+    try:
+        yield True
+    finally:
+        with _lock:
+            _depth[0] -= 1
+            if _depth[0] == 0:
+                libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_AFTER_BYTES)
+                libc.malloc_trim(0)
