@@ -74,11 +74,17 @@ def commit_file(tmp: str | Path, path: str | Path) -> Path:
     return Path(path)
 
 
-_SYNC_LATER: set[Path] = set()  # folders under sync_at_end (a set: threads read it, the owner adds)
+# folders under sync_at_end, as text ending in a separator (a set: threads read it, the owner adds)
+_SYNC_LATER: set[str] = set()
 
 
 def _deferred(path: Path) -> bool:
-    return bool(_SYNC_LATER) and any(root in path.parents for root in tuple(_SYNC_LATER))
+    """Whether ``path`` is inside a folder under :func:`sync_at_end`: a prefix test on the
+    normalised text (``root in path.parents`` built every parent, a tenth of a small pass's cost)."""
+    if not _SYNC_LATER:
+        return False
+    text = os.path.abspath(path)
+    return any(text.startswith(root) for root in tuple(_SYNC_LATER))
 
 
 def _syncfs(folder: Path) -> bool:
@@ -104,11 +110,12 @@ def sync_at_end(folder: str | Path) -> Iterator[None]:
     per file cost ~1 ms each, 9 files a pass). A crash before then leaves the temporary folder,
     which is lvdc's leftover, never a half-written file under a final name."""
     root = Path(os.path.abspath(folder))
-    _SYNC_LATER.add(root)
+    key = os.path.join(str(root), "")  # the folder's text with its separator: what _deferred tests
+    _SYNC_LATER.add(key)
     try:
         yield
     finally:
-        _SYNC_LATER.discard(root)
+        _SYNC_LATER.discard(key)
     if not _syncfs(root):  # no syncfs: each file the block wrote, then the folders
         for dirpath, _, names in os.walk(root):
             for name in names:

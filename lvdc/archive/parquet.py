@@ -76,10 +76,12 @@ QUARANTINE_SCHEMA = pa.schema([
     _field("reason", _STR, "", "why it is not a sample: parity, unknown_id or untimed_frame (docs/dev/trust.md)"),
 ])
 
-def _kv(dictionary: Dictionary, columns: dict, extra: dict | None = None) -> dict:
+def _kv(dictionary: Dictionary, columns: dict | str, extra: dict | None = None) -> dict:
+    """A file's key-value metadata; ``columns`` as a dict, or its JSON text made once (the writers
+    of every pass share it: issue 17, per-pass overhead)."""
     meta = {
         "lvdc.dictionary": json.dumps({"name": dictionary.name, "sha256": dictionary.sha256}),
-        "lvdc.columns": json.dumps(columns),
+        "lvdc.columns": columns if isinstance(columns, str) else json.dumps(columns),
     }
     for k, v in (extra or {}).items():
         meta[f"lvdc.{k}"] = json.dumps(v)
@@ -136,15 +138,42 @@ def _cached(key: tuple, make):
 
 
 def _sample_tables(d: Dictionary) -> tuple:
-    """(units, dense code table, names, octal codes, columns meta) of the long table, per dictionary."""
+    """(units, dense code table, names, octal codes, columns meta as JSON) of the long table, per dictionary."""
     def make():
         dense = np.full(4096, len(d), np.int32)
         for k, m in enumerate(d):
             dense[m.id_code] = k
         dense.setflags(write=False)
         return ({m.name: m.unit for m in d}, dense, pa.array([m.name for m in d] + [""]),
-                pa.array([m.id_octal for m in d] + ["????"]), _columns_meta(SAMPLE_SCHEMA))
+                pa.array([m.id_octal for m in d] + ["????"]), json.dumps(_columns_meta(SAMPLE_SCHEMA)))
     return _cached(("samples", d.sha256, d.name), make)
+
+
+#: write buffer of the archive's Parquet files: Arrow's file stream is unbuffered, and a small
+#: wide table made ~80 write and ~40 lseek calls (issue 17, per-pass overhead); 1 MiB holds a
+#: small pass's file whole, so it is written in one call
+_BUFFER_BYTES = 1 << 20
+
+
+class _BufferedWriter:
+    """A ``pq.ParquetWriter`` on a buffered stream over ``tmp``; :meth:`close` closes both."""
+
+    def __init__(self, tmp: Path, schema: pa.Schema, **props):
+        self._f = pa.BufferedOutputStream(pa.OSFile(str(tmp), "wb"), buffer_size=_BUFFER_BYTES)
+        try:
+            self._w = pq.ParquetWriter(self._f, schema, **props)
+        except BaseException:
+            self._f.close()
+            raise
+
+    def write_table(self, table: pa.Table, **kw) -> None:
+        self._w.write_table(table, **kw)
+
+    def close(self) -> None:
+        try:
+            self._w.close()
+        finally:
+            self._f.close()
 
 
 class SamplesWriter:
@@ -228,7 +257,7 @@ class SamplesWriter:
             props["use_dictionary"] = [c for c in props["use_dictionary"] if c in self.schema.names]
             # every row group is sorted by time (and the file is rewritten sorted if batches overlap)
             props["sorting_columns"] = [pq.SortingColumn(0)]
-            self._w = pq.ParquetWriter(self.tmp, self.schema, **props)
+            self._w = _BufferedWriter(self.tmp, self.schema, **props)
         self._w.write_table(pa.Table.from_arrays(cols, schema=self.schema), row_group_size=self.row_group_rows)
         self.rows += n
 
@@ -444,8 +473,7 @@ class WideWriter:
 
     def _schema(self, gi: int) -> pa.Schema:
         if gi not in self._schemas:
-            base, meta = _cached(("group", self.d.sha256, self.d.name, self.group_names[gi]),
-                                 lambda: self._group_schema(gi))
+            base, meta, _ = self._group_schema(gi)
             self._schemas[gi] = base.with_metadata(_kv(self.d, meta, {"group": self.group_names[gi],
                                                                       "pass": self.pass_id}))
         return self._schemas[gi]
@@ -453,22 +481,22 @@ class WideWriter:
     def _writer(self, gi: int, rows: int):
         """The group's file, opened at its first row group (``rows`` rows: :func:`_compression`)."""
         if gi not in self._writers:
-            schema = self._schema(gi)
+            schema, enc = self._schema(gi), self._group_schema(gi)[2]
             path = (self.root / "groups" / self.group_names[gi] / f"mission={self.mission}"
                     / f"station={self.station}" / f"{self.pass_id}.parquet")
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = temporary_name(path)
-            # floats byte-stream-split, times and counters delta-coded: half the size of plain zstd
-            # for these columns, and faster to write (bench/bench_archive.py)
-            enc = {f.name: "BYTE_STREAM_SPLIT" if pa.types.is_floating(f.type) else "DELTA_BINARY_PACKED"
-                   for f in schema}
-            w = pq.ParquetWriter(tmp, schema, **_compression(rows), column_encoding=enc,
-                                 use_dictionary=False, write_statistics=["row", "cycle", "row_time", "row_t_grr_s"])
+            w = _BufferedWriter(tmp, schema, **_compression(rows), column_encoding=enc, use_dictionary=False,
+                                write_statistics=["row", "cycle", "row_time", "row_t_grr_s"])
             self._writers[gi] = (w, schema, tmp, path)
         return self._writers[gi]
 
-    def _group_schema(self, gi: int) -> tuple[pa.Schema, dict]:
-        """The wide table's schema of group ``gi`` (no file metadata) and its columns' units and descriptions."""
+    def _group_schema(self, gi: int) -> tuple[pa.Schema, str, dict]:
+        """The wide table's schema of group ``gi`` (no file metadata), its columns' units and
+        descriptions (JSON) and its columns' encodings; made once per dictionary and group."""
+        return _cached(("group", self.d.sha256, self.d.name, self.group_names[gi]), lambda: self._make_schema(gi))
+
+    def _make_schema(self, gi: int) -> tuple[pa.Schema, str, dict]:
         ms = self.groups[self.group_names[gi]]
         fields = [_field("row", pa.int64(), "", "row number within the pass; a row is a run of distinct "
                          "quantities of the group (a new row where one repeats or a cycle begins)"),
@@ -481,7 +509,10 @@ class WideWriter:
                        _field(f"{m.name}_time", _TS, "ns UTC", f"sample time of {m.name} in this row"),
                        _field(f"{m.name}_t_grr_s", pa.float64(), "s", f"mission time of {m.name} in this row")]
         schema = pa.schema(fields)
-        return schema, _columns_meta(schema)
+        # floats byte-stream-split, times and counters delta-coded: half the size of plain zstd
+        # for these columns, and faster to write (bench/bench_archive.py)
+        enc = {f.name: "BYTE_STREAM_SPLIT" if pa.types.is_floating(f.type) else "DELTA_BINARY_PACKED" for f in schema}
+        return schema, json.dumps(_columns_meta(schema)), enc
 
     def close(self) -> list[Path]:
         empty = (np.empty(0, np.uint16), *(np.empty(0, np.int64),) * 2, np.empty(0), np.empty(0, np.int64),
@@ -504,6 +535,9 @@ class WideWriter:
             tmp.unlink(missing_ok=True)
 
 
+_QUARANTINE_COLUMNS = json.dumps(_columns_meta(QUARANTINE_SCHEMA))
+
+
 class QuarantineWriter:
     """Stream one pass's quarantined words (docs/dev/trust.md, section 3) to
     ``quarantine/mission=M/station=S/<pass_id>.parquet``: their 5 bytes, offset, frame, slot and
@@ -511,7 +545,7 @@ class QuarantineWriter:
 
     def __init__(self, root: Path, mission: str, station: str, pass_id: str, file: str, dictionary: Dictionary):
         self.path = root / "quarantine" / f"mission={mission}" / f"station={station}" / f"{pass_id}.parquet"
-        self.schema = QUARANTINE_SCHEMA.with_metadata(_kv(dictionary, _columns_meta(QUARANTINE_SCHEMA),
+        self.schema = QUARANTINE_SCHEMA.with_metadata(_kv(dictionary, _QUARANTINE_COLUMNS,
                                                           {"pass": pass_id, "station": station}))
         self.pass_id, self.file = pass_id, file
         self._w = None
@@ -527,8 +561,8 @@ class QuarantineWriter:
         if self._w is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.tmp = temporary_name(self.path)
-            self._w = pq.ParquetWriter(self.tmp, self.schema, **_compression(n),
-                                       use_dictionary=["pass_id", "file", "reason"])
+            self._w = _BufferedWriter(self.tmp, self.schema, **_compression(n),
+                                      use_dictionary=["pass_id", "file", "reason"])
         raw = pa.FixedSizeBinaryArray.from_buffers(pa.binary(5), n, [None, pa.py_buffer(np.ascontiguousarray(q.raw))])
         rx = q.receipt_ns
         zeros = pa.array(np.zeros(n, np.int32))
