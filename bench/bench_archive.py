@@ -4,14 +4,20 @@
 
 Writes ``--passes`` recordings (every slot filled with telemetry cycles: BTC, each periodic word
 of the SA-203 dictionary, ETC; random data bits, except TASEC, which carries its own send time so
-the clock survey is real), then runs ``build_archive`` with ``--workers`` in a child process and
-prints words per second end to end, the child's peak resident memory, its CPU time (the machine is
-shared: cores busy = CPU / wall), and the Parquet encoding share: the CPU time spent inside
-pyarrow's Parquet writers (write_table, close) over the child's CPU time, the rest being decoding.
-Targets (2-core machine): >= 8 M words/s with 2 workers (issue 17; 5 before), peak memory < 1.5 GB.
+the clock survey is real), then, in the same run and each in a child process, runs
+``build_archive`` with ``--workers`` and with 1 worker, and the floor: one read of every
+recording + ``np.frombuffer`` + a shift/mask pass to the words (bench/bench_decode.py's baseline,
+nothing checked or decoded). It prints words per second end to end (wall) and in CPU terms (the
+machine is shared: words over CPU seconds / cores, the rate if the cores were ours), the ratios
+between them, the child's peak resident memory, and the Parquet encoding share: the CPU time
+spent inside pyarrow's Parquet writers (write_table, close, timed on the calling thread: the
+writers encode there) over the child's CPU time, the rest being reading, decoding and shaping
+the tables. Targets (2-core machine): >= 8 M words/s with 2 workers (issue 17; 5 before), peak
+memory < 1.5 GB. ``--repeat N`` runs the three N times, interleaved, and reports the best of each.
 
 ``--tiny N`` (issue 17, per-pass overhead): N recordings of 10 frames each into one archive, in ms
-per pass (target < 5 ms). ``--overlap P`` (issue 17, overlap detection): the pairs of P passes'
+per pass, wall and CPU (target < 5 ms), with the Parquet files a pass writes and their share.
+``--overlap P`` (issue 17, overlap detection): the pairs of P passes'
 spans, each overlapping the next, found by ``overlapping_pairs`` (the sweep ``find_duplicates``
 uses) beside the all-pairs loop it replaced, measured in the same run (target < 1 s at 10,000).
 Give 0 to skip a part.
@@ -22,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -71,6 +78,17 @@ def make(dirpath: Path, n_words: int, passes: int, slots: int = 64) -> None:
                 w.write_frames(counter, times, pack_telemetry_words(ids, bits).reshape(nf, slots))
 
 
+FLOOR = r"""
+import json, sys, time
+from pathlib import Path
+sys.path.insert(0, sys.argv[2])
+sys.path.insert(0, sys.argv[2] + "/bench")
+from bench_decode import floor_pass
+t0, c0 = time.perf_counter(), time.process_time()
+n = sum(floor_pass(p)[0] for p in sorted(Path(sys.argv[1]).glob("*.lvdc")))
+print(json.dumps({"seconds": time.perf_counter() - t0, "cpu": time.process_time() - c0, "words": n}))
+"""
+
 CHILD = r"""
 import json, resource, sys, threading, time
 sys.path.insert(0, sys.argv[3])
@@ -89,22 +107,37 @@ def timed(f):
     return g
 pq.ParquetWriter.write_table = timed(pq.ParquetWriter.write_table)
 pq.ParquetWriter.close = timed(pq.ParquetWriter.close)
+r0 = resource.getrusage(resource.RUSAGE_SELF)
 t0, c0 = time.perf_counter(), time.process_time()
 m = build_archive([sys.argv[1]], sys.argv[2], workers=int(sys.argv[4]))
 dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+r1 = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"seconds": dt, "cpu": cpu, "encode_cpu": enc[0], "words": m["totals"]["words_read"],
                   "samples": m["totals"]["samples"], "passes": len(m["passes"]), "reconciles": m["reconciles"],
-                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "user": r1.ru_utime - r0.ru_utime, "sys": r1.ru_stime - r0.ru_stime,
+                  "minor_faults": r1.ru_minflt - r0.ru_minflt, "peak_mb": r1.ru_maxrss / 1024}))
 """
 
 
 def run_child(rec: Path, out: Path, workers: int) -> dict:
+    if out.exists():
+        shutil.rmtree(out)
     res = subprocess.run([sys.executable, "-c", CHILD, str(rec), str(out), str(ROOT), str(workers)],
                          capture_output=True, text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def bench_big(words: int, passes: int, workers: int) -> None:
+def run_floor(rec: Path) -> dict:
+    res = subprocess.run([sys.executable, "-c", FLOOR, str(rec), str(ROOT)], capture_output=True, text=True,
+                         check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _best(runs: list[dict], key: str) -> dict:
+    return min(runs, key=lambda r: r[key])
+
+
+def bench_big(words: int, passes: int, workers: int, repeat: int = 1) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rec = Path(tmp) / "rec"
         rec.mkdir()
@@ -112,28 +145,54 @@ def bench_big(words: int, passes: int, workers: int) -> None:
         make(rec, words, passes)
         size = sum(os.path.getsize(p) for p in rec.iterdir())
         print(f"made {passes} recordings, {size / 1e6:.0f} MB, in {time.perf_counter() - t0:.1f} s")
-        r = run_child(rec, Path(tmp) / "archive", workers)
-        arch = sum(p.stat().st_size for p in (Path(tmp) / "archive").rglob("*") if p.is_file())
-    rate = r["words"] / r["seconds"]
-    print(f"decode + Parquet export, {workers} workers: {r['words']:,} words in {r['seconds']:.2f} s = "
-          f"{rate / 1e6:.2f} M words/s (target >= 8); CPU {r['cpu']:.1f} s ({r['cpu'] / r['seconds']:.2f} cores busy;"
-          f" at 2 cores busy: {r['words'] / (r['cpu'] / 2) / 1e6:.2f} M words/s)")
-    print(f"Parquet encoding share: {r['encode_cpu']:.1f} s of {r['cpu']:.1f} s CPU = "
-          f"{r['encode_cpu'] / r['cpu']:.0%} (the rest: reading, decoding, shaping the tables)")
-    print(f"peak resident memory of the decoding process: {r['peak_mb']:.0f} MB (target < 1500)")
-    print(f"archive {arch / 1e6:.0f} MB; manifest reconciles: {r['reconciles']}")
+        runs: dict[str, list[dict]] = {"n": [], "1": [], "floor": []}
+        for _ in range(repeat):  # interleaved, so that the other work on the machine weighs on all alike
+            runs["n"].append(run_child(rec, Path(tmp) / "archive", workers))
+            arch = sum(p.stat().st_size for p in (Path(tmp) / "archive").rglob("*") if p.is_file())
+            runs["1"].append(run_child(rec, Path(tmp) / "archive", 1))
+            runs["floor"].append(run_floor(rec))
+    n_w = runs["n"][0]["words"]
+    wall = {k: _best(v, "seconds") for k, v in runs.items()}
+    cpu = {k: _best(v, "cpu") for k, v in runs.items()}
+    r = wall["n"]
+    rate = {k: v["words"] / v["seconds"] for k, v in wall.items()}
+    # CPU terms: the rate if the process had its cores to itself (workers cores; the floor and the
+    # 1-worker build use one)
+    rate_cpu = {"n": n_w / (cpu["n"]["cpu"] / min(workers, 2)), "1": n_w / cpu["1"]["cpu"],
+                "floor": cpu["floor"]["words"] / cpu["floor"]["cpu"]}
+    best = "" if repeat == 1 else f", best of {repeat}"
+    print(f"decode + Parquet export of {n_w:,} words{best} (wall / CPU seconds):")
+    for k, label in (("n", f"{workers} workers"), ("1", "1 worker"), ("floor", "floor: read + frombuffer + shift/mask")):
+        print(f"  {label:40s} {wall[k]['seconds']:6.2f} s wall = {rate[k] / 1e6:6.2f} M words/s; CPU {cpu[k]['cpu']:6.2f} s"
+              f" = {rate_cpu[k] / 1e6:6.2f} M words/s{' at 2 cores busy' if k == 'n' else ' on one core'}")
+    print(f"  {workers} workers: {rate['n'] / 1e6:.2f} M words/s wall, {rate_cpu['n'] / 1e6:.2f} in CPU terms (target >= 8); "
+          f"{r['cpu'] / r['seconds']:.2f} cores busy; {workers} workers / 1 worker: {rate['n'] / rate['1']:.2f}x wall, "
+          f"CPU {cpu['n']['cpu'] / cpu['1']['cpu']:.2f}x as much; archive / floor: {rate['n'] / rate['floor']:.3f} wall, "
+          f"{rate_cpu['n'] / rate_cpu['floor']:.3f} in CPU terms")
+    for k, label in (("n", f"{workers} workers"), ("1", "1 worker")):
+        c = cpu[k]
+        print(f"  Parquet encoding share, {label}: {c['encode_cpu']:.1f} s of {c['cpu']:.1f} s CPU = "
+              f"{c['encode_cpu'] / c['cpu']:.0%} (the rest: reading, decoding, shaping the tables); "
+              f"user {c['user']:.1f} s, system {c['sys']:.1f} s, {c['minor_faults']:,} minor page faults")
+    print(f"  peak resident memory, {workers} workers: {max(x['peak_mb'] for x in runs['n']):.0f} MB (target < 1500); "
+          f"1 worker: {max(x['peak_mb'] for x in runs['1']):.0f} MB")
+    print(f"  archive {arch / 1e6:.0f} MB; manifest reconciles: {r['reconciles']}")
 
 
-def bench_tiny(n: int, workers: int) -> None:
+def bench_tiny(n: int, workers: int, repeat: int = 1) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rec = Path(tmp) / "rec"
         rec.mkdir()
         make(rec, n * 640, n)  # 10 frames of 64 slots each
-        r = run_child(rec, Path(tmp) / "archive", workers)
+        runs = [run_child(rec, Path(tmp) / "archive", workers) for _ in range(repeat)]
         n_files = sum(1 for _ in (Path(tmp) / "archive").rglob("*.parquet"))
-    print(f"per-pass overhead: {r['passes']} tiny passes in {r['seconds']:.2f} s = "
-          f"{r['seconds'] / r['passes'] * 1e3:.1f} ms a pass (CPU {r['cpu'] / r['passes'] * 1e3:.1f} ms; "
-          f"target < 5); {n_files / r['passes']:.1f} Parquet files a pass")
+    r, c = _best(runs, "seconds"), _best(runs, "cpu")
+    k = r["passes"]
+    best = "" if repeat == 1 else f" (best of {repeat})"
+    print(f"per-pass overhead{best}: {k} tiny passes, {workers} workers, in {r['seconds']:.2f} s = "
+          f"{r['seconds'] / k * 1e3:.1f} ms a pass wall, CPU {c['cpu'] / k * 1e3:.1f} ms a pass (target < 5); "
+          f"{n_files / k:.1f} Parquet files a pass, their writers {c['encode_cpu'] / k * 1e3:.1f} ms CPU a pass "
+          f"({c['encode_cpu'] / c['cpu']:.0%})")
 
 
 def bench_overlap(p: int) -> None:
@@ -161,13 +220,14 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tiny", type=int, default=1000)
     ap.add_argument("--overlap", type=int, default=10_000)
+    ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
     if args.overlap:
         bench_overlap(args.overlap)
     if args.tiny:
-        bench_tiny(args.tiny, args.workers)
+        bench_tiny(args.tiny, args.workers, args.repeat)
     if args.words:
-        bench_big(args.words, args.passes, args.workers)
+        bench_big(args.words, args.passes, args.workers, args.repeat)
 
 
 if __name__ == "__main__":

@@ -89,8 +89,11 @@ def _kv(dictionary: Dictionary, columns: dict | str, extra: dict | None = None) 
 
 
 # statistics (min/max per row group) where queries prune on them; computing them for every column
-# costs more than the encoding itself. zstd at its fast level -1: 4 % larger files than level 3, in
-# about half the time (bench/bench_archive.py)
+# costs more than the encoding itself. LZ4 (Parquet's LZ4_RAW): on bench/bench_archive.py's 50 M
+# words 24 % less encoding time than zstd at its fast level -1 (samples table 0.50 -> 0.38 s,
+# wide tables 0.17 -> 0.13 s a 5 M-word pass) for a 5.7 % larger archive (655 -> 693 MB; the
+# demo's 7.91 -> 8.07 MB): after the delta and byte-stream-split encodings a codec has little
+# left to find (issue 17)
 _STATS = ["time", "t_grr_s", "frame", "byte_offset", "cycle", "t_event_grr_s"]
 
 
@@ -103,7 +106,7 @@ SMALL_FILE_ROWS = 4096
 def _compression(rows: int | None = None) -> dict:
     if rows is not None and rows < SMALL_FILE_ROWS:
         return dict(compression="none")
-    return dict(compression="zstd", compression_level=-1)
+    return dict(compression="lz4")
 
 
 def _writer_props(rows: int | None = None) -> dict:
@@ -669,7 +672,7 @@ def issues_table(rows: list[Issue]) -> pa.Table:
 
 
 def write_table(table: pa.Table, path: Path) -> Path:
-    """Write one Parquet file atomically (zstd, our encodings where the columns exist)."""
+    """Write one Parquet file atomically (LZ4, our encodings where the columns exist)."""
     props = _writer_props()
     names = set(table.schema.names)
     props["use_dictionary"] = [c for c in props["use_dictionary"] if c in names]
