@@ -265,6 +265,8 @@ def _emit_one(task: _PassTask, *, d: Dictionary, grr_ns: int, mission: str, dump
     sink = sink_for(PassTarget(info, st, pid, mission, d, grr_ns)) if sink_for is not None else None
     events = EventPairer(d)
     dump_words, batch_issues = [], []
+    is_dump = np.zeros(4096, bool)  # a lookup by 12-bit code: np.isin sorted every batch (issue 17)
+    is_dump[dump_codes] = True
     for batch in emit_pass(info, d, grr_ns, task.drop, task.kept, progress=progress):
         batch_issues.extend(batch.issues)
         s = batch.winners()  # samples/ and everything derived keep one copy
@@ -273,7 +275,7 @@ def _emit_one(task: _PassTask, *, d: Dictionary, grr_ns: int, mission: str, dump
         if not len(s):
             continue
         events.add(s, pid, st)
-        sel = np.flatnonzero(np.isin(s.id_code, dump_codes))
+        sel = np.flatnonzero(is_dump[s.id_code])
         if sel.size:
             dump_words.append((s.t_grr_s[sel], s.id_code[sel], s.data_bits[sel], st))
     result = sink.close() if sink is not None else None
