@@ -1,19 +1,21 @@
 """Freed memory kept for reuse during a large decode (issue 17): :func:`keep_freed_memory`.
 
 A decode works through batches of about a million words, and every NumPy step over a batch
-allocates and frees arrays of 1-40 MB. glibc's ``malloc`` serves such sizes with fresh ``mmap``
-pages (above its mmap threshold) and gives freed heap tops back to the kernel (above its trim
-threshold), so each batch's arrays are faulted in anew, page by page. On the development machine
-(a VM, where a page fault is dear) that was 4-6 s of system time in a 50 M-word archive build
-whose CPU is 19-21 s (``bench/bench_archive.py``; the same build with the two thresholds raised
-by environment variables: 14 s CPU, peak memory 705 MB against 681 MB).
+allocates and frees arrays of 1-40 MB. glibc's ``malloc`` serves the largest with fresh ``mmap``
+pages (above its mmap threshold, which it raises by itself up to 32 MB) and gives a free heap top
+over twice that threshold back to the kernel, so a batch's arrays are faulted in anew, page by
+page, after the last batch's were freed. On the development machine (a VM, where a page fault
+is dear) a 50 M-word archive build (``bench/bench_archive.py``, 1 worker) made 139,500 minor page
+faults; inside this block 64,000, and its system time fell from 4-6 s to 1-3 s of 17-21 s CPU
+(timings noisy: other work shared the cores). Peak memory: 705 MB against 683 MB.
 
-Inside :func:`keep_freed_memory` blocks of up to 32 MB (glibc's largest mmap threshold on 64-bit)
-come from the heap and freed memory stays there for the next batch; when the block ends the trim
-threshold is set to 64 MB (what glibc's own adjustment sets once its mmap threshold has reached 32
-MB) and ``malloc_trim(0)`` hands what was freed back to the kernel. The mmap threshold stays at 32
-MB: glibc cannot be told to adjust it again. Nothing happens where the C library has no
-``mallopt`` (macOS, musl): the thresholds are an optimisation, never needed for a correct result.
+Inside :func:`keep_freed_memory` the mmap threshold is fixed at 32 MB (glibc's ceiling for it on
+64-bit) and the heap is not trimmed, so freed memory serves the next batch; when the block ends
+the trim threshold is set to 64 MB (twice the mmap threshold: glibc's own rule) and
+``malloc_trim(0)`` hands what was freed back to the kernel. The mmap threshold stays fixed at 32
+MB: glibc cannot be told to adjust it again, and 32 MB is where its own adjustment ends for a
+program that frees large arrays. Nothing happens where the C library has no ``mallopt`` (macOS,
+musl): the thresholds are an optimisation, never needed for a correct result.
 
 Process-wide by nature (the heap is the process's): the first block to enter sets the
 thresholds, the last to leave restores them. This module sits at the bottom of the arrows: it

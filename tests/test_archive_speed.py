@@ -3,6 +3,7 @@ against the rule it implements, however the samples are cut into batches."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -86,3 +87,68 @@ def test_wide_rows_carry_across_a_batch_that_holds_none_of_the_group(tmp_path):
     (nav,) = [pq.read_table(p) for p in w.close() if D["XS"].group in str(p)]
     assert nav.column("XS").to_pylist() == [1.5, 3.5]
     assert nav.column("YS").to_pylist() == [2.5, None]
+
+
+def test_freed_memory_is_reused_inside_keep_freed_memory():
+    """lvdc._heap: 100 MB of batch arrays freed and made again are served from the heap, not
+    faulted in anew each time (issue 17: page faults were a fifth of a 50 M-word build's CPU). By
+    default glibc gives a free heap top over 64 MB back to the kernel: the same rounds outside the
+    block fault in about 0.4 of their pages again (development machine, glibc 2.35)."""
+    import resource
+    import sys
+
+    import pytest
+
+    from lvdc._heap import keep_freed_memory
+
+    with keep_freed_memory() as took:
+        if not took:
+            pytest.skip(f"no glibc mallopt on {sys.platform}: nothing to prove")
+        pages = 4 * (25 << 20) // resource.getpagesize()
+        arrays = [np.ones(25 << 20, np.uint8) for _ in range(4)]  # the heap grows once
+        del arrays
+        f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        for _ in range(5):
+            arrays = [np.ones(25 << 20, np.uint8) for _ in range(4)]
+            del arrays
+        faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
+    assert faults < 0.1 * pages
+
+
+def test_keep_freed_memory_nests_and_threads_share_it():
+    from concurrent.futures import ThreadPoolExecutor
+
+    from lvdc import _heap
+
+    def inner(_):
+        with _heap.keep_freed_memory():
+            return _heap._depth[0]
+
+    with _heap.keep_freed_memory():
+        with ThreadPoolExecutor(2) as pool:
+            depths = list(pool.map(inner, range(4)))
+        assert _heap._depth[0] in (0, 1)  # 0 where the C library has no mallopt: nothing counted
+    assert _heap._depth[0] == 0
+    assert all(d >= _heap._depth[0] for d in depths)
+
+
+def test_files_under_sync_at_end_are_not_fsynced_one_by_one(tmp_path, monkeypatch):
+    """lvdc._files: inside sync_at_end a committed file is left to the folder's one sync, also when
+    named by a relative path; outside it, it is fsynced before its rename."""
+    from lvdc import _files
+
+    synced = []
+    monkeypatch.setattr(_files, "_fsync", lambda p: synced.append(Path(p).name))
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "stage").mkdir()
+    with _files.sync_at_end(tmp_path / "stage"):
+        _files.atomic_write_text(Path("stage") / "a.txt", "a")
+        tmp = _files.temporary_name(Path("stage") / "b.bin")
+        tmp.write_bytes(b"b")
+        _files.commit_file(tmp, Path("stage") / "b.bin")
+        assert synced == []
+        tmp = _files.temporary_name(tmp_path / "outside.bin")
+        tmp.write_bytes(b"c")
+        _files.commit_file(tmp, tmp_path / "outside.bin")
+        assert synced == [tmp.name]  # a sibling of the staging folder is not under it
+    assert (tmp_path / "stage" / "a.txt").read_text() == "a" and (tmp_path / "stage" / "b.bin").read_bytes() == b"b"
