@@ -162,13 +162,15 @@ def bench_big(words: int, passes: int, workers: int, repeat: int = 1) -> None:
                 "floor": cpu["floor"]["words"] / cpu["floor"]["cpu"]}
     best = "" if repeat == 1 else f", best of {repeat}"
     print(f"decode + Parquet export of {n_w:,} words{best} (wall / CPU seconds):")
-    for k, label in (("n", f"{workers} workers"), ("1", "1 worker"), ("floor", "floor: read + frombuffer + shift/mask")):
-        print(f"  {label:40s} {wall[k]['seconds']:6.2f} s wall = {rate[k] / 1e6:6.2f} M words/s; CPU {cpu[k]['cpu']:6.2f} s"
-              f" = {rate_cpu[k] / 1e6:6.2f} M words/s{' at 2 cores busy' if k == 'n' else ' on one core'}")
-    print(f"  {workers} workers: {rate['n'] / 1e6:.2f} M words/s wall, {rate_cpu['n'] / 1e6:.2f} in CPU terms (target >= 8); "
-          f"{r['cpu'] / r['seconds']:.2f} cores busy; {workers} workers / 1 worker: {rate['n'] / rate['1']:.2f}x wall, "
-          f"CPU {cpu['n']['cpu'] / cpu['1']['cpu']:.2f}x as much; archive / floor: {rate['n'] / rate['floor']:.3f} wall, "
-          f"{rate_cpu['n'] / rate_cpu['floor']:.3f} in CPU terms")
+    labels = (("n", f"{workers} workers"), ("1", "1 worker"), ("floor", "floor: read + frombuffer + shift/mask"))
+    for k, label in labels:
+        print(f"  {label:40s} {wall[k]['seconds']:6.2f} s wall = {rate[k] / 1e6:6.2f} M words/s; "
+              f"CPU {cpu[k]['cpu']:6.2f} s = {rate_cpu[k] / 1e6:6.2f} M words/s"
+              f"{' at 2 cores busy' if k == 'n' else ' on one core'}")
+    print(f"  {workers} workers: {rate['n'] / 1e6:.2f} M words/s wall, {rate_cpu['n'] / 1e6:.2f} in CPU terms "
+          f"(target >= 8); {r['cpu'] / r['seconds']:.2f} cores busy; {workers} workers / 1 worker: "
+          f"{rate['n'] / rate['1']:.2f}x wall, CPU {cpu['n']['cpu'] / cpu['1']['cpu']:.2f}x as much; archive / floor: "
+          f"{rate['n'] / rate['floor']:.3f} wall, {rate_cpu['n'] / rate_cpu['floor']:.3f} in CPU terms")
     for k, label in (("n", f"{workers} workers"), ("1", "1 worker")):
         c = cpu[k]
         print(f"  Parquet encoding share, {label}: {c['encode_cpu']:.1f} s of {c['cpu']:.1f} s CPU = "
