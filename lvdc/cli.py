@@ -592,32 +592,21 @@ def _flown_orbit_rows(orbit: dict) -> list[list[str]]:
     ]
 
 
-def _memory_for_one_long_run() -> None:
-    """Memory settings for a long pipeline in one process (``lvdc demo``), which frees and allocates
-    large arrays step after step; each fresh page is faulted in and zeroed, and on a virtual
-    machine that hands freed pages back to its host that costs system time (issue 17; most of the
-    demo's kernel time was zeroing pages: perf, ``clear_page_erms``). Two settings, each measured
-    on the development VM in five alternated ``lvdc demo`` runs with other work on the cores:
-
-    - NumPy's transparent huge pages off (``NUMPY_MADVISE_HUGEPAGE=0``, NumPy's documented switch,
-      read when NumPy is imported; a value set by the user is kept): a fresh array is paged in
-      4 KiB at a time, not zeroed 2 MiB at a time. System time 1.5 -> 1.0 s (median).
-    - glibc ``mallopt``: no trimming of the heap's top, no separate mapping for blocks below
-      32 MiB, so freed memory is reused instead of faulted in again: about 30 % fewer page
-      faults, 0.3 s less system time (median), the same peak resident size.
+def _numpy_small_pages() -> None:
+    """NumPy's transparent huge pages off for a long pipeline in one process (``lvdc demo``), which
+    frees and allocates large arrays step after step: each fresh page is faulted in and zeroed, and
+    on a virtual machine that hands freed pages back to its host that costs system time (issue 17;
+    most of the demo's kernel time was zeroing pages: perf, ``clear_page_erms``). With
+    ``NUMPY_MADVISE_HUGEPAGE=0`` (NumPy's documented switch, read when NumPy is imported; a value set
+    by the user is kept) a fresh array is paged in 4 KiB at a time, not zeroed 2 MiB at a time:
+    system time 1.5 -> 1.0 s (median of five alternated demo runs on the development VM). The
+    other half, freed memory reused instead of faulted in again, is :func:`lvdc._heap.keep_freed_memory`
+    around the run (about 30 % fewer page faults, 0.3 s less system time, the same peak).
     """
-    import ctypes
     import os
 
     if "numpy" not in sys.modules:
         os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):  # not glibc: nothing to set
-        return
-    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc malloc.h
-    mallopt(m_trim_threshold, 2**31 - 1)
-    mallopt(m_mmap_threshold, 32 << 20)
 
 
 @cli.command("demo")
@@ -637,7 +626,9 @@ def demo_cmd(ctx: click.Context, out_dir: str, orbits: float, as_json: bool) -> 
     """
     import gc
 
-    _memory_for_one_long_run()
+    from lvdc._heap import keep_freed_memory
+
+    _numpy_small_pages()
     from lvdc.mission import run_demo
 
     # what is imported lives to the end: the collector need not walk it again at every full
@@ -652,7 +643,8 @@ def demo_cmd(ctx: click.Context, out_dir: str, orbits: float, as_json: bool) -> 
             else:
                 bar.update(task, description=step, completed=f)
 
-        s = run_demo(out_dir, orbits=orbits, progress=progress)
+        with keep_freed_memory():
+            s = run_demo(out_dir, orbits=orbits, progress=progress)
     if as_json:
         _print_json(s)
         ctx.exit(EXIT_OK if s["archive"]["status"] == "clean" else EXIT_ANOMALIES)
