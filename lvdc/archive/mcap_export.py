@@ -83,8 +83,10 @@ CHUNK_BYTES = 1 << 20  # mcap's default chunk size
 ZSTD_LEVEL = 1  # 3.4x faster than level 3 on these messages, 12 % larger (bench/bench_mcap.py)
 _BATCH_ROWS = 1 << 16
 WORKERS = 2  # threads building and compressing batches (the machine's two cores)
+# the fixed fields, and the other names in a sample message's protobuf scope (the value oneof, the
+# nested enum and its values, receipt_unix_ns's synthetic oneof): no quantity field may take them
 _FIXED = ("timestamp", "time_unix_ns", "receipt_unix_ns", "t_grr_s", "station", "source", "quality",
-          "quality_flags")
+          "quality_flags", "quantity", "Source", "realtime", "compressed", "other", "_receipt_unix_ns")
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 
@@ -119,10 +121,12 @@ def field_names(mnemonics) -> dict[str, str]:
 # Positions are uint64 throughout: numba checks a signed index for wraparound on every byte, which
 # keeps LLVM from vectorizing the copies (the kernel ran 4x slower with int64 positions, measured in
 # session 4). Mixing uint64 with an int64 gives a float in numba, hence the typed constants.
-_U0, _U1, _U2, _U8, _U9, _U10, _U100 = (np.uint64(k) for k in (0, 1, 2, 8, 9, 10, 100))
+_U0, _U1, _U2, _U7, _U8, _U9 = (np.uint64(k) for k in (0, 1, 2, 7, 8, 9))
 _U_S = np.uint64(S_NS)
-_P10 = np.array([10**k for k in range(20)], np.uint64)
-_D2 = np.frombuffer("".join(f"{k:02d}" for k in range(100)).encode(), np.uint8).copy()
+_U_7F, _U_80 = np.uint64(0x7F), np.uint64(0x80)
+# protobuf wire keys (field number << 3 | wire type; 0 varint, 1 64-bit, 2 length-delimited) of
+# the sample message's fixed fields (the numbers in _FIELD_NO) and of Timestamp's seconds, nanos
+_K_TS, _K_TIME, _K_RECV, _K_TGRR, _K_SEC, _K_NSEC = 0x0A, 0x10, 0x18, 0x21, 0x08, 0x10
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -133,44 +137,28 @@ def _copy(out, p, src, a, b):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _put_uint(out, p, u):
-    lo, hi = 1, 20
-    while lo < hi:  # the digit count: a binary search over the powers of ten
-        mid = (lo + hi) >> 1
-        if u >= _P10[mid]:
-            lo = mid + 1
-        else:
-            hi = mid
-    end = p + np.uint64(lo)
-    e = end
-    while u >= _U100:  # two digits at a time from a table
-        r = (u % _U100) * _U2
-        u //= _U100
-        out[e - _U1] = _D2[r + _U1]
-        out[e - _U2] = _D2[r]
-        e -= _U2
-    if u >= _U10:
-        out[e - _U1] = _D2[u * _U2 + _U1]
-        out[e - _U2] = _D2[u * _U2]
-    else:
-        out[e - _U1] = np.uint8(48 + u)
-    return end
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _put_int(out, p, v):
-    if v < 0:
-        out[p] = 45
-        return _put_uint(out, p + _U1, np.uint64(-v))
-    return _put_uint(out, p, np.uint64(v))
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
 def _put_le(out, p, v, nbytes):
     u = np.uint64(v)
     for i in range(nbytes):
         out[p + np.uint64(i)] = np.uint8(u & np.uint64(0xFF))
         u >>= _U8
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _put_varint(out, p, u):
+    """Base-128 varint of the unsigned ``u`` (protobuf encoding guide, "Base 128 Varints")."""
+    while u >= _U_80:
+        out[p] = np.uint8((u & _U_7F) | _U_80)
+        u >>= _U7
+        p += _U1
+    out[p] = np.uint8(u)
+    return p + _U1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _zigzag(v):
+    """sint64's ZigZag mapping: 0, -1, 1, -2 ... to 0, 1, 2, 3 ... (the sign moved to bit 0)."""
+    return np.uint64(v << 1) ^ np.uint64(v >> 63)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -185,15 +173,17 @@ def _sequence(chan, counters):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _build(t, grr_ns, log, pub, recv, rstate, has_recv, chan, seq, tail, val, vstr, voff, xi, xpay, xoff,
-           frag, foff, out, rec_off):
-    """MCAP Message records (opcode, length, channel, sequence, log/publish time, JSON) into ``out``.
+def _build(t, log, pub, recv, has_r, tgrr_bits, chan, seq, tail, val_bits, xi, xpay, xoff, frag, foff, out,
+           rec_off):
+    """MCAP Message records (opcode, length, channel, sequence, log/publish time, protobuf) into ``out``.
 
-    Fragments 0-5 of ``frag`` are the fixed JSON between the numbers, ``tail[i]`` the row's
-    ``,"station":..,"quality_flags":[..],"XS":`` (one fragment per station, source, quality and
-    quantity). ``rstate`` 0: no receipt time, 1: the same as the sample time, 2: another. A row
-    with ``xi >= 0`` is a ready payload ``xpay[xoff[xi]:xoff[xi + 1]]`` (a Log or LocationFix).
-    Returns the bytes written; ``rec_off[i]`` is where record i starts.
+    A sample's message, fields in number order as protobuf serializes them, zero scalars left
+    out (proto3): ``timestamp`` (seconds, nanos of ``log``), ``time_unix_ns`` (``t``, sint64),
+    ``receipt_unix_ns`` (``recv``, where ``has_r``), ``t_grr_s`` (the double of ``tgrr_bits``),
+    then ``frag[foff[tail[i]]:foff[tail[i] + 1]]`` (station, source, quality, quality_flags and the
+    value field's key, one fragment per station, source, quality and quantity) and the value's
+    8 bytes (``val_bits``). A row with ``xi >= 0`` is a ready payload ``xpay[xoff[xi]:xoff[xi + 1]]``
+    (a Log or LocationFix, JSON). Returns the bytes written; ``rec_off[i]`` is where record i starts.
     """
     p = _U0
     n = t.size
@@ -211,57 +201,167 @@ def _build(t, grr_ns, log, pub, recv, rstate, has_recv, chan, seq, tail, val, vs
             _put_le(out, p + _U1, q - p - _U9, 8)
             p = q
             continue
-        q = _copy(out, q, frag, foff[0], foff[1])  # {"timestamp":{"sec":
+        out[q] = _K_TS
+        ln = q + _U1  # the Timestamp's length: at most 12 bytes, one byte
+        q += _U2
         lg = np.uint64(log[i])
         s = lg // _U_S
-        q = _put_uint(out, q, s)
-        q = _copy(out, q, frag, foff[1], foff[2])  # ,"nsec":
-        q = _put_uint(out, q, lg - s * _U_S)
-        q = _copy(out, q, frag, foff[2], foff[3])  # },"time_unix_ns":
-        a = q
-        q = _put_int(out, q, t[i])
-        b = q
-        if has_recv:
-            q = _copy(out, q, frag, foff[3], foff[4])  # ,"receipt_unix_ns":
-            r = rstate[i]
-            if r == 0:
-                q = _copy(out, q, frag, foff[5], foff[6])  # null
-            elif r == 1:
-                q = _copy(out, q, out, a, b)  # the sample time's digits again
-            else:
-                q = _put_int(out, q, recv[i])
-        q = _copy(out, q, frag, foff[4], foff[5])  # ,"t_grr_s":
-        # (time - GRR) in ns as an exact decimal: it parses to the same double as (t - grr) / 1e9
-        d = t[i] - grr_ns
-        if d < 0:
-            out[q] = 45
-            q += _U1
-            d = -d
-        du = np.uint64(d)
-        sd = du // _U_S
-        q = _put_uint(out, q, sd)
-        out[q] = 46
-        q += _U1
-        f = du - sd * _U_S
-        for j in range(9):  # nine fraction digits, then the trailing zeros dropped (one kept)
-            out[q + np.uint64(8 - j)] = np.uint8(48 + f % _U10)
-            f //= _U10
-        nd = _U9
-        while nd > _U1 and out[q + nd - _U1] == 48:
-            nd -= _U1
-        q += nd
+        if s != _U0:
+            out[q] = _K_SEC
+            q = _put_varint(out, q + _U1, s)
+        ns = lg - s * _U_S
+        if ns != _U0:
+            out[q] = _K_NSEC
+            q = _put_varint(out, q + _U1, ns)
+        out[ln] = np.uint8(q - ln - _U1)
+        if t[i] != 0:
+            out[q] = _K_TIME
+            q = _put_varint(out, q + _U1, _zigzag(t[i]))
+        if has_r[i]:  # proto3 optional: present whenever the archive has the time, 0 included
+            out[q] = _K_RECV
+            q = _put_varint(out, q + _U1, _zigzag(recv[i]))
+        if tgrr_bits[i] != _U0:
+            out[q] = _K_TGRR
+            _put_le(out, q + _U1, tgrr_bits[i], 8)
+            q += _U9
         k = tail[i]
         q = _copy(out, q, frag, foff[k], foff[k + 1])
-        if np.isfinite(val[i]):
-            q = _copy(out, q, vstr, voff[i], voff[i + 1])
-        else:  # JSON has no NaN or Infinity
-            q = _copy(out, q, frag, foff[5], foff[6])  # null
-        out[q] = 125  # }
-        q += _U1
+        _put_le(out, q, val_bits[i], 8)  # a oneof member: written even when 0 (NaN and inf kept)
+        q += _U8
         _put_le(out, p + _U1, q - p - _U9, 8)  # record length: everything after opcode and length
         p = q
     rec_off[n] = p
     return p
+
+
+# --- the protobuf schema: a FileDescriptorSet, itself protobuf, encoded here -----------------------
+# (google/protobuf/descriptor.proto; no protobuf runtime needed to write it, the tests parse it
+# with the protobuf package and protobufjs). Field numbers of the messages used:
+# FileDescriptorSet.file 1; FileDescriptorProto name 1, package 2, dependency 3, message_type 4,
+# source_code_info 9, syntax 12; DescriptorProto name 1, field 2, enum_type 4, oneof_decl 8;
+# FieldDescriptorProto name 1, number 3, label 4, type 5, type_name 6, oneof_index 9, json_name 10,
+# proto3_optional 17; OneofDescriptorProto name 1; EnumDescriptorProto name 1, value 2;
+# EnumValueDescriptorProto name 1, number 2; SourceCodeInfo location 1; Location path 1, span 2,
+# leading_comments 3.
+_LABEL_OPTIONAL, _LABEL_REPEATED = 1, 3
+_T_DOUBLE, _T_STRING, _T_MESSAGE, _T_UINT32, _T_ENUM, _T_SINT64 = 1, 9, 11, 13, 14, 18
+# the sample message's fixed fields: name -> (number, type, label, type name, comment)
+_FIELD_NO = {"timestamp": 1, "time_unix_ns": 2, "receipt_unix_ns": 3, "t_grr_s": 4, "station": 5, "source": 6,
+             "quality": 7, "quality_flags": 8}
+VALUE_FIELD_BASE = 16  # the quantities' fields: 16, 17, ... in dictionary order (two-byte keys)
+SOURCE_OTHER = "other"  # a source name the archive's schema does not define (realtime, compressed)
+TIMESTAMP_PROTO = "google/protobuf/timestamp.proto"
+
+
+def _pb_varint(u: int) -> bytes:
+    out = bytearray()
+    while u >= 0x80:
+        out.append(u & 0x7F | 0x80)
+        u >>= 7
+    out.append(u)
+    return bytes(out)
+
+
+def _pb_key(number: int, wire: int) -> bytes:
+    return _pb_varint(number << 3 | wire)
+
+
+def _pb_int(number: int, v: int) -> bytes:
+    return _pb_key(number, 0) + _pb_varint(v)
+
+
+def _pb_bytes(number: int, data: bytes | str) -> bytes:
+    data = data.encode() if isinstance(data, str) else data
+    return _pb_key(number, 2) + _pb_varint(len(data)) + data
+
+
+def _pb_field(name: str, number: int, type_: int, *, label: int = _LABEL_OPTIONAL, type_name: str = "",
+              oneof: int | None = None, proto3_optional: bool = False) -> bytes:
+    b = _pb_bytes(1, name) + _pb_int(3, number) + _pb_int(4, label) + _pb_int(5, type_)
+    if type_name:
+        b += _pb_bytes(6, type_name)
+    if oneof is not None:
+        b += _pb_int(9, oneof)
+    b += _pb_bytes(10, name)  # json_name: the field's own name (no camelCase clashes between mnemonics)
+    if proto3_optional:
+        b += _pb_int(17, 1)
+    return b
+
+
+def _pb_enum(name: str, values) -> bytes:
+    return _pb_bytes(1, name) + b"".join(_pb_bytes(2, _pb_bytes(1, v) + _pb_int(2, k)) for k, v in enumerate(values))
+
+
+def _pb_file(name: str, package: str, messages: list[bytes], *, deps=(), comments=()) -> bytes:
+    b = _pb_bytes(1, name) + _pb_bytes(2, package) + b"".join(_pb_bytes(3, d) for d in deps)
+    b += b"".join(_pb_bytes(4, m) for m in messages)
+    if comments:  # SourceCodeInfo: a comment on each (path) of the file, as protoc keeps them
+        locs = [_pb_bytes(1, b"".join(_pb_varint(k) for k in path)) + _pb_bytes(2, b"\x00\x00\x00")
+                + _pb_bytes(3, " " + text + "\n") for path, text in comments]
+        b += _pb_bytes(9, b"".join(_pb_bytes(1, loc) for loc in locs))
+    return b + _pb_bytes(12, "proto3")
+
+
+# google/protobuf/timestamp.proto's Timestamp, the well-known type Foxglove reads as a time
+_TIMESTAMP_FILE = _pb_file(TIMESTAMP_PROTO, "google.protobuf", [
+    _pb_bytes(1, "Timestamp") + _pb_bytes(2, _pb_field("seconds", 1, 3)) + _pb_bytes(2, _pb_field("nanos", 2, 5))])
+
+
+def message_name(groups) -> dict[str, str]:
+    """Protobuf message name of each group (``lvdc.<name>``): :func:`field_names`' identifiers."""
+    return field_names(groups)
+
+
+def _descriptor_set(msg: str, rows: list[dict], fields: dict, has_recv: bool) -> bytes:
+    """The FileDescriptorSet of group message ``lvdc.<msg>`` (MCAP schema encoding ``protobuf``).
+
+    ``syntax = "proto3"``; in ``.proto`` terms::
+
+        message <msg> {
+          enum Source { realtime = 0; compressed = 1; other = 2; }
+          google.protobuf.Timestamp timestamp = 1;   // on the log_time epoch
+          sint64 time_unix_ns = 2;
+          optional sint64 receipt_unix_ns = 3;       // only if the archive has receipt_time
+          double t_grr_s = 4;
+          string station = 5;
+          Source source = 6;
+          uint32 quality = 7;
+          repeated string quality_flags = 8;
+          oneof quantity { double XS = 16; double YS = 17; ... }   // the group's quantities
+        }
+    """
+    qual = ", ".join(f"{v}={k}" for k, v in QUALITY_FLAGS.items())
+    fixed = [
+        ("timestamp", _T_MESSAGE, {"type_name": ".google.protobuf.Timestamp"},
+         "sample time on the log_time epoch (the lvdc metadata record's log_time_epoch: unix, or grr for a "
+         "mission before 1970)"),
+        ("time_unix_ns", _T_SINT64, {}, "sample time, ns since 1970-01-01 UTC (negative before)"),
+        ("receipt_unix_ns", _T_SINT64, {"oneof": 1, "proto3_optional": True},
+         "ground receipt time, ns since 1970-01-01 UTC (absent: not known)"),
+        ("t_grr_s", _T_DOUBLE, {}, "mission time from guidance reference release [s]"),
+        ("station", _T_STRING, {}, "ground station that received the word"),
+        ("source", _T_ENUM, {"type_name": f".lvdc.{msg}.Source"},
+         "realtime: telemetered as taken; compressed: reconstructed (lossy) from a compression dump"),
+        ("quality", _T_UINT32, {}, f"bit flags: {qual}"),
+        ("quality_flags", _T_STRING, {"label": _LABEL_REPEATED}, "names of the quality bits set"),
+    ]
+    if not has_recv:
+        fixed = [f for f in fixed if f[0] != "receipt_unix_ns"]
+    parts, comments = [], []
+    for k, (name, type_, kw, doc) in enumerate(fixed):
+        parts.append(_pb_bytes(2, _pb_field(name, _FIELD_NO[name], type_, **kw)))
+        comments.append(([4, 0, 2, k], doc))
+    for j, r in enumerate(rows):
+        doc = f"{r['name']} [{r['unit']}]" + (f": {r['description']}" if r.get("description") else "")
+        parts.append(_pb_bytes(2, _pb_field(fields[r["name"]], VALUE_FIELD_BASE + j, _T_DOUBLE, oneof=0)))
+        comments.append(([4, 0, 2, len(fixed) + j], doc))
+    body = (_pb_bytes(1, msg) + b"".join(parts) + _pb_bytes(4, _pb_enum("Source", SOURCES + (SOURCE_OTHER,)))
+            + _pb_bytes(8, _pb_bytes(1, "quantity")))  # oneof 0: the one quantity a message carries
+    if has_recv:  # proto3 optional is a synthetic oneof, after the real ones
+        body += _pb_bytes(8, _pb_bytes(1, "_receipt_unix_ns"))
+    comments.insert(0, ([4, 0], f"lvdc.{msg}: one sample of a quantity of this measurement group"))
+    lvdc_file = _pb_file(f"lvdc/{msg}.proto", "lvdc", [body], deps=[TIMESTAMP_PROTO], comments=comments)
+    return _pb_bytes(1, _TIMESTAMP_FILE) + _pb_bytes(1, lvdc_file)
 
 
 # --- reading the samples in time order --------------------------------------------------------------
@@ -344,12 +444,18 @@ class _Export:
         self.bad = 0
         self.unknown = 0
         self.issues: list[dict] = []
-        self._field_frags = [(",%s:" % json.dumps(self.fields[r["name"]])).encode() for r in rows]
-        self._qual_frags = [f'{q},"quality_flags":{json.dumps([k for k, bit in QUALITY_FLAGS.items() if q & bit], separators=(",", ":"))}'.encode()
-                            for q in range(256)]
-        # fragments 0-5 the fixed JSON; then one tail per (station and source, quality, quantity) seen
-        self._frags = [b'{"timestamp":{"sec":', b',"nsec":', b'},"time_unix_ns":', b',"receipt_unix_ns":',
-                       b',"t_grr_s":', b"null"]
+        self.messages = message_name(self.groups)  # group -> protobuf message name (lvdc.<name>)
+        # each quantity's field number in its group's message: 16, 17, ... in dictionary order
+        pos_in_group = {g: 0 for g in self.groups}
+        self.value_no = []
+        for r in rows:
+            self.value_no.append(VALUE_FIELD_BASE + pos_in_group[r["group"]])
+            pos_in_group[r["group"]] += 1
+        self._field_frags = [_pb_key(no, 1) for no in self.value_no]  # the double's key
+        self._qual_frags = [(_pb_int(_FIELD_NO["quality"], q) if q else b"") + b"".join(
+            _pb_bytes(_FIELD_NO["quality_flags"], k) for k, bit in QUALITY_FLAGS.items() if q & bit) for q in range(256)]
+        # one tail per (station and source, quality, quantity) seen
+        self._frags: list[bytes] = []
         self._tail_lut = np.full(0, -1, np.int64)
         self._pool = None
         self._free: queue.SimpleQueue = queue.SimpleQueue()  # output buffers the workers hand back
@@ -360,18 +466,21 @@ class _Export:
             lens = np.array([len(f) for f in self._frags], np.uint64)
             foff = np.zeros(lens.size + 1, np.uint64)
             np.cumsum(lens, out=foff[1:])
-            self._pool = (np.frombuffer(b"".join(self._frags), np.uint8), foff, int(lens[6:].max(initial=0)))
+            self._pool = (np.frombuffer(b"".join(self._frags), np.uint8), foff, int(lens.max(initial=0)))
         return self._pool
 
     def ctx(self, station: str, source: str) -> int:
         key = (station, source)
         if key not in self.ctx_of:
             self.ctx_of[key] = len(self.ctx_frags)
-            self.ctx_frags.append(f',"station":{json.dumps(station)},"source":{json.dumps(source)},"quality":'.encode())
+            # proto3 leaves out the enum's zero (realtime); a name the schema lacks is "other"
+            code = SOURCES.index(source) if source in SOURCES else len(SOURCES)
+            self.ctx_frags.append(_pb_bytes(_FIELD_NO["station"], station.encode("utf-8", "backslashreplace"))
+                                  + (_pb_int(_FIELD_NO["source"], code) if code else b""))
         return self.ctx_of[key]
 
     def tails(self, ctx: np.ndarray, q: np.ndarray, code: np.ndarray) -> np.ndarray:
-        """Each row's tail fragment (station, source, quality and flags, field name), made once."""
+        """Each row's tail fragment (station, source, quality and flags, the value's key), made once."""
         nc = len(self.rows)
         key = (ctx.astype(np.int64) * 256 + q) * nc + code
         need = len(self.ctx_frags) * 256 * nc
@@ -551,25 +660,33 @@ class _Export:
             r, rnull = x["r"], x["r_null"]
             ok = ~rnull & (r >= self.base_ns) & (r <= self.base_ns + MAX_LOG_NS)
             pub = np.where(ok, r - self.base_ns, log)
-            rstate = np.where(rnull, 0, np.where(r == t, 1, 2)).astype(np.int8)
+            has_r = ~rnull
         else:
-            r, rstate, pub = np.zeros(n, np.int64), np.zeros(n, np.int8), log
-        cols = {"t": t, "log": log, "pub": pub, "r": r, "rstate": rstate, "chan": self.chan_of_name[x["code"]],
-                "tail": self.tails(x["ctx"], x["q"], x["code"]), "v": x["v"], "xi": np.full(n, -1, np.int64)}
+            r, has_r, pub = np.zeros(n, np.int64), np.zeros(n, bool), log
+        # t_grr_s: (t - GRR) / 1e9, the double nearest the exact quotient (as the decimal text of the
+        # JSON messages parsed): exact operands and one IEEE division up to 2**53 ns (104 days),
+        # Python's correctly rounded int division beyond
+        d = t - self.grr_ns
+        tgrr = d / 1e9
+        for i in np.flatnonzero(np.abs(d) > 2**53).tolist():
+            tgrr[i] = int(d[i]) / S_NS
+        cols = {"t": t, "log": log, "pub": pub, "r": r, "has_r": has_r, "tgrr": tgrr.view(np.uint64),
+                "chan": self.chan_of_name[x["code"]], "tail": self.tails(x["ctx"], x["q"], x["code"]),
+                "v": np.ascontiguousarray(x["v"], np.float64).view(np.uint64), "xi": np.full(n, -1, np.int64)}
         xpay, xoff = np.zeros(0, np.uint8), np.zeros(1, np.uint64)
         if extra is not None and extra[0].size:
             et, echan, payload = extra
             pos = np.searchsorted(t, et, side="right")  # after the samples of the same time
             elog = np.clip(et - self.base_ns, 0, MAX_LOG_NS)
-            fill = {"t": et, "log": elog, "pub": elog, "r": 0, "rstate": 0, "chan": echan, "tail": 0, "v": 0.0,
-                    "xi": np.arange(et.size)}
+            fill = {"t": et, "log": elog, "pub": elog, "r": 0, "has_r": False, "tgrr": 0, "chan": echan, "tail": 0,
+                    "v": 0, "xi": np.arange(et.size)}
             cols = {k: np.insert(v, pos, fill[k]) for k, v in cols.items()}
             bufs = payload.buffers()
             xoff = np.frombuffer(bufs[1], np.int32, count=len(payload) + 1, offset=payload.offset * 4).astype(np.uint64)
             xpay = np.frombuffer(bufs[2], np.uint8) if bufs[2] is not None else xpay
         cols["seq"] = _sequence(cols["chan"], counters)
         frag, foff, max_tail = self.pool()
-        return {**cols, "grr_ns": self.grr_ns, "has_recv": has_recv, "xpay": xpay, "xoff": xoff, "frag": frag,
+        return {**cols, "xpay": xpay, "xoff": xoff, "frag": frag,
                 "foff": foff, "max_tail": max_tail, "free": self._free}
 
 
@@ -580,16 +697,13 @@ def _encode(job: dict) -> list[tuple]:
     """Build a batch's records and cut them into compressed chunks with their message indexes (a
     worker thread: numba, Arrow, zstd and zlib release the GIL). Returns one tuple a chunk:
     (compressed bytes, first and last log time, CRC of the records, their size, message index)."""
-    v, log, chan = job["v"], job["log"], job["chan"]
+    log, chan = job["log"], job["chan"]
     n = log.size
     if not n:
         return []
-    vs = pc.cast(pa.array(v), pa.string())  # shortest round-trip text, as repr gives
-    vbuf = vs.buffers()
-    voff = np.frombuffer(vbuf[1], np.int32, count=n + 1, offset=vs.offset * 4).astype(np.uint64)
-    vstr = np.frombuffer(vbuf[2], np.uint8) if vbuf[2] is not None else np.zeros(0, np.uint8)
-    # the most a record can take: header, fixed JSON, five numbers of at most 21 characters, tail, value
-    need = n * (31 + 80 + 5 * 21 + 1 + job["max_tail"]) + vstr.size + job["xpay"].size
+    # the most a record can take: header 31, Timestamp 12, two sint64 keys and varints 22, t_grr_s 9,
+    # the tail, the value 8 (and the JSON payloads of the extra messages)
+    need = n * (31 + 12 + 22 + 9 + 8 + job["max_tail"]) + job["xpay"].size
     free = job["free"]
     try:  # reuse a buffer: fresh pages cost a page fault each, a third of the building time
         out = free.get_nowait()
@@ -599,9 +713,8 @@ def _encode(job: dict) -> list[tuple]:
         out = np.empty(need, np.uint8)
     try:
         rec_off = np.empty(n + 1, np.uint64)
-        used = _build(job["t"], job["grr_ns"], log, job["pub"], job["r"], job["rstate"], job["has_recv"], chan,
-                      job["seq"], job["tail"], v, vstr, voff, job["xi"], job["xpay"], job["xoff"], job["frag"],
-                      job["foff"], out, rec_off)
+        used = _build(job["t"], log, job["pub"], job["r"], job["has_r"], job["tgrr"], chan, job["seq"], job["tail"],
+                      job["v"], job["xi"], job["xpay"], job["xoff"], job["frag"], job["foff"], out, rec_off)
         cctx = getattr(_local, "cctx", None)
         if cctx is None:  # a compressor is not shared between threads
             cctx = _local.cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
@@ -992,35 +1105,6 @@ class _File:
         self.f.write(MCAP0_MAGIC)
 
 
-def _schema(g: str, rows: list[dict], fields: dict, has_recv: bool) -> dict:
-    qual = ", ".join(f"{v}={k}" for k, v in QUALITY_FLAGS.items())
-    props = {
-        "timestamp": {"type": "object", "title": "time",
-                      "description": "sample time on the log_time epoch (the lvdc metadata record's "
-                                     "log_time_epoch: unix, or grr for a mission before 1970)",
-                      "properties": {"sec": {"type": "integer", "minimum": 0, "maximum": 2**32 - 1},
-                                     "nsec": {"type": "integer", "minimum": 0, "maximum": S_NS - 1}}},
-        "time_unix_ns": {"type": "integer", "description": "sample time, ns since 1970-01-01 UTC (negative before)"},
-    }
-    if has_recv:
-        props["receipt_unix_ns"] = {"type": ["integer", "null"],
-                                    "description": "ground receipt time, ns since 1970-01-01 UTC"}
-    props.update({
-        "t_grr_s": {"type": "number", "description": "mission time from guidance reference release [s]"},
-        "station": {"type": "string", "description": "ground station that received the word"},
-        "source": {"type": "string", "enum": list(SOURCES),
-                   "description": "realtime: telemetered as taken; compressed: reconstructed (lossy) from a "
-                                  "compression dump"},
-        "quality": {"type": "integer", "minimum": 0, "maximum": 255, "description": f"bit flags: {qual}"},
-        "quality_flags": {"type": "array", "items": {"type": "string", "enum": list(QUALITY_FLAGS)},
-                          "description": "names of the quality bits set"},
-    })
-    for r in rows:
-        desc = f"{r['name']} [{r['unit']}]" + (f": {r['description']}" if r.get("description") else "")
-        props[fields[r["name"]]] = {"type": ["number", "null"], "title": r["name"], "description": desc}
-    return {"type": "object", "title": f"lvdc.{g}", "properties": props}
-
-
 # the Plot panels of the layout written beside the MCAP: (title, quantities); a quantity the
 # dictionary does not hold is left out, and a plot left with none
 LAYOUT_PLOTS = (
@@ -1154,14 +1238,15 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
         schemas, channels = [], []
         for k, g in enumerate(ex.groups):
             rows = [r for r in dict_rows if r["group"] == g]
-            sch = Schema(id=k + 1, name=f"lvdc.{g}", encoding="jsonschema",
-                         data=json.dumps(_schema(g, rows, ex.fields, has_recv)).encode())
+            msg = ex.messages[g]
+            sch = Schema(id=k + 1, name=f"lvdc.{msg}", encoding="protobuf",
+                         data=_descriptor_set(msg, rows, ex.fields, has_recv))
             meta = {"units": json.dumps({ex.fields[r["name"]]: r["unit"] for r in rows}),
                     "mnemonics": json.dumps({ex.fields[r["name"]]: r["name"] for r in rows}),
                     "id_octal": json.dumps({ex.fields[r["name"]]: r.get("id_octal", "") for r in rows}),
                     "dictionary_sha256": sha, "log_time_epoch": ex.epoch}
             schemas.append(sch)
-            channels.append(Channel(id=k + 1, topic=f"/lvdc/{g}", message_encoding="json", schema_id=k + 1,
+            channels.append(Channel(id=k + 1, topic=f"/lvdc/{g}", message_encoding="protobuf", schema_id=k + 1,
                                     metadata=meta))
         fox_id = {}
         for name in dict.fromkeys(EXTRA_TOPICS.values()):
