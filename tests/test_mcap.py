@@ -76,14 +76,68 @@ def _archive(root: Path, passes, grr_ns=GRR_NS, mission="SA-203", row_group_size
 
 
 def _read(path):
+    """(summary, metadata, [(channel, message, payload)]): every message decoded by its schema, the
+    samples' protobuf by mcap-protobuf-support (the protobuf package) into the dict the JSON
+    messages were (``_as_dict``), each checked to re-serialize to its exact bytes."""
+    from mcap.decoder import DecoderFactory as JsonFactory
     from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    class Json(JsonFactory):
+        def decoder_for(self, message_encoding, schema):
+            return json.loads if message_encoding == "json" else None
 
     with open(path, "rb") as f:
-        r = make_reader(f)
+        r = make_reader(f, decoder_factories=[DecoderFactory(), Json()])
         summary = r.get_summary()
         meta = {m.name: m.metadata for m in r.iter_metadata()}
-        msgs = [(ch, msg, json.loads(msg.data)) for _, ch, msg in r.iter_messages(log_time_order=False)]
+        msgs = []
+        for sch, ch, msg, dec in r.iter_decoded_messages(log_time_order=False):
+            if ch.message_encoding == "protobuf":
+                assert sch.encoding == "protobuf" and dec.DESCRIPTOR.full_name == sch.name
+                assert dec.SerializeToString(deterministic=True) == msg.data  # canonical: fields in order, no extras
+                msgs.append((ch, msg, _as_dict(dec)))
+            else:
+                assert ch.message_encoding == "json" and sch.encoding == "jsonschema"
+                msgs.append((ch, msg, dec))
     return summary, meta, msgs
+
+
+def _as_dict(m) -> dict:
+    """A sample message as the JSON message held it: timestamp as {sec, nsec}, source by its enum
+    name, receipt_unix_ns None when absent (if the schema has it), only the quantity set."""
+    d = m.DESCRIPTOR
+    out = {"timestamp": {"sec": m.timestamp.seconds, "nsec": m.timestamp.nanos}, "time_unix_ns": m.time_unix_ns}
+    if "receipt_unix_ns" in d.fields_by_name:
+        out["receipt_unix_ns"] = m.receipt_unix_ns if m.HasField("receipt_unix_ns") else None
+    out.update({"t_grr_s": m.t_grr_s, "station": m.station,
+                "source": d.enum_types_by_name["Source"].values_by_number[m.source].name,
+                "quality": m.quality, "quality_flags": list(m.quality_flags)})
+    (set_,) = [f for f, _ in m.ListFields() if f.containing_oneof is not None and f.containing_oneof.name == "quantity"]
+    out[set_.name] = getattr(m, set_.name)
+    return out
+
+
+def _fields(schema) -> set[str]:
+    """The field names of a channel's schema (a JSON schema's properties, a protobuf message's fields)."""
+    if schema.encoding == "jsonschema":
+        return set(json.loads(schema.data)["properties"])
+    return set(_message_descriptor(schema).fields_by_name)
+
+
+def _message_descriptor(schema):
+    from google.protobuf import descriptor_pb2, descriptor_pool
+
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    for fd in fds.file:  # dependencies first, as the set lists them
+        pool.Add(fd)
+    return pool.FindMessageTypeByName(schema.name)
+
+
+def _same(a, b) -> bool:
+    """Equal, a NaN equal to a NaN (the value field keeps NaN and infinities; JSON held null)."""
+    return a == b or (isinstance(a, float) and isinstance(b, float) and np.isnan(a) and np.isnan(b))
 
 
 def _value_field(payload, schema_fields):

@@ -173,27 +173,38 @@ def _sequence(chan, counters):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _build(t, log, pub, recv, has_r, tgrr_bits, chan, seq, tail, val_bits, xi, xpay, xoff, frag, foff, out,
-           rec_off):
+def _build(t, base_ns, grr_ns, max_log, recv, has_r, tgrr_exact, chan, seq, tail, val_bits, xi, xpay, xoff, frag,
+           foff, out, rec_off, log):
     """MCAP Message records (opcode, length, channel, sequence, log/publish time, protobuf) into ``out``.
 
-    A sample's message, fields in number order as protobuf serializes them, zero scalars left
-    out (proto3): ``timestamp`` (seconds, nanos of ``log``), ``time_unix_ns`` (``t``, sint64),
-    ``receipt_unix_ns`` (``recv``, where ``has_r``), ``t_grr_s`` (the double of ``tgrr_bits``),
-    then ``frag[foff[tail[i]]:foff[tail[i] + 1]]`` (station, source, quality, quality_flags and the
-    value field's key, one fragment per station, source, quality and quantity) and the value's
-    8 bytes (``val_bits``). A row with ``xi >= 0`` is a ready payload ``xpay[xoff[xi]:xoff[xi + 1]]``
-    (a Log or LocationFix, JSON). Returns the bytes written; ``rec_off[i]`` is where record i starts.
+    ``log[i]``: the time on the log_time epoch (``t - base_ns``, held in 0 .. ``max_log``); the
+    publish time is the receipt time on that epoch where ``has_r`` and it fits, else ``log``. A
+    sample's message, fields in number order as protobuf serializes them, zero scalars left out
+    (proto3): ``timestamp`` (seconds, nanos of ``log``), ``time_unix_ns`` (``t``, sint64),
+    ``receipt_unix_ns`` (where ``has_r``), ``t_grr_s`` (``(t - grr_ns) / 1e9``, or
+    ``tgrr_exact[i]`` if that is not empty), then ``frag[foff[tail[i]]:foff[tail[i] + 1]]``
+    (station, source, quality, quality_flags and the value field's key, one fragment per station,
+    source, quality and quantity) and the value's 8 bytes (``val_bits``). A row with ``xi >= 0`` is
+    a ready payload ``xpay[xoff[xi]:xoff[xi + 1]]`` (a Log or LocationFix, JSON). Returns the bytes
+    written; ``rec_off[i]`` is where record i starts.
     """
     p = _U0
     n = t.size
+    exact = tgrr_exact.size > 0
+    f64 = np.empty(1, np.float64)  # a double's bits, through a view (numba has no scalar bit cast)
+    f64_bits = f64.view(np.uint64)
     for i in range(n):
+        lg = min(max(t[i] - base_ns, 0), max_log)
+        log[i] = lg
+        pub = lg
+        if has_r[i] and recv[i] >= base_ns and recv[i] <= base_ns + max_log:
+            pub = recv[i] - base_ns
         rec_off[i] = p
         out[p] = 0x05
         _put_le(out, p + np.uint64(9), chan[i], 2)
         _put_le(out, p + np.uint64(11), seq[i], 4)
-        _put_le(out, p + np.uint64(15), log[i], 8)
-        _put_le(out, p + np.uint64(23), pub[i], 8)
+        _put_le(out, p + np.uint64(15), lg, 8)
+        _put_le(out, p + np.uint64(23), pub, 8)
         q = p + np.uint64(31)
         x = xi[i]
         if x >= 0:
@@ -204,12 +215,12 @@ def _build(t, log, pub, recv, has_r, tgrr_bits, chan, seq, tail, val_bits, xi, x
         out[q] = _K_TS
         ln = q + _U1  # the Timestamp's length: at most 12 bytes, one byte
         q += _U2
-        lg = np.uint64(log[i])
-        s = lg // _U_S
+        ul = np.uint64(lg)
+        s = ul // _U_S
         if s != _U0:
             out[q] = _K_SEC
             q = _put_varint(out, q + _U1, s)
-        ns = lg - s * _U_S
+        ns = ul - s * _U_S
         if ns != _U0:
             out[q] = _K_NSEC
             q = _put_varint(out, q + _U1, ns)
@@ -220,9 +231,11 @@ def _build(t, log, pub, recv, has_r, tgrr_bits, chan, seq, tail, val_bits, xi, x
         if has_r[i]:  # proto3 optional: present whenever the archive has the time, 0 included
             out[q] = _K_RECV
             q = _put_varint(out, q + _U1, _zigzag(recv[i]))
-        if tgrr_bits[i] != _U0:
+        tg = tgrr_exact[i] if exact else np.float64(t[i] - grr_ns) / 1e9
+        if tg != 0.0:
             out[q] = _K_TGRR
-            _put_le(out, q + _U1, tgrr_bits[i], 8)
+            f64[0] = tg
+            _put_le(out, q + _U1, f64_bits[0], 8)
             q += _U9
         k = tail[i]
         q = _copy(out, q, frag, foff[k], foff[k + 1])
@@ -232,6 +245,27 @@ def _build(t, log, pub, recv, has_r, tgrr_bits, chan, seq, tail, val_bits, xi, x
         p = q
     rec_off[n] = p
     return p
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _chunk_index(chan, log, rec_off, a, e, n_chan):
+    """The message index of records a..e (one chunk): (log_time, offset in the chunk) pairs grouped
+    by channel in channel order, time order kept (a counting sort), and the count per channel."""
+    counts = np.zeros(n_chan, np.int64)
+    for i in range(a, e):
+        counts[chan[i]] += 1
+    start = np.zeros(n_chan, np.int64)
+    for c in range(1, n_chan):
+        start[c] = start[c - 1] + counts[c - 1]
+    entries = np.empty((e - a, 2), np.uint64)
+    base = rec_off[a]
+    for i in range(a, e):
+        c = chan[i]
+        j = start[c]
+        entries[j, 0] = np.uint64(log[i])
+        entries[j, 1] = rec_off[i] - base
+        start[c] = j + 1
+    return entries, counts
 
 
 # --- the protobuf schema: a FileDescriptorSet, itself protobuf, encoded here -----------------------
@@ -366,6 +400,9 @@ def _descriptor_set(msg: str, rows: list[dict], fields: dict, has_recv: bool) ->
 
 # --- reading the samples in time order --------------------------------------------------------------
 
+_ISSUE_COLUMNS = ("pass_id", "frame", "byte_offset")  # read only for a batch with a bad time
+
+
 class _Stream:
     """One samples file as a stream of prepared batches (good rows only), in time order."""
 
@@ -386,13 +423,38 @@ class _Stream:
         declared = md.num_row_groups > 0 and all(
             (sc := md.row_group(i).sorting_columns) and sc[0].column_index == names.index("time")
             and not sc[0].descending for i in range(md.num_row_groups))
+        self.pf, self.lazy, self._group = pf, [], None
+        self.batch_start = self._row = 0  # the file row of the batch's first row, and of the next's
         if declared or self._sorted(pf, batch_rows):
-            self._it = pf.iter_batches(batch_size=batch_rows, columns=cols)
+            # the columns only an issue row needs are read when a batch has one (_column): they
+            # were 40 % of the reading CPU; Arrow's thread pool is off (the workers fill the cores)
+            self.lazy = [c for c in _ISSUE_COLUMNS if c in cols]
+            self._it = pf.iter_batches(batch_size=batch_rows, columns=[c for c in cols if c not in self.lazy],
+                                       use_threads=False)
         else:  # not sorted by time (not one the archive writes): a pass fits in memory, sort it
             table = pf.read(columns=cols).sort_by("time")
             self._it = iter(table.to_batches(max_chunksize=batch_rows))
         self._last_t = None
         self.exhausted = False
+
+    def column(self, b: pa.RecordBatch, name: str):
+        """Column ``name`` of batch ``b`` (None if the file has none): from the batch, or for a lazy
+        one read from the batch's row groups (the last group read is kept: bad rows come in runs)."""
+        if name in b.schema.names:
+            return b.column(name)
+        if name not in self.lazy:
+            return None
+        parts, pos, start, end = [], 0, self.batch_start, self.batch_start + b.num_rows
+        md = self.pf.metadata
+        for i in range(md.num_row_groups):
+            k = md.row_group(i).num_rows
+            if pos < end and pos + k > start:
+                if self._group is None or self._group[0] != i:
+                    self._group = (i, self.pf.read_row_group(i, columns=self.lazy))
+                a = max(start - pos, 0)
+                parts.append(self._group[1].column(name).slice(a, min(end - pos, k) - a))
+            pos += k
+        return pa.chunked_array([c for p in parts for c in p.chunks], parts[0].type).combine_chunks()
 
     @staticmethod
     def _sorted(pf, batch_rows) -> bool:
@@ -407,6 +469,7 @@ class _Stream:
     def next(self):
         """The next non-empty prepared batch, or None at the end."""
         for b in self._it:
+            self.batch_start, self._row = self._row, self._row + b.num_rows
             r = self.ex.prepare(b, self)
             if r is not None:
                 return r
@@ -556,14 +619,16 @@ class _Export:
         self.bad += idx.size
 
         def col(name, fill):
-            if name not in b.schema.names:
+            c = st.column(b, name)
+            if c is None:
                 return np.full(n, fill, np.int64)
-            return b.column(name).cast(pa.int64()).fill_null(fill).to_numpy(zero_copy_only=False)
+            return c.cast(pa.int64()).fill_null(fill).to_numpy(zero_copy_only=False)
 
         frame, off = col("frame", -1)[idx], col("byte_offset", -1)[idx]
         ts = t[idx]
-        pass_ids = (b.column("pass_id").take(pa.array(idx)).cast(pa.string()).to_pylist()
-                    if "pass_id" in b.schema.names else [""] * idx.size)
+        pid_col = st.column(b, "pass_id")
+        pass_ids = (pid_col.take(pa.array(idx)).cast(pa.string()).to_pylist() if pid_col is not None
+                    else [""] * idx.size)
         reason = np.where(ts == np.iinfo(np.int64).min, 0, np.where(ts < lo, 1, 2))
         start = np.ones(idx.size, bool)
         start[1:] = (frame[1:] != frame[:-1]) | (reason[1:] != reason[:-1]) | (np.diff(idx) != 1)
@@ -655,38 +720,34 @@ class _Export:
                  "q": np.empty(0, np.uint8), "v": np.empty(0)}
         t = x["t"]
         n = t.size
-        log = np.maximum(t - self.base_ns, 0)
         if has_recv and "r" in x:
-            r, rnull = x["r"], x["r_null"]
-            ok = ~rnull & (r >= self.base_ns) & (r <= self.base_ns + MAX_LOG_NS)
-            pub = np.where(ok, r - self.base_ns, log)
-            has_r = ~rnull
+            r, has_r = x["r"], ~x["r_null"]
         else:
-            r, has_r, pub = np.zeros(n, np.int64), np.zeros(n, bool), log
-        # t_grr_s: (t - GRR) / 1e9, the double nearest the exact quotient (as the decimal text of the
-        # JSON messages parsed): exact operands and one IEEE division up to 2**53 ns (104 days),
-        # Python's correctly rounded int division beyond
-        d = t - self.grr_ns
-        tgrr = d / 1e9
-        for i in np.flatnonzero(np.abs(d) > 2**53).tolist():
-            tgrr[i] = int(d[i]) / S_NS
-        cols = {"t": t, "log": log, "pub": pub, "r": r, "has_r": has_r, "tgrr": tgrr.view(np.uint64),
-                "chan": self.chan_of_name[x["code"]], "tail": self.tails(x["ctx"], x["q"], x["code"]),
+            r, has_r = np.zeros(n, np.int64), np.zeros(n, bool)
+        cols = {"t": t, "r": r, "has_r": has_r, "chan": self.chan_of_name[x["code"]],
+                "tail": self.tails(x["ctx"], x["q"], x["code"]),
                 "v": np.ascontiguousarray(x["v"], np.float64).view(np.uint64), "xi": np.full(n, -1, np.int64)}
         xpay, xoff = np.zeros(0, np.uint8), np.zeros(1, np.uint64)
         if extra is not None and extra[0].size:
             et, echan, payload = extra
             pos = np.searchsorted(t, et, side="right")  # after the samples of the same time
-            elog = np.clip(et - self.base_ns, 0, MAX_LOG_NS)
-            fill = {"t": et, "log": elog, "pub": elog, "r": 0, "has_r": False, "tgrr": 0, "chan": echan, "tail": 0,
-                    "v": 0, "xi": np.arange(et.size)}
+            fill = {"t": et, "r": 0, "has_r": False, "chan": echan, "tail": 0, "v": 0, "xi": np.arange(et.size)}
             cols = {k: np.insert(v, pos, fill[k]) for k, v in cols.items()}
             bufs = payload.buffers()
             xoff = np.frombuffer(bufs[1], np.int32, count=len(payload) + 1, offset=payload.offset * 4).astype(np.uint64)
             xpay = np.frombuffer(bufs[2], np.uint8) if bufs[2] is not None else xpay
         cols["seq"] = _sequence(cols["chan"], counters)
+        # t_grr_s: (t - GRR) / 1e9, the double nearest the exact quotient (as the decimal text of the
+        # JSON messages parsed): the kernel's one IEEE division of exact operands is that up to
+        # 2**53 ns (104 days); past it (the batch is in time order: its ends tell) Python's
+        # correctly rounded int division, for the whole batch
+        tt = cols["t"]
+        exact = np.zeros(0)
+        if tt.size and max(abs(int(tt[0]) - self.grr_ns), abs(int(tt[-1]) - self.grr_ns)) > 2**53:
+            exact = np.array([(int(v) - self.grr_ns) / S_NS for v in tt.tolist()])
         frag, foff, max_tail = self.pool()
-        return {**cols, "xpay": xpay, "xoff": xoff, "frag": frag,
+        return {**cols, "tgrr_exact": exact, "base_ns": self.base_ns, "grr_ns": self.grr_ns,
+                "n_chan": counters.size, "xpay": xpay, "xoff": xoff, "frag": frag,
                 "foff": foff, "max_tail": max_tail, "free": self._free}
 
 
@@ -697,8 +758,8 @@ def _encode(job: dict) -> list[tuple]:
     """Build a batch's records and cut them into compressed chunks with their message indexes (a
     worker thread: numba, Arrow, zstd and zlib release the GIL). Returns one tuple a chunk:
     (compressed bytes, first and last log time, CRC of the records, their size, message index)."""
-    log, chan = job["log"], job["chan"]
-    n = log.size
+    chan = job["chan"]
+    n = chan.size
     if not n:
         return []
     # the most a record can take: header 31, Timestamp 12, two sint64 keys and varints 22, t_grr_s 9,
@@ -713,8 +774,10 @@ def _encode(job: dict) -> list[tuple]:
         out = np.empty(need, np.uint8)
     try:
         rec_off = np.empty(n + 1, np.uint64)
-        used = _build(job["t"], log, job["pub"], job["r"], job["has_r"], job["tgrr"], chan, job["seq"], job["tail"],
-                      job["v"], job["xi"], job["xpay"], job["xoff"], job["frag"], job["foff"], out, rec_off)
+        log = np.empty(n, np.int64)
+        used = _build(job["t"], job["base_ns"], job["grr_ns"], MAX_LOG_NS, job["r"], job["has_r"], job["tgrr_exact"],
+                      chan, job["seq"], job["tail"], job["v"], job["xi"], job["xpay"], job["xoff"], job["frag"],
+                      job["foff"], out, rec_off, log)
         cctx = getattr(_local, "cctx", None)
         if cctx is None:  # a compressor is not shared between threads
             cctx = _local.cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
@@ -726,18 +789,13 @@ def _encode(job: dict) -> list[tuple]:
             e = min(max(e, a + 1), n)
             lo, hi = int(rec_off[a]), int(rec_off[e])
             data = mv[lo:hi]
-            ch, lt, ro = chan[a:e], log[a:e], rec_off[a:e] - np.uint64(lo)
-            order = np.argsort(ch, kind="stable")  # per channel, keeping time order
-            chs = ch[order]
-            cuts = np.flatnonzero(np.diff(chs)) + 1
-            index = []
-            for s, t_ in zip(np.r_[0, cuts].tolist(), np.r_[cuts, chs.size].tolist()):
-                sel = order[s:t_]
-                entries = np.empty((sel.size, 2), "<u8")
-                entries[:, 0] = lt[sel]
-                entries[:, 1] = ro[sel]
-                index.append((int(chs[s]), entries.tobytes()))
-            chunks.append((cctx.compress(data), int(lt[0]), int(lt[-1]), crc32(data), hi - lo, index))
+            entries, counts = _chunk_index(chan, log, rec_off, a, e, job["n_chan"])
+            index, k = [], 0
+            for c in np.flatnonzero(counts).tolist():
+                m = int(counts[c])
+                index.append((c, entries[k:k + m].tobytes()))
+                k += m
+            chunks.append((cctx.compress(data), int(log[a]), int(log[e - 1]), crc32(data), hi - lo, index))
             a = e
         return chunks
     finally:
