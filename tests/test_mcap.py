@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -135,9 +136,22 @@ def _message_descriptor(schema):
     return pool.FindMessageTypeByName(schema.name)
 
 
-def _same(a, b) -> bool:
-    """Equal, a NaN equal to a NaN (the value field keeps NaN and infinities; JSON held null)."""
-    return a == b or (isinstance(a, float) and isinstance(b, float) and np.isnan(a) and np.isnan(b))
+def _bits(v: float) -> bytes:
+    """A double's 8 bytes: equal values compare equal, a NaN included (the value keeps NaN and
+    infinities, which the JSON messages held as null)."""
+    return struct.pack("<d", v)
+
+
+def _comments(schema) -> dict[str, str]:
+    """Field name -> the comment the FileDescriptorSet keeps on it (SourceCodeInfo)."""
+    from google.protobuf import descriptor_pb2
+
+    (fd,) = [f for f in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file if f.package == "lvdc"]
+    out = {}
+    for loc in fd.source_code_info.location:
+        if len(loc.path) == 4 and tuple(loc.path[:3]) == (4, 0, 2):
+            out[fd.message_type[0].field[loc.path[3]].name] = loc.leading_comments.strip()
+    return out
 
 
 def _value_field(payload, schema_fields):
@@ -231,9 +245,15 @@ def test_every_message_says_its_source_and_quality_flags(tmp_path):
     got = [(p["source"], p["quality"], p["quality_flags"]) for _, _, p in msgs]
     assert got == [("realtime", 0, []), ("realtime", 1, ["crc_frame"]), ("realtime", 9, ["crc_frame", "also_received"]),
                    ("compressed", 0, []), ("compressed", 0, []), ("compressed", 0, [])]
-    schema = json.loads(next(iter(s.schemas.values())).data)
-    assert schema["properties"]["source"]["enum"] == ["realtime", "compressed"]
-    assert schema["properties"]["quality_flags"]["items"]["enum"] == list(QUALITY_FLAGS)
+    for ch in s.channels.values():  # the sample schemas: source an enum of the names, flags strings
+        if ch.topic in EXTRA_TOPICS:
+            continue
+        d = _message_descriptor(s.schemas[ch.schema_id])
+        assert [v.name for v in d.enum_types_by_name["Source"].values] == ["realtime", "compressed", "other"]
+        assert d.fields_by_name["source"].enum_type is d.enum_types_by_name["Source"]
+        assert d.fields_by_name["quality_flags"].is_repeated and d.fields_by_name["quality_flags"].type == d.fields_by_name["quality_flags"].TYPE_STRING
+        assert f"{Q_CRC_FRAME}=crc_frame" in _comments(s.schemas[ch.schema_id])["quality"]
+    assert list(QUALITY_FLAGS)[:4] == ["crc_frame", "invalid", "unknown_id", "also_received"]
 
 
 # --- finding: timestamp.sec negative, refused by foxglove-sdk -------------------------------------
@@ -284,14 +304,15 @@ def test_field_names_are_message_path_identifiers_with_the_mnemonic_kept(tmp_pat
     write_mcap(arch, tmp_path / "o.mcap")
     s, _, msgs = _read(tmp_path / "o.mcap")
     for ch in s.channels.values():
-        props = json.loads(s.schemas[ch.schema_id].data)["properties"]
+        props = _fields(s.schemas[ch.schema_id])
         assert all(IDENT.match(k) for k in props)
         if ch.topic in EXTRA_TOPICS:  # foxglove.* messages: their own fields
             continue
+        doc = _comments(s.schemas[ch.schema_id])
         mn = json.loads(ch.metadata["mnemonics"])
         units = json.loads(ch.metadata["units"])
         for field, mnemonic in mn.items():
-            assert props[field]["description"].startswith(f"{mnemonic} [{D[mnemonic].unit}]")
+            assert field in props and doc[field].startswith(f"{mnemonic} [{D[mnemonic].unit}]")
             assert units[field] == D[mnemonic].unit
     nav = next(ch for ch in s.channels.values() if ch.topic == "/lvdc/navigation")
     assert json.loads(nav.metadata["mnemonics"])["R_INV"] == "1/R"
@@ -339,22 +360,22 @@ def test_reads_back_message_for_message_in_time_order_across_overlapping_passes(
     assert [(r.channel_id, r.sequence, r.log_time, r.data) for r in linear] == [
         (m.channel_id, m.sequence, m.log_time, m.data) for _, m, _ in msgs]
     assert len(s.chunk_indexes) > 1
-    # every sample once, its value exact (NaN as null), in its group's channel with a running sequence
+    # every sample once, its value exact, in its group's channel with a running sequence
     truth = sorted((int(t), p["station"], nm, v) for p in passes for t, nm, v in zip(p["t_ns"], p["names"], p["values"])
                    if nm in D)
     got = []
     seq = {}
     for ch, m, p in msgs:
-        fields = set(json.loads(s.schemas[ch.schema_id].data)["properties"])
+        fields = _fields(s.schemas[ch.schema_id])
         k = _value_field(p, fields - {"timestamp", "time_unix_ns", "t_grr_s", "station", "source", "quality",
                                       "quality_flags", "receipt_unix_ns"})
         mn = json.loads(ch.metadata["mnemonics"])[k]
         assert ch.topic == f"/lvdc/{D[mn].group}"
         assert m.sequence == seq.get(ch.id, 0)
         seq[ch.id] = m.sequence + 1
-        got.append((p["time_unix_ns"], p["station"], mn, p[k]))
-    assert sorted(got, key=lambda r: r[:3]) == sorted(
-        [(t, st, nm, None if np.isnan(v) else v) for t, st, nm, v in truth], key=lambda r: r[:3])
+        got.append((p["time_unix_ns"], p["station"], mn, _bits(p[k])))
+    # the value bit for bit (NaN kept: the JSON messages had null)
+    assert sorted(got) == sorted((t, st, nm, _bits(v)) for t, st, nm, v in truth)
     assert summary["messages_per_channel"] == {ch.topic: c for ch in s.channels.values()
                                                if (c := s.statistics.channel_message_counts.get(ch.id, 0))}
 
@@ -422,7 +443,8 @@ def _sdk_message(schema_name: str, p: dict):
 
 
 def _pad_archive(tmp_path):
-    """Samples at 1-4 s, a position held fixed in space 200 km over the pad, two events, one issue."""
+    """Samples at 1-4 s, a position held fixed in space 200 km over the pad, two events, one issue;
+    receipt times 2 s after the sample's (none for the first)."""
     from lvdc.telemetry.geo import PadFrame, geodetic_to_ecef
 
     frame = PadFrame()
@@ -432,8 +454,16 @@ def _pad_archive(tmp_path):
         name = ("XS", "YS", "ZS", "CHIX")[k % 4]
         t.append(GRR_NS + 1 * s_ns + k * s_ns // 4)
         names.append(name)
-        vals.append(r["XYZ".index(name[0])] if name != "CHIX" else 0.25)
-    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", t, names, values=vals)])
+        # CHIX: a value, NaN, infinity and 0 (a oneof member, kept though it is the default)
+        vals.append(r["XYZ".index(name[0])] if name != "CHIX" else (0.25, np.nan, np.inf, 0.0)[k // 4])
+    # received 2 s after it was taken, except the first word (no receipt time)
+    receipt = np.array(t, np.int64) + 2 * s_ns
+    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", t, names, values=vals, receipt_ns=receipt)])
+    f = next((arch / "samples").rglob("*.parquet"))
+    tab = pq.read_table(f)
+    rt = tab.column("receipt_time").combine_chunks()
+    pq.write_table(tab.set_column(tab.schema.get_field_index("receipt_time"), tab.schema.field("receipt_time"),
+                                  pa.array([None] + rt.to_pylist()[1:], rt.type)), f, sorting_columns=[pq.SortingColumn(0)])
     _events(arch, [(1.6, "time_base", "TB1", 1, "BDA", "bda"), (2.6, "switch_selector", 'SS "7"\n', 0o17, "BDA", "bda")])
     _issues(arch, [("/rec/bda.lvdc", "BDA", "bda", 1234, 5, "crc_frame", "frame CRC 0x1234 != 0x4321")])
     return arch, frame, r
@@ -452,7 +482,8 @@ def test_events_and_issues_are_foxglove_logs_and_the_track_is_location_fixes(tmp
     for ch, m, p in msgs:
         by_topic.setdefault(ch.topic, []).append((m, p))
         sch = s.schemas[ch.schema_id]
-        _validator(sch.data).validate(p)  # every message, the samples' too, against its channel's schema
+        if sch.encoding == "jsonschema":  # (the samples' protobuf: decoded strictly by _read)
+            _validator(sch.data).validate(p)
         assert p["timestamp"]["sec"] * s_ns + p["timestamp"]["nsec"] == m.log_time
         if sch.name.startswith("foxglove."):
             _sdk_message(sch.name, p)
@@ -491,7 +522,7 @@ def test_the_layout_beside_the_mcap_is_foxglove_sdk_layout_and_names_fields_that
     assert summary["layout"] == str(lp) == str(layout_path(tmp_path / "flight.mcap"))
     got = json.loads(lp.read_text())
     s, _, _ = _read(tmp_path / "flight.mcap")
-    fields = {ch.topic: set(json.loads(s.schemas[ch.schema_id].data)["properties"]) for ch in s.channels.values()}
+    fields = {ch.topic: _fields(s.schemas[ch.schema_id]) for ch in s.channels.values()}
     plots = []
     for title, names in LAYOUT_PLOTS:
         units = sorted({D[n].unit for n in names})
@@ -600,17 +631,19 @@ def test_property_every_sample_reads_back_exactly_in_order(rows, grr_ns):
         s, _, msgs = _read(tmp / "o.mcap")
     assert summary["sample_messages"] == len(rows)
     assert [m.log_time for _, m, _ in msgs] == sorted(m.log_time for _, m, _ in msgs)
-    got = sorted((p["time_unix_ns"], p["station"], json.loads(ch.metadata["mnemonics"])[k], p[k], p["quality"],
+    got = sorted((p["time_unix_ns"], p["station"], json.loads(ch.metadata["mnemonics"])[k], _bits(p[k]), p["quality"],
                   p["t_grr_s"]) for ch, _, p in msgs if ch.topic not in EXTRA_TOPICS
                  for k in [next(f for f in p if f in json.loads(ch.metadata["mnemonics"]))])
-    want = sorted((grr_ns + r[0], ("BDA", "CYI", "CRO")[r[4]], r[1], r[2] if np.isfinite(r[2]) else None, r[3],
+    want = sorted((grr_ns + r[0], ("BDA", "CYI", "CRO")[r[4]], r[1], _bits(r[2]), r[3],
                    r[0] / 1e9) for r in rows)
     assert got == want
 
 
 def test_reads_in_the_typescript_reader_as_in_python(tmp_path):
-    """@mcap/core (the reader Foxglove is built on), indexed and streamed with CRCs checked: the same
-    topics, schemas and messages in the same order as the Python reader."""
+    """@mcap/core (the reader Foxglove is built on), indexed and streamed with CRCs checked, and
+    protobufjs decoding the samples as Foxglove does: the same topics, schemas (the protobuf ones as
+    the message types protobufjs builds) and messages, field for field, in the same order as the
+    Python reader (mcap-protobuf-support)."""
     import shutil
     import subprocess
 
@@ -627,9 +660,40 @@ def test_reads_in_the_typescript_reader_as_in_python(tmp_path):
                          text=True, check=True, timeout=120)
     ts = json.loads(out.stdout)
     s, _, msgs = _read(tmp_path / "o.mcap")
-    assert {int(k): (c["topic"], c["schema"], c["schemaEncoding"], c["schemaJson"]) for k, c in ts["channels"].items()} == {
-        ch.id: (ch.topic, s.schemas[ch.schema_id].name, "jsonschema", json.loads(s.schemas[ch.schema_id].data))
-        for ch in s.channels.values()}
+    want = {}
+    for ch in s.channels.values():
+        sch = s.schemas[ch.schema_id]
+        c = {"topic": ch.topic, "encoding": ch.message_encoding, "schema": sch.name, "schemaEncoding": sch.encoding}
+        if sch.encoding == "protobuf":  # the message type protobufjs built from the FileDescriptorSet
+            d = _message_descriptor(sch)
+            c["fields"] = [[f.name, f.number, _PBJS_TYPE.get(f.type) or "." + (f.message_type or f.enum_type).full_name,
+                            f.is_repeated, f.containing_oneof.name if f.containing_oneof else None] for f in d.fields]
+            c["enums"] = {e.name: {v.name: v.number for v in e.values} for e in d.enum_types}
+        else:
+            c["schemaJson"] = json.loads(sch.data)
+        want[ch.id] = c
+    assert {int(k): c for k, c in ts["channels"].items()} == want
+    assert {c["schemaEncoding"] for c in want.values()} == {"protobuf", "jsonschema"}
     assert ts["streamDone"] and ts["orderedByLogTime"] and ts["indexed"] == ts["messageCount"] == len(msgs)
     assert [(m["channel"], m["sequence"], int(m["logTime"]), m["data"]) for m in ts["messages"]] == [
-        (m.channel_id, m.sequence, m.log_time, p) for _, m, p in msgs]
+        (m.channel_id, m.sequence, m.log_time, _as_protobufjs(s.schemas[ch.schema_id], p) if ch.message_encoding ==
+         "protobuf" else p) for ch, m, p in msgs]
+
+
+_PBJS_TYPE = {1: "double", 9: "string", 13: "uint32", 18: "sint64"}  # FieldDescriptor.TYPE_* -> protobufjs
+
+
+def _as_protobufjs(schema, p: dict) -> dict:
+    """A sample message as protobufjs's toObject gives it with Foxglove's options (defaults: every
+    field, a oneof's only when set: one quantity, receipt_unix_ns only if present), 64-bit integers
+    as text, the enum as its number, and a double that is not finite as its name."""
+    source = _message_descriptor(schema).enum_types_by_name["Source"].values_by_name[p["source"]].number
+    out = {"timestamp": {"seconds": str(p["timestamp"]["sec"]), "nanos": p["timestamp"]["nsec"]},
+           "time_unix_ns": str(p["time_unix_ns"]), "source": source, "quality_flags": p["quality_flags"]}
+    for k, v in p.items():
+        if k in out or (k == "receipt_unix_ns" and v is None):
+            continue
+        out[k] = str(v) if k == "receipt_unix_ns" else v
+        if isinstance(v, float) and not np.isfinite(v):
+            out[k] = "NaN" if np.isnan(v) else ("Infinity" if v > 0 else "-Infinity")
+    return out

@@ -1,10 +1,15 @@
 // Reads an MCAP file with the TypeScript reader (@mcap/core), as Foxglove does, and prints what it
 // found as JSON: the indexed reader's topics, schemas and message counts, and the stream reader's
-// messages in file order (tests/test_mcap.py compares both with the Python reader).
+// messages in file order, decoded (tests/test_mcap.py compares both with the Python reader).
+// Protobuf messages are decoded as Foxglove's parseProtobufSchema does: the schema's
+// FileDescriptorSet through protobufjs's descriptor extension, Root.fromDescriptor, the type of the
+// schema's name, toObject with defaults (here with 64-bit integers as strings, to compare exactly).
 import { open } from "node:fs/promises";
 import { readFileSync } from "node:fs";
 import { McapIndexedReader, McapStreamReader } from "@mcap/core";
 import { loadDecompressHandlers } from "@mcap/support";
+import protobuf from "protobufjs";
+import descriptor from "protobufjs/ext/descriptor/index.js";
 
 const path = process.argv[2];
 const decompressHandlers = await loadDecompressHandlers();
@@ -20,10 +25,23 @@ const readable = {
 const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers });
 const text = new TextDecoder();
 const channels = {};
+const decoders = {};
 for (const [id, ch] of reader.channelsById) {
   const schema = reader.schemasById.get(ch.schemaId);
-  channels[id] = { topic: ch.topic, encoding: ch.messageEncoding, schema: schema.name,
-                   schemaEncoding: schema.encoding, schemaJson: JSON.parse(text.decode(schema.data)) };
+  const c = { topic: ch.topic, encoding: ch.messageEncoding, schema: schema.name, schemaEncoding: schema.encoding };
+  if (schema.encoding === "protobuf") {
+    const root = protobuf.Root.fromDescriptor(descriptor.FileDescriptorSet.decode(schema.data));
+    root.resolveAll();
+    const type = root.lookupType(schema.name);
+    c.fields = type.fieldsArray.map((f) => [f.name, f.id, f.type, f.repeated, f.partOf ? f.partOf.name : null]);
+    c.enums = Object.fromEntries(Object.values(type.nested ?? {}).filter((n) => n instanceof protobuf.Enum)
+      .map((e) => [e.name, e.values]));
+    decoders[id] = (data) => type.toObject(type.decode(data), { defaults: true, longs: String });
+  } else {
+    c.schemaJson = JSON.parse(text.decode(schema.data));
+    decoders[id] = (data) => JSON.parse(text.decode(data));
+  }
+  channels[id] = c;
 }
 let indexed = 0;
 let last = -1n;
@@ -42,10 +60,12 @@ let record;
 while ((record = stream.nextRecord()) !== undefined) {
   if (record.type === "Message") {
     messages.push({ channel: record.channelId, sequence: record.sequence, logTime: record.logTime.toString(),
-                    data: JSON.parse(text.decode(record.data)) });
+                    data: decoders[record.channelId](record.data) });
   }
 }
+// a double that is not finite as its name (JSON has no NaN or Infinity)
+const finite = (key, value) => (typeof value === "number" && !Number.isFinite(value) ? String(value) : value);
 console.log(JSON.stringify({
   channels, indexed, orderedByLogTime: ordered, streamDone: stream.done(),
   messageCount: reader.statistics ? Number(reader.statistics.messageCount) : null, messages,
-}));
+}, finite));
