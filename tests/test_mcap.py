@@ -327,6 +327,151 @@ def test_field_name_collisions_are_resolved_deterministically():
     assert fn["A_OVER_B"] == "A_OVER_B" and fn["X_1"] == "X_1"  # an identifier keeps its name
     assert fn["A/B"] != "A_OVER_B" and fn["quality"] != "quality"  # never a reserved field
     assert fn == field_names(["A/B", "A_OVER_B", "X(1)", "X_1", "quality", "9X", "", "é"])
+    # the other names of a sample message's protobuf scope: the oneof, the enum and its values
+    scope = ["quantity", "Source", "realtime", "compressed", "other", "_receipt_unix_ns"]
+    fn = field_names(scope + ["XS"])
+    assert all(fn[k] != k for k in scope) and fn["XS"] == "XS" and len(set(fn.values())) == len(fn)
+
+
+# --- issue 17: the samples as protobuf -------------------------------------------------------------
+
+def _rows_renamed(arch: Path, rename: dict) -> list[dict]:
+    """Rewrite the archive's dictionary with some mnemonics or groups renamed (hostile names)."""
+    rows = json.loads((arch / "_dictionary.json").read_text())
+    for r in rows:
+        r["name"] = rename.get(r["name"], r["name"])
+        r["group"] = rename.get("group:" + r["group"], r["group"])
+    (arch / "_dictionary.json").write_text(json.dumps(rows))
+    return rows
+
+
+def test_the_schema_is_a_file_descriptor_set_protobuf_builds_as_documented(tmp_path):
+    """The hand-encoded FileDescriptorSet: the protobuf package builds it (DescriptorPool), with the
+    documented numbers, types, oneof and enum, the comments holding the mnemonic and unit, and a
+    group or mnemonic that is no identifier or a reserved name still gives a valid message."""
+    from google.protobuf.descriptor import FieldDescriptor as F
+
+    t = GRR_NS + np.arange(1, 5) * s_ns
+    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", t, ["XS", "quantity", "realtime", "CHIX"],
+                                           receipt_ns=t + 1)])
+    _rows_renamed(arch, {"YS": "quantity", "ZS": "realtime", "group:guidance": "guid-ance 2"})
+    write_mcap(arch, tmp_path / "o.mcap")
+    s, _, msgs = _read(tmp_path / "o.mcap")
+    by_topic = {ch.topic: s.schemas[ch.schema_id] for ch in s.channels.values()}
+    nav = _message_descriptor(by_topic["/lvdc/navigation"])
+    assert nav.full_name == "lvdc.navigation" and nav.file.name == "lvdc/navigation.proto"
+    assert nav.file.dependencies[0].name == "google/protobuf/timestamp.proto"
+    fixed = [(f.name, f.number, f.type) for f in nav.fields if f.number < 16]
+    assert fixed == [("timestamp", 1, F.TYPE_MESSAGE), ("time_unix_ns", 2, F.TYPE_SINT64),
+                     ("receipt_unix_ns", 3, F.TYPE_SINT64), ("t_grr_s", 4, F.TYPE_DOUBLE), ("station", 5, F.TYPE_STRING),
+                     ("source", 6, F.TYPE_ENUM), ("quality", 7, F.TYPE_UINT32), ("quality_flags", 8, F.TYPE_STRING)]
+    assert nav.fields_by_name["timestamp"].message_type.full_name == "google.protobuf.Timestamp"
+    assert nav.fields_by_name["receipt_unix_ns"].has_presence  # proto3 optional: absent is not 0
+    values = [f for f in nav.fields if f.number >= 16]
+    nav_rows = [m for m in D if m.group == "navigation"]
+    assert [f.number for f in values] == list(range(16, 16 + len(nav_rows)))
+    assert all(f.type == F.TYPE_DOUBLE and f.containing_oneof.name == "quantity" for f in values)
+    assert [f.json_name for f in nav.fields] == [f.name for f in nav.fields]
+    fn = field_names([r["name"] for r in json.loads((arch / "_dictionary.json").read_text())])
+    assert [f.name for f in values] == [fn[m.name if m.name not in ("YS", "ZS") else {"YS": "quantity", "ZS": "realtime"}[m.name]]
+                                        for m in nav_rows]
+    assert "quantity" not in [f.name for f in values] and "realtime" not in [f.name for f in values]
+    assert _comments(by_topic["/lvdc/navigation"])["XS"].startswith("XS [m]: ")
+    # a group that is no identifier: its topic kept, its message an identifier
+    assert by_topic["/lvdc/guid-ance 2"].name == "lvdc.guid_ance_2"
+    assert _message_descriptor(by_topic["/lvdc/guid-ance 2"]).full_name == "lvdc.guid_ance_2"
+    got = {(ch.topic, k) for ch, _, p in msgs for k in p if k in json.loads(ch.metadata["mnemonics"])}
+    assert got == {("/lvdc/navigation", "XS"), ("/lvdc/navigation", fn["quantity"]),
+                   ("/lvdc/navigation", fn["realtime"]), ("/lvdc/guid-ance 2", "CHIX")}
+
+
+_EPOCHS = st.sampled_from([GRR_NS, 1_700_000_000 * s_ns])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(-2**62, 2**62), st.integers(-2**62, 2**62), st.booleans(),
+                          st.integers(0, 2**64 - 1), st.integers(0, 255), st.sampled_from(["realtime", "compressed", "x"]),
+                          st.sampled_from(NAMES)), min_size=1, max_size=40), _EPOCHS)
+def test_property_the_kernel_encodes_what_the_protobuf_library_decodes(rows, grr_ns):
+    """Varints, ZigZag sint64 and doubles (any bits: NaN payloads, infinities, -0) from the compiled
+    builder, against the protobuf package's own decoding, record header included; the bytes are
+    the protobuf package's canonical serialization."""
+    from google.protobuf import descriptor_pool, message_factory
+    from google.protobuf.descriptor_pb2 import FileDescriptorSet
+
+    from lvdc.archive.mcap_export import MAX_LOG_NS, _build, _descriptor_set, _Export
+
+    rows = sorted(rows)  # a batch is in time order
+    manifest = {"grr_utc_ns": grr_ns, "files": [], "passes": []}
+    dict_rows = D.to_rows()
+    ex = _Export(manifest, dict_rows, 64)
+    n = len(rows)
+    t = np.array([r[0] for r in rows], np.int64)
+    x = {"t": t, "r": np.array([r[1] for r in rows], np.int64), "r_null": np.array([not r[2] for r in rows]),
+         "v": np.array([r[3] for r in rows], np.uint64).view(np.float64), "q": np.array([r[4] for r in rows], np.uint8),
+         "ctx": np.array([ex.ctx("CYI", r[5]) for r in rows], np.int64),
+         "code": np.array([ex.name_code[r[6]] for r in rows], np.int64)}
+    job = ex.job(x, np.zeros(len(ex.groups) + 4, np.int64), True)
+    out = np.zeros(n * 200, np.uint8)
+    rec_off, log, chan = np.zeros(n + 1, np.uint64), np.zeros(n, np.int64), np.zeros(n, np.int64)
+    seq0 = job["seq"].copy()
+    used = _build(job["t"], job["r"], job["has_r"], job["chan"], job["tail"], job["v"], job["et"], job["echan"],
+                  job["epos"], job["xpay"], job["xoff"], job["seq"], job["base_ns"], job["grr_ns"], MAX_LOG_NS,
+                  job["tgrr_exact"], job["frag"], job["foff"], out, rec_off, log, chan)
+    buf = out[:used].tobytes()
+    classes = {}
+    for g in ex.groups:
+        pool = descriptor_pool.DescriptorPool()
+        for fd in FileDescriptorSet.FromString(_descriptor_set(g, [r for r in dict_rows if r["group"] == g],
+                                                                ex.fields, True)).file:
+            pool.Add(fd)
+        classes[g] = message_factory.GetMessageClass(pool.FindMessageTypeByName(f"lvdc.{g}"))
+    base = grr_ns if grr_ns < 0 else 0
+    for i, (ti, ri, has_r, vbits, q, source, name) in enumerate(rows):
+        rec = buf[int(rec_off[i]):int(rec_off[i + 1])]
+        op, length, ch, seq, log_t, pub_t = struct.unpack_from("<BQHIQQ", rec)
+        lg = min(max(ti - base, 0), MAX_LOG_NS)
+        assert (op, length, log_t) == (5, len(rec) - 9, lg)
+        assert pub_t == (ri - base if has_r and base <= ri <= base + MAX_LOG_NS else lg)
+        group = D[name].group
+        assert ch == ex.groups.index(group) + 1 and seq == seq0[ch]
+        seq0[ch] += 1
+        m = classes[group].FromString(rec[31:])
+        assert rec[31:] == m.SerializeToString(deterministic=True)
+        assert (m.timestamp.seconds, m.timestamp.nanos) == divmod(lg, s_ns)
+        assert m.time_unix_ns == ti and m.HasField("receipt_unix_ns") == has_r
+        assert m.receipt_unix_ns == (ri if has_r else 0)
+        assert _bits(m.t_grr_s) == _bits((ti - grr_ns) / s_ns)  # Python's correctly rounded division
+        assert m.station == "CYI" and m.source == {"realtime": 0, "compressed": 1, "x": 2}[source]
+        assert m.quality == q and list(m.quality_flags) == [k for k, bit in QUALITY_FLAGS.items() if q & bit]
+        assert m.WhichOneof("quantity") == ex.fields[name]
+        assert struct.unpack("<Q", _bits(getattr(m, ex.fields[name])))[0] == vbits
+
+
+def test_a_flipped_bit_in_a_chunk_is_caught_by_its_crc(tmp_path):
+    """Corruption: one bit flipped in each chunk's records in turn (in the compressed bytes a
+    decompression or CRC error; the reader never hands out a damaged protobuf message)."""
+    import zstandard
+    from mcap.exceptions import McapError
+    from mcap.records import Chunk
+    from mcap.stream_reader import CRCValidationError, StreamReader
+
+    t = GRR_NS + np.arange(1, 3001) * s_ns // 10
+    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", t, (NAMES * 300)[:3000])])
+    write_mcap(arch, tmp_path / "o.mcap")
+    data = (tmp_path / "o.mcap").read_bytes()
+    with open(tmp_path / "o.mcap", "rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(chunks) >= 1 and all(c.compression == "zstd" for c in chunks)
+    rng = np.random.default_rng(17)
+    for c in chunks:
+        at = data.find(c.data)
+        pos = at + int(rng.integers(0, len(c.data)))
+        bad = bytearray(data)
+        bad[pos] ^= 1 << int(rng.integers(0, 8))
+        (tmp_path / "bad.mcap").write_bytes(bytes(bad))
+        with open(tmp_path / "bad.mcap", "rb") as f, pytest.raises((CRCValidationError, McapError, zstandard.ZstdError)):
+            list(StreamReader(f, validate_crcs=True).records)
 
 
 # --- the file reads back, streamed in global time order --------------------------------------------

@@ -59,7 +59,7 @@ except ImportError:  # pragma: no cover - isal is installed with lvdc
     from zlib import crc32
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
+from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
                           Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC
 from numba import njit
@@ -80,7 +80,7 @@ EARLY_TOLERANCE_NS = S_NS
 MAX_LOG_NS = (2**32 - 1) * S_NS + S_NS - 1
 SOURCES = ("realtime", "compressed")
 CHUNK_BYTES = 1 << 20  # mcap's default chunk size
-ZSTD_LEVEL = 1  # 3.4x faster than level 3 on these messages, 12 % larger (bench/bench_mcap.py)
+ZSTD_LEVEL = -3  # TRIAL2
 _BATCH_ROWS = 1 << 16
 WORKERS = 2  # threads building and compressing batches (the machine's two cores)
 # the fixed fields, and the other names in a sample message's protobuf scope (the value oneof, the
@@ -162,56 +162,66 @@ def _zigzag(v):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _sequence(chan, counters):
-    """Each message's ``sequence``: its number on its channel (u32 in MCAP), counted on."""
-    seq = np.empty(chan.size, np.int64)
-    for i in range(chan.size):
-        c = chan[i]
-        seq[i] = counters[c] & 0xFFFFFFFF
-        counters[c] += 1
-    return seq
+def _header(out, p, chan, seq, lg, pub):
+    """A Message record's fixed part (opcode, [length], channel, sequence, log and publish time)."""
+    out[p] = 0x05
+    _put_le(out, p + np.uint64(9), chan, 2)
+    _put_le(out, p + np.uint64(11), seq & 0xFFFFFFFF, 4)  # u32 in MCAP: counted on, wrapping
+    _put_le(out, p + np.uint64(15), lg, 8)
+    _put_le(out, p + np.uint64(23), pub, 8)
+    return p + np.uint64(31)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _build(t, base_ns, grr_ns, max_log, recv, has_r, tgrr_exact, chan, seq, tail, val_bits, xi, xpay, xoff, frag,
-           foff, out, rec_off, log):
-    """MCAP Message records (opcode, length, channel, sequence, log/publish time, protobuf) into ``out``.
+def _build(t, recv, has_r, chan, tail, val_bits, et, echan, epos, xpay, xoff, seq, base_ns, grr_ns, max_log,
+           tgrr_exact, frag, foff, out, rec_off, log, mchan):
+    """MCAP Message records (opcode, length, channel, sequence, log/publish time, payload) into
+    ``out``: the samples (``t`` ...) and, merged in, the extra messages (``et`` ...), extra j
+    before sample ``epos[j]`` (so after the samples of its time).
 
-    ``log[i]``: the time on the log_time epoch (``t - base_ns``, held in 0 .. ``max_log``); the
-    publish time is the receipt time on that epoch where ``has_r`` and it fits, else ``log``. A
-    sample's message, fields in number order as protobuf serializes them, zero scalars left out
-    (proto3): ``timestamp`` (seconds, nanos of ``log``), ``time_unix_ns`` (``t``, sint64),
+    A record's ``log`` is its time on the log_time epoch (``t - base_ns``, held in 0 ..
+    ``max_log``); a sample's publish time is its receipt time on that epoch where ``has_r`` and it
+    fits, else ``log``; ``seq`` holds each channel's next sequence number and is counted on. A
+    sample's protobuf message, fields in number order as protobuf serializes them, zero scalars
+    left out (proto3): ``timestamp`` (seconds, nanos of ``log``), ``time_unix_ns`` (``t``, sint64),
     ``receipt_unix_ns`` (where ``has_r``), ``t_grr_s`` (``(t - grr_ns) / 1e9``, or
     ``tgrr_exact[i]`` if that is not empty), then ``frag[foff[tail[i]]:foff[tail[i] + 1]]``
     (station, source, quality, quality_flags and the value field's key, one fragment per station,
-    source, quality and quantity) and the value's 8 bytes (``val_bits``). A row with ``xi >= 0`` is
-    a ready payload ``xpay[xoff[xi]:xoff[xi + 1]]`` (a Log or LocationFix, JSON). Returns the bytes
-    written; ``rec_off[i]`` is where record i starts.
+    source, quality and quantity) and the value's 8 bytes (``val_bits``). An extra's payload is
+    ready: ``xpay[xoff[j]:xoff[j + 1]]`` (a Log or LocationFix, JSON). Returns the bytes written;
+    record k starts at ``rec_off[k]``, its log time is ``log[k]`` and its channel ``mchan[k]``.
     """
     p = _U0
     n = t.size
+    m = et.size
     exact = tgrr_exact.size > 0
     f64 = np.empty(1, np.float64)  # a double's bits, through a view (numba has no scalar bit cast)
     f64_bits = f64.view(np.uint64)
-    for i in range(n):
+    j = 0
+    k = 0
+    for i in range(n + 1):
+        while j < m and (i == n or epos[j] <= i):  # the extras that go before sample i
+            c = echan[j]
+            lg = min(max(et[j] - base_ns, 0), max_log)
+            rec_off[k], log[k], mchan[k] = p, lg, c
+            q = _header(out, p, c, seq[c], lg, lg)
+            seq[c] += 1
+            q = _copy(out, q, xpay, xoff[j], xoff[j + 1])
+            _put_le(out, p + _U1, q - p - _U9, 8)
+            p = q
+            j += 1
+            k += 1
+        if i == n:
+            break
+        c = chan[i]
         lg = min(max(t[i] - base_ns, 0), max_log)
-        log[i] = lg
         pub = lg
         if has_r[i] and recv[i] >= base_ns and recv[i] <= base_ns + max_log:
             pub = recv[i] - base_ns
-        rec_off[i] = p
-        out[p] = 0x05
-        _put_le(out, p + np.uint64(9), chan[i], 2)
-        _put_le(out, p + np.uint64(11), seq[i], 4)
-        _put_le(out, p + np.uint64(15), lg, 8)
-        _put_le(out, p + np.uint64(23), pub, 8)
-        q = p + np.uint64(31)
-        x = xi[i]
-        if x >= 0:
-            q = _copy(out, q, xpay, xoff[x], xoff[x + 1])
-            _put_le(out, p + _U1, q - p - _U9, 8)
-            p = q
-            continue
+        rec_off[k], log[k], mchan[k] = p, lg, c
+        q = _header(out, p, c, seq[c], lg, pub)
+        seq[c] += 1
+        k += 1
         out[q] = _K_TS
         ln = q + _U1  # the Timestamp's length: at most 12 bytes, one byte
         q += _U2
@@ -237,13 +247,13 @@ def _build(t, base_ns, grr_ns, max_log, recv, has_r, tgrr_exact, chan, seq, tail
             f64[0] = tg
             _put_le(out, q + _U1, f64_bits[0], 8)
             q += _U9
-        k = tail[i]
-        q = _copy(out, q, frag, foff[k], foff[k + 1])
+        kk = tail[i]
+        q = _copy(out, q, frag, foff[kk], foff[kk + 1])
         _put_le(out, q, val_bits[i], 8)  # a oneof member: written even when 0 (NaN and inf kept)
         q += _U8
         _put_le(out, p + _U1, q - p - _U9, 8)  # record length: everything after opcode and length
         p = q
-    rec_off[n] = p
+    rec_off[k] = p
     return p
 
 
@@ -477,12 +487,17 @@ class _Stream:
         return None
 
 
+def _filled(col, fill):
+    """``col`` with its nulls set to ``fill`` (not copied when it has none: most columns)."""
+    return col if col.null_count == 0 else col.fill_null(fill)
+
+
 def _codes(col, lut_of: dict) -> np.ndarray:
     """int codes of a (dictionary) string column through ``lut_of`` (value -> code, -1 unknown)."""
     if not pa.types.is_dictionary(col.type):
         col = pc.dictionary_encode(col)
     lut = np.array([lut_of.get(v, -1) for v in col.dictionary.to_pylist()] + [-1], np.int64)
-    idx = col.indices.fill_null(len(col.dictionary)).to_numpy(zero_copy_only=False)
+    idx = _filled(col.indices, len(col.dictionary)).to_numpy(zero_copy_only=False)
     return lut[idx]
 
 
@@ -568,7 +583,7 @@ class _Export:
         if not n:
             return None
         tcol = b.column("time").cast(pa.int64())
-        t = tcol.fill_null(np.iinfo(np.int64).min).to_numpy(zero_copy_only=False)
+        t = _filled(tcol, np.iinfo(np.int64).min).to_numpy(zero_copy_only=False)
         code = _codes(b.column("name"), self.name_code)
         known = code >= 0
         # bad times: none, more than 1 s before GRR, or past the last Foxglove timestamp
@@ -595,16 +610,16 @@ class _Export:
             src, sdict = None, ["realtime"]
         station = self.station_of(b, st)
         lut = np.array([self.ctx(station, s) for s in sdict] + [self.ctx(station, "realtime")], np.int64)
-        ctx = (lut[src.indices.fill_null(len(sdict)).to_numpy(zero_copy_only=False)] if src is not None
+        ctx = (lut[_filled(src.indices, len(sdict)).to_numpy(zero_copy_only=False)] if src is not None
                else np.full(n, lut[0]))
-        q = (b.column("quality").cast(pa.uint8()).fill_null(0).to_numpy(zero_copy_only=False)
+        q = (_filled(b.column("quality").cast(pa.uint8()), 0).to_numpy(zero_copy_only=False)
              if "quality" in b.schema.names else np.zeros(n, np.uint8))
         out = {"t": k(t), "code": k(code), "ctx": k(ctx), "q": k(q),
-               "v": k(b.column("value").cast(pa.float64()).fill_null(np.nan).to_numpy(zero_copy_only=False))}
+               "v": k(_filled(b.column("value").cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False))}
         if st.has_receipt:
             r = b.column("receipt_time").cast(pa.int64())
             out["r_null"] = k(r.is_null().to_numpy(zero_copy_only=False))
-            out["r"] = k(r.fill_null(0).to_numpy(zero_copy_only=False))
+            out["r"] = k(_filled(r, 0).to_numpy(zero_copy_only=False))
         return out
 
     def station_of(self, b, st) -> str:
@@ -726,28 +741,28 @@ class _Export:
             r, has_r = np.zeros(n, np.int64), np.zeros(n, bool)
         cols = {"t": t, "r": r, "has_r": has_r, "chan": self.chan_of_name[x["code"]],
                 "tail": self.tails(x["ctx"], x["q"], x["code"]),
-                "v": np.ascontiguousarray(x["v"], np.float64).view(np.uint64), "xi": np.full(n, -1, np.int64)}
+                "v": np.ascontiguousarray(x["v"], np.float64).view(np.uint64)}
+        et, echan, epos = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
         xpay, xoff = np.zeros(0, np.uint8), np.zeros(1, np.uint64)
         if extra is not None and extra[0].size:
             et, echan, payload = extra
-            pos = np.searchsorted(t, et, side="right")  # after the samples of the same time
-            fill = {"t": et, "r": 0, "has_r": False, "chan": echan, "tail": 0, "v": 0, "xi": np.arange(et.size)}
-            cols = {k: np.insert(v, pos, fill[k]) for k, v in cols.items()}
+            epos = np.searchsorted(t, et, side="right")  # after the samples of the same time
             bufs = payload.buffers()
             xoff = np.frombuffer(bufs[1], np.int32, count=len(payload) + 1, offset=payload.offset * 4).astype(np.uint64)
             xpay = np.frombuffer(bufs[2], np.uint8) if bufs[2] is not None else xpay
-        cols["seq"] = _sequence(cols["chan"], counters)
+        # sequences: each channel's next number as this batch starts (the kernel counts on from it)
+        seq = counters.copy()
+        counters += np.bincount(cols["chan"], minlength=counters.size) + np.bincount(echan, minlength=counters.size)
         # t_grr_s: (t - GRR) / 1e9, the double nearest the exact quotient (as the decimal text of the
         # JSON messages parsed): the kernel's one IEEE division of exact operands is that up to
         # 2**53 ns (104 days); past it (the batch is in time order: its ends tell) Python's
         # correctly rounded int division, for the whole batch
-        tt = cols["t"]
         exact = np.zeros(0)
-        if tt.size and max(abs(int(tt[0]) - self.grr_ns), abs(int(tt[-1]) - self.grr_ns)) > 2**53:
-            exact = np.array([(int(v) - self.grr_ns) / S_NS for v in tt.tolist()])
+        if n and max(abs(int(t[0]) - self.grr_ns), abs(int(t[-1]) - self.grr_ns)) > 2**53:
+            exact = np.array([(int(v) - self.grr_ns) / S_NS for v in t.tolist()])
         frag, foff, max_tail = self.pool()
-        return {**cols, "tgrr_exact": exact, "base_ns": self.base_ns, "grr_ns": self.grr_ns,
-                "n_chan": counters.size, "xpay": xpay, "xoff": xoff, "frag": frag,
+        return {**cols, "et": et, "echan": echan, "epos": epos, "seq": seq, "tgrr_exact": exact,
+                "base_ns": self.base_ns, "grr_ns": self.grr_ns, "n_chan": counters.size, "xpay": xpay, "xoff": xoff, "frag": frag,
                 "foff": foff, "max_tail": max_tail, "free": self._free}
 
 
@@ -758,8 +773,7 @@ def _encode(job: dict) -> list[tuple]:
     """Build a batch's records and cut them into compressed chunks with their message indexes (a
     worker thread: numba, Arrow, zstd and zlib release the GIL). Returns one tuple a chunk:
     (compressed bytes, first and last log time, CRC of the records, their size, message index)."""
-    chan = job["chan"]
-    n = chan.size
+    n = job["t"].size + job["et"].size
     if not n:
         return []
     # the most a record can take: header 31, Timestamp 12, two sint64 keys and varints 22, t_grr_s 9,
@@ -774,10 +788,10 @@ def _encode(job: dict) -> list[tuple]:
         out = np.empty(need, np.uint8)
     try:
         rec_off = np.empty(n + 1, np.uint64)
-        log = np.empty(n, np.int64)
-        used = _build(job["t"], job["base_ns"], job["grr_ns"], MAX_LOG_NS, job["r"], job["has_r"], job["tgrr_exact"],
-                      chan, job["seq"], job["tail"], job["v"], job["xi"], job["xpay"], job["xoff"], job["frag"],
-                      job["foff"], out, rec_off, log)
+        log, chan = np.empty(n, np.int64), np.empty(n, np.int64)
+        used = _build(job["t"], job["r"], job["has_r"], job["chan"], job["tail"], job["v"], job["et"], job["echan"],
+                      job["epos"], job["xpay"], job["xoff"], job["seq"], job["base_ns"], job["grr_ns"], MAX_LOG_NS,
+                      job["tgrr_exact"], job["frag"], job["foff"], out, rec_off, log, chan)
         cctx = getattr(_local, "cctx", None)
         if cctx is None:  # a compressor is not shared between threads
             cctx = _local.cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
@@ -1014,6 +1028,9 @@ class _Track:
         self.ex, self.chan = ex, chan
         self.codes = np.array([ex.name_code.get(n, -1) for n in ("XS", "YS", "ZS")], np.int64)
         self.on = bool((self.codes >= 0).all())
+        self.comp_of_code = np.full(len(ex.rows), -1, np.int64)
+        if self.on:
+            self.comp_of_code[self.codes] = np.arange(3)
         self.val = np.full(3, np.nan)
         self.t = np.full(3, np.iinfo(np.int64).min // 2)
         self.last_bin = None
@@ -1029,11 +1046,11 @@ class _Track:
             return self._fixes(x)
 
     def _fixes(self, x) -> list[tuple]:
-        m = np.isin(x["code"], self.codes)
+        comp = self.comp_of_code[x["code"]]  # 0, 1, 2 for XS, YS, ZS, -1 for another quantity
+        m = comp >= 0
         if not m.any():
             return []
-        comp = np.searchsorted(self.codes[np.argsort(self.codes)], x["code"][m])
-        comp = np.argsort(self.codes)[comp]  # 0, 1, 2 for XS, YS, ZS
+        comp = comp[m]
         t, v = x["t"][m], x["v"][m]
         pos = np.arange(t.size)
         vals, times = [], []
@@ -1090,7 +1107,7 @@ class _File:
     """The MCAP records around the message chunks (mcap's own record classes), with its indexes."""
 
     def __init__(self, f):
-        self.f = f
+        self.f, self.pos = f, 0
         self.rb = RecordBuilder()
         self.chunk_indexes: list[ChunkIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
@@ -1099,7 +1116,14 @@ class _File:
         self.end_ns = 0
 
     def flush(self):
-        self.f.write(self.rb.end())
+        self.write(self.rb.end())
+
+    def write(self, data) -> None:
+        self.f.write(data)
+        self.pos += len(data)  # counted: BufferedWriter.tell() was 10 % of the main thread's time
+
+    def tell(self) -> int:
+        return self.pos
 
     def write_chunks(self, chunks: list[tuple]):
         """Write encoded chunks (:func:`_encode`) and their message indexes, in order."""
@@ -1107,14 +1131,15 @@ class _File:
             if self.start_ns is None:
                 self.start_ns = start
             self.end_ns = end
-            chunk = Chunk(compression="zstd", data=data, message_start_time=start, message_end_time=end,
-                          uncompressed_crc=crc, uncompressed_size=size)
             self.flush()
-            chunk_start = self.f.tell()
-            chunk.write(self.rb)
-            chunk_len = self.rb.count
-            self.flush()
-            idx_start = pos = self.f.tell()
+            chunk_start = self.tell()
+            # the Chunk record (MCAP spec: opcode, length; start, end, uncompressed size, CRC,
+            # compression, records), its header packed here so the compressed bytes are not copied
+            body = 8 + 8 + 8 + 4 + 4 + 4 + 8 + len(data)
+            self.write(struct.pack("<BQQQQII4sQ", Opcode.CHUNK, body, start, end, size, crc, 4, b"zstd", len(data)))
+            self.write(data)
+            chunk_len = 9 + body
+            idx_start = pos = self.tell()
             offsets = {}
             parts = []
             for ch, entries in index:
@@ -1122,7 +1147,7 @@ class _File:
                 offsets[ch] = pos
                 parts += [rec, entries]
                 pos += len(rec) + len(entries)
-            self.f.write(b"".join(parts))
+            self.write(b"".join(parts))
             self.chunk_indexes.append(ChunkIndex(
                 message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
                 chunk_length=chunk_len, message_index_offsets=offsets, message_index_length=pos - idx_start,
@@ -1131,7 +1156,7 @@ class _File:
     def finish(self, schemas, channels, counts: dict[int, int], metadata_count: int):
         DataEnd(0).write(self.rb)
         self.flush()
-        summary_start = self.f.tell()
+        summary_start = self.tell()
         sb = RecordBuilder()
         offsets = []
 
@@ -1157,10 +1182,10 @@ class _File:
         data = sb.end()
         crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start),
                          zlib.crc32(data))
-        self.f.write(data)
+        self.write(data)
         Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc).write(self.rb)
         self.flush()
-        self.f.write(MCAP0_MAGIC)
+        self.write(MCAP0_MAGIC)
 
 
 # the Plot panels of the layout written beside the MCAP: (title, quantities); a quantity the
@@ -1291,7 +1316,7 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
     counters = np.zeros(n_groups + 1 + len(EXTRA_TOPICS), np.int64)
     with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool:
         mf = _File(f)
-        f.write(MCAP0_MAGIC)
+        mf.write(MCAP0_MAGIC)
         Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
         schemas, channels = [], []
         for k, g in enumerate(ex.groups):
@@ -1317,7 +1342,7 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
         for rec in schemas + channels:
             rec.write(mf.rb)
         mf.flush()
-        md_start = f.tell()
+        md_start = mf.tell()
         Metadata(name="lvdc", metadata={
             "mission": str(manifest["mission"]), "dictionary": manifest["dictionary"]["name"],
             "dictionary_sha256": sha, "log_time_epoch": ex.epoch, "grr_utc": str(manifest.get("grr_utc", "")),
