@@ -149,8 +149,12 @@ def test_mcap_reads_back_message_for_message(passes, tmp_path):
     assert "/lvdc/navigation" in topics
     nav = next(ch for ch in summary.channels.values() if ch.topic == "/lvdc/navigation")
     assert json.loads(nav.metadata["units"])["XS"] == "m"
-    first = json.loads(msgs[0][2].data)
-    assert first["t_grr_s"] == pytest.approx(s["t_grr_s"].iloc[0])
+    from mcap_protobuf.decoder import DecoderFactory  # the samples are protobuf (issue 17)
+
+    sch = summary.schemas[msgs[0][1].schema_id]
+    assert sch.encoding == "protobuf" and msgs[0][1].message_encoding == "protobuf"
+    first = DecoderFactory().decoder_for("protobuf", sch)(msgs[0][2].data)
+    assert first.t_grr_s == pytest.approx(s["t_grr_s"].iloc[0])
     # 1966 is before the Unix epoch: log_time counts from GRR, and the metadata says so
     assert m["mcap"]["log_time_epoch"] == "grr"
     assert msgs[0][2].log_time == pytest.approx(max(0.0, s["t_grr_s"].iloc[0] * 1e9), abs=2e4)

@@ -1047,35 +1047,15 @@ class _Track:
 
     def _fixes(self, x) -> list[tuple]:
         comp = self.comp_of_code[x["code"]]  # 0, 1, 2 for XS, YS, ZS, -1 for another quantity
-        m = comp >= 0
-        if not m.any():
-            return []
-        comp = comp[m]
-        t, v = x["t"][m], x["v"][m]
-        pos = np.arange(t.size)
-        vals, times = [], []
-        for k in range(3):  # each component carried forward to every row: the latest value at that time
-            last = np.maximum.accumulate(np.where(comp == k, pos, -1))
-            have = last >= 0
-            vals.append(np.where(have, v[np.maximum(last, 0)], self.val[k]))
-            times.append(np.where(have, t[np.maximum(last, 0)], self.t[k]))
-            if have[-1]:
-                self.val[k], self.t[k] = v[last[-1]], t[last[-1]]
-        r = np.stack(vals, axis=1)
-        tt = np.stack(times, axis=1)
-        ok = np.isfinite(r).all(axis=1) & (tt.max(axis=1) - tt.min(axis=1) <= TRIPLE_SPAN_NS)
-        ok &= np.linalg.norm(np.where(np.isfinite(r), r, 0), axis=1) > 0
-        bins = (t - self.ex.grr_ns) // FIX_PERIOD_NS
-        if self.last_bin is not None:
-            ok &= bins > self.last_bin
-        idx = np.flatnonzero(ok)
+        state_bin = np.array([0 if self.last_bin is None else self.last_bin, self.last_bin is not None], np.int64)
+        idx, r = _track_scan(comp, x["t"], x["v"], self.val, self.t, state_bin, self.ex.grr_ns, FIX_PERIOD_NS,
+                             TRIPLE_SPAN_NS)
+        if state_bin[1]:
+            self.last_bin = int(state_bin[0])
         if not idx.size:
             return []
-        first = np.ones(idx.size, bool)
-        first[1:] = bins[idx[1:]] != bins[idx[:-1]]
-        idx = idx[first]
-        self.last_bin = int(bins[idx[-1]])
-        lat, lon, h = self.frame.to_geodetic((t[idx] - self.ex.grr_ns) / 1e9, r[idx])
+        t = x["t"]
+        lat, lon, h = self.frame.to_geodetic((t[idx] - self.ex.grr_ns) / 1e9, r)
         good = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h)
         idx, lat, lon, h = idx[good], lat[good], lon[good], h[good]
         if not idx.size:
@@ -1086,6 +1066,38 @@ class _Track:
                         '"position_covariance_type":0}')
         self.count += idx.size
         return [(t[idx], np.full(idx.size, self.chan, np.int64), payload)]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _track_scan(comp, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns):
+    """The rows of a batch that are ground-track fixes, in one pass: at each XS, YS or ZS row
+    (``comp`` 0, 1, 2) the latest of each component (``val``, ``tv``: carried across batches) is a
+    position if all three are finite, not all zero and taken within ``span_ns``; the first such row
+    in each ``period_ns`` bin of mission time after the last fix's (``state_bin``: bin, have one) is
+    a fix. Returns the rows and their positions (n, 3)."""
+    n = t.size
+    rows = np.empty(n, np.int64)
+    pos = np.empty((n, 3))
+    k = 0
+    for i in range(n):
+        c = comp[i]
+        if c < 0:
+            continue
+        val[c] = v[i]
+        tv[c] = t[i]
+        x, y, z = val[0], val[1], val[2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            continue
+        if max(tv[0], tv[1], tv[2]) - min(tv[0], tv[1], tv[2]) > span_ns or not np.sqrt(x * x + y * y + z * z) > 0:
+            continue
+        b = (t[i] - grr_ns) // period_ns
+        if state_bin[1] and b <= state_bin[0]:
+            continue
+        state_bin[0], state_bin[1] = b, 1
+        rows[k] = i
+        pos[k, 0], pos[k, 1], pos[k, 2] = x, y, z
+        k += 1
+    return rows[:k], pos[:k]
 
 
 def _combine(parts: list[tuple]):
