@@ -251,7 +251,8 @@ def test_every_message_says_its_source_and_quality_flags(tmp_path):
         d = _message_descriptor(s.schemas[ch.schema_id])
         assert [v.name for v in d.enum_types_by_name["Source"].values] == ["realtime", "compressed", "other"]
         assert d.fields_by_name["source"].enum_type is d.enum_types_by_name["Source"]
-        assert d.fields_by_name["quality_flags"].is_repeated and d.fields_by_name["quality_flags"].type == d.fields_by_name["quality_flags"].TYPE_STRING
+        flags = d.fields_by_name["quality_flags"]
+        assert flags.is_repeated and flags.type == flags.TYPE_STRING
         assert f"{Q_CRC_FRAME}=crc_frame" in _comments(s.schemas[ch.schema_id])["quality"]
     assert list(QUALITY_FLAGS)[:4] == ["crc_frame", "invalid", "unknown_id", "also_received"]
 
@@ -363,8 +364,9 @@ def test_the_schema_is_a_file_descriptor_set_protobuf_builds_as_documented(tmp_p
     assert nav.file.dependencies[0].name == "google/protobuf/timestamp.proto"
     fixed = [(f.name, f.number, f.type) for f in nav.fields if f.number < 16]
     assert fixed == [("timestamp", 1, F.TYPE_MESSAGE), ("time_unix_ns", 2, F.TYPE_SINT64),
-                     ("receipt_unix_ns", 3, F.TYPE_SINT64), ("t_grr_s", 4, F.TYPE_DOUBLE), ("station", 5, F.TYPE_STRING),
-                     ("source", 6, F.TYPE_ENUM), ("quality", 7, F.TYPE_UINT32), ("quality_flags", 8, F.TYPE_STRING)]
+                     ("receipt_unix_ns", 3, F.TYPE_SINT64), ("t_grr_s", 4, F.TYPE_DOUBLE),
+                     ("station", 5, F.TYPE_STRING), ("source", 6, F.TYPE_ENUM), ("quality", 7, F.TYPE_UINT32),
+                     ("quality_flags", 8, F.TYPE_STRING)]
     assert nav.fields_by_name["timestamp"].message_type.full_name == "google.protobuf.Timestamp"
     assert nav.fields_by_name["receipt_unix_ns"].has_presence  # proto3 optional: absent is not 0
     values = [f for f in nav.fields if f.number >= 16]
@@ -373,8 +375,8 @@ def test_the_schema_is_a_file_descriptor_set_protobuf_builds_as_documented(tmp_p
     assert all(f.type == F.TYPE_DOUBLE and f.containing_oneof.name == "quantity" for f in values)
     assert [f.json_name for f in nav.fields] == [f.name for f in nav.fields]
     fn = field_names([r["name"] for r in json.loads((arch / "_dictionary.json").read_text())])
-    assert [f.name for f in values] == [fn[m.name if m.name not in ("YS", "ZS") else {"YS": "quantity", "ZS": "realtime"}[m.name]]
-                                        for m in nav_rows]
+    renamed = {"YS": "quantity", "ZS": "realtime"}
+    assert [f.name for f in values] == [fn[renamed.get(m.name, m.name)] for m in nav_rows]
     assert "quantity" not in [f.name for f in values] and "realtime" not in [f.name for f in values]
     assert _comments(by_topic["/lvdc/navigation"])["XS"].startswith("XS [m]: ")
     # a group that is no identifier: its topic kept, its message an identifier
@@ -390,8 +392,9 @@ _EPOCHS = st.sampled_from([GRR_NS, 1_700_000_000 * s_ns])
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.integers(-2**62, 2**62), st.integers(-2**62, 2**62), st.booleans(),
-                          st.integers(0, 2**64 - 1), st.integers(0, 255), st.sampled_from(["realtime", "compressed", "x"]),
-                          st.sampled_from(NAMES)), min_size=1, max_size=40), _EPOCHS)
+                          st.integers(0, 2**64 - 1), st.integers(0, 255),
+                          st.sampled_from(["realtime", "compressed", "x"]), st.sampled_from(NAMES)),
+                min_size=1, max_size=40), _EPOCHS)
 def test_property_the_kernel_encodes_what_the_protobuf_library_decodes(rows, grr_ns):
     """Varints, ZigZag sint64 and doubles (any bits: NaN payloads, infinities, -0) from the compiled
     builder, against the protobuf package's own decoding, record header included; the bytes are
@@ -470,7 +473,8 @@ def test_a_flipped_bit_in_a_chunk_is_caught_by_its_crc(tmp_path):
         bad = bytearray(data)
         bad[pos] ^= 1 << int(rng.integers(0, 8))
         (tmp_path / "bad.mcap").write_bytes(bytes(bad))
-        with open(tmp_path / "bad.mcap", "rb") as f, pytest.raises((CRCValidationError, McapError, zstandard.ZstdError)):
+        caught = (CRCValidationError, McapError, zstandard.ZstdError)
+        with open(tmp_path / "bad.mcap", "rb") as f, pytest.raises(caught):
             list(StreamReader(f, validate_crcs=True).records)
 
 
@@ -607,8 +611,9 @@ def _pad_archive(tmp_path):
     f = next((arch / "samples").rglob("*.parquet"))
     tab = pq.read_table(f)
     rt = tab.column("receipt_time").combine_chunks()
-    pq.write_table(tab.set_column(tab.schema.get_field_index("receipt_time"), tab.schema.field("receipt_time"),
-                                  pa.array([None] + rt.to_pylist()[1:], rt.type)), f, sorting_columns=[pq.SortingColumn(0)])
+    tab = tab.set_column(tab.schema.get_field_index("receipt_time"), tab.schema.field("receipt_time"),
+                         pa.array([None] + rt.to_pylist()[1:], rt.type))
+    pq.write_table(tab, f, sorting_columns=[pq.SortingColumn(0)])
     _events(arch, [(1.6, "time_base", "TB1", 1, "BDA", "bda"), (2.6, "switch_selector", 'SS "7"\n', 0o17, "BDA", "bda")])
     _issues(arch, [("/rec/bda.lvdc", "BDA", "bda", 1234, 5, "crc_frame", "frame CRC 0x1234 != 0x4321")])
     return arch, frame, r

@@ -1,18 +1,27 @@
 """MCAP export of an archive's samples, plottable in Foxglove.
 
-One channel per measurement group (``/lvdc/<group>``), JSON messages with a JSON schema, one
-message per sample of a known quantity, in global ``log_time`` order, zstd chunks with message
-indexes, units and mnemonics in channel metadata and a file Metadata record ``lvdc``.
+One channel per measurement group (``/lvdc/<group>``), protobuf messages (issue 17: about a third
+of the JSON messages' bytes, built without printing a number), one message per sample of a known
+quantity, in global ``log_time`` order, zstd chunks with message indexes, units and mnemonics in
+channel metadata and a file Metadata record ``lvdc``. The Log (``/lvdc/log/*``) and LocationFix
+(``/lvdc/ground_track``) channels, few messages, stay JSON with Foxglove's JSON schemas.
 
-A message (the channel's schema lists every field)::
+A group's schema (encoding ``protobuf``, name ``lvdc.<group>``) is a FileDescriptorSet encoded here
+(:func:`_descriptor_set`, no protobuf runtime needed) of ``google/protobuf/timestamp.proto`` and
+``lvdc/<group>.proto``; the fields keep the JSON messages' names (proto3)::
 
-    {"timestamp": {"sec": 120, "nsec": 250000000},   # on the log_time epoch (below), Foxglove time
-     "time_unix_ns": -110192691750000000,             # the true sample time, ns since 1970 UTC
-     "receipt_unix_ns": ...,                          # ground receipt time, if the archive has it
-     "t_grr_s": 120.25, "station": "BDA",
-     "source": "realtime",                            # or "compressed": reconstructed from a dump
-     "quality": 9, "quality_flags": ["crc_frame", "also_received"],
-     "XS": 6373000.5}                                  # the value, under the quantity's field name
+    google.protobuf.Timestamp timestamp = 1;   // {seconds: 120, nanos: 250000000} on the log_time epoch
+    sint64 time_unix_ns = 2;                   // the true sample time, ns since 1970 UTC
+    optional sint64 receipt_unix_ns = 3;       // ground receipt time, if the archive has the column
+    double t_grr_s = 4;                        // 120.25
+    string station = 5;                        // "BDA"
+    Source source = 6;                         // enum realtime = 0, compressed = 1 (from a dump), other
+    uint32 quality = 7;                        // 9
+    repeated string quality_flags = 8;         // ["crc_frame", "also_received"]
+    oneof quantity { double XS = 16; ... }     // the value, under the quantity's field name
+
+The value is a oneof member, so a decoder that fills in defaults (Foxglove's) still shows only the
+message's own quantity; it is written even when 0, and NaN and infinities are kept (JSON had null).
 
 Time: ``log_time`` is the sample's time in ns since the Unix epoch. MCAP timestamps are unsigned,
 and Foxglove's seconds are uint32, so neither can hold dates before 1970 (AS-203 flew in 1966):
@@ -26,12 +35,13 @@ MCAP, counted (``samples_bad_time``) and returned as an issue row (kind ``mcap_t
 whole file lost.
 
 Field names are Foxglove message-path identifiers (:func:`field_names`): ``1/R`` is ``R_INV``,
-``F/M`` is ``F_OVER_M``, ``T(I)`` is ``T_I``; the mnemonic and unit stay in the schema property's
-``title``/``description`` and in the channel metadata (``mnemonics``, ``units``).
+``F/M`` is ``F_OVER_M``, ``T(I)`` is ``T_I``; the mnemonic and unit stay in the schema's comments
+(``"XS [m]: ..."``) and in the channel metadata (``mnemonics``, ``units``).
 
 Streaming (issue 17): every samples file is sorted by time, so the files are merged k ways in
-batches (memory flat in the input size); each batch's messages and their MCAP records are built in
-one compiled pass over plain arrays, and chunks are compressed and written on a second thread.
+batches (memory flat in the input size); each batch's records (samples, and the Log and LocationFix
+messages of its time merged in) are built in one compiled pass over plain arrays, and cut into
+chunks, compressed and CRC'd on two worker threads; the main thread reads, merges and writes.
 """
 
 from __future__ import annotations
@@ -80,7 +90,7 @@ EARLY_TOLERANCE_NS = S_NS
 MAX_LOG_NS = (2**32 - 1) * S_NS + S_NS - 1
 SOURCES = ("realtime", "compressed")
 CHUNK_BYTES = 1 << 20  # mcap's default chunk size
-ZSTD_LEVEL = -3  # TRIAL2
+ZSTD_LEVEL = -3  # zstd "fast" level: 1.5x the speed of level 1 on these records, 13 % larger (bench/bench_mcap.py)
 _BATCH_ROWS = 1 << 16
 WORKERS = 2  # threads building and compressing batches (the machine's two cores)
 # the fixed fields, and the other names in a sample message's protobuf scope (the value oneof, the
@@ -530,8 +540,9 @@ class _Export:
             self.value_no.append(VALUE_FIELD_BASE + pos_in_group[r["group"]])
             pos_in_group[r["group"]] += 1
         self._field_frags = [_pb_key(no, 1) for no in self.value_no]  # the double's key
-        self._qual_frags = [(_pb_int(_FIELD_NO["quality"], q) if q else b"") + b"".join(
-            _pb_bytes(_FIELD_NO["quality_flags"], k) for k, bit in QUALITY_FLAGS.items() if q & bit) for q in range(256)]
+        self._qual_frags = [(_pb_int(_FIELD_NO["quality"], q) if q else b"")
+                            + b"".join(_pb_bytes(_FIELD_NO["quality_flags"], k)
+                                       for k, bit in QUALITY_FLAGS.items() if q & bit) for q in range(256)]
         # one tail per (station and source, quality, quantity) seen
         self._frags: list[bytes] = []
         self._tail_lut = np.full(0, -1, np.int64)
@@ -762,8 +773,8 @@ class _Export:
             exact = np.array([(int(v) - self.grr_ns) / S_NS for v in t.tolist()])
         frag, foff, max_tail = self.pool()
         return {**cols, "et": et, "echan": echan, "epos": epos, "seq": seq, "tgrr_exact": exact,
-                "base_ns": self.base_ns, "grr_ns": self.grr_ns, "n_chan": counters.size, "xpay": xpay, "xoff": xoff, "frag": frag,
-                "foff": foff, "max_tail": max_tail, "free": self._free}
+                "base_ns": self.base_ns, "grr_ns": self.grr_ns, "n_chan": counters.size, "xpay": xpay, "xoff": xoff,
+                "frag": frag, "foff": foff, "max_tail": max_tail, "free": self._free}
 
 
 _local = threading.local()
