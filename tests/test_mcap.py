@@ -847,3 +847,13 @@ def _as_protobufjs(schema, p: dict) -> dict:
         if isinstance(v, float) and not np.isfinite(v):
             out[k] = "NaN" if np.isnan(v) else ("Infinity" if v > 0 else "-Infinity")
     return out
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.one_of(st.none(), st.text(), st.sampled_from(["TB1", 'SS "7"\n', "a\\b", "é", "\x7f"])),
+                max_size=30))
+def test_property_log_text_literals_are_what_json_dumps_writes(texts):
+    """The Log messages' string literals, escaped in Arrow where plain: the text json.dumps writes."""
+    from lvdc.archive.mcap_export import _lit
+
+    assert _lit(pa.array(texts, pa.string())).to_pylist() == [json.dumps(t if t is not None else "") for t in texts]

@@ -878,11 +878,19 @@ TRIPLE_SPAN_NS = 2 * S_NS
 
 
 def _lit(col) -> pa.Array:
-    """JSON string literals (quoted, escaped) of a string column, escaped once per distinct value."""
+    """JSON string literals (quoted, escaped) of a string column, as ``json.dumps`` writes them:
+    printable ASCII without ``"`` or ``\\`` only quoted (vectorized), any other value escaped by
+    ``json.dumps``, once per distinct value."""
     d = pc.dictionary_encode(pc.fill_null(pc.cast(col, pa.string()), ""))
     if isinstance(d, pa.ChunkedArray):
         d = d.combine_chunks()
-    return pa.array([json.dumps(v) for v in d.dictionary.to_pylist()], pa.string()).take(d.indices)
+    vals = d.dictionary
+    lits = pc.binary_join_element_wise('"', vals, '"', "")
+    other = pc.invert(pc.match_substring_regex(vals, r"^[\x20\x21\x23-\x5b\x5d-\x7e]*$"))
+    if pc.any(other).as_py():
+        lits = pc.replace_with_mask(lits, other, pa.array(
+            [json.dumps(v) for v in pc.filter(vals, other).to_pylist()], pa.string()))
+    return lits.take(d.indices)
 
 
 def _inner(col) -> pa.Array:
@@ -960,11 +968,12 @@ class _Extras:
         log = np.clip(t - self.ex.base_ns, 0, MAX_LOG_NS)
         file = pa.array([self.ex.file_of.get(p, "") for p in b.column("pass_id").cast(pa.string()).to_pylist()]) \
             if self.ex.file_of else pa.array([""] * len(b), pa.string())
+        kind = _inner(b.column("kind"))
         payload = _join(*_stamp(log), f',"level":{LOG_INFO},"message":"', _inner(b.column("name")), " (",
-                        _inner(b.column("kind")), ", code ", _inner(b.column("code_octal")), ") at GRR",
+                        kind, ", code ", _inner(b.column("code_octal")), ") at GRR",
                         pc.if_else(pc.less(b.column("t_grr_s"), 0), "", "+"), _num(b.column("t_grr_s").to_numpy(zero_copy_only=False)),
                         " s, received at ", _inner(b.column("station")), " in pass ", _inner(b.column("pass_id")),
-                        '","name":"events/', _inner(b.column("kind")), '","file":', _lit(file), ',"line":0}')
+                        '","name":"events/', kind, '","file":', _lit(file), ',"line":0}')
         return t, np.full(t.size, self.chan_events, np.int64), payload
 
     def _issue_messages(self, root: Path):
