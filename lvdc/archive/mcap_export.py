@@ -90,7 +90,7 @@ EARLY_TOLERANCE_NS = S_NS
 MAX_LOG_NS = (2**32 - 1) * S_NS + S_NS - 1
 SOURCES = ("realtime", "compressed")
 CHUNK_BYTES = 1 << 20  # mcap's default chunk size
-ZSTD_LEVEL = -3  # zstd "fast" level: 1.5x the speed of level 1 on these records, 13 % larger (bench/bench_mcap.py)
+ZSTD_LEVEL = -4  # zstd "fast" level: 1.8x the speed of level 1 on these records, 23 % larger (bench/bench_mcap.py)
 _BATCH_ROWS = 1 << 16
 WORKERS = 2  # threads building and compressing batches (the machine's two cores)
 # the fixed fields, and the other names in a sample message's protobuf scope (the value oneof, the
@@ -137,6 +137,16 @@ _U_7F, _U_80 = np.uint64(0x7F), np.uint64(0x80)
 # protobuf wire keys (field number << 3 | wire type; 0 varint, 1 64-bit, 2 length-delimited) of
 # the sample message's fixed fields (the numbers in _FIELD_NO) and of Timestamp's seconds, nanos
 _K_TS, _K_TIME, _K_RECV, _K_TGRR, _K_SEC, _K_NSEC = 0x0A, 0x10, 0x18, 0x21, 0x08, 0x10
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    """A read-only, C-contiguous view of a kernel's input: numba compiles one function per array
+    type, read-only or not included, and Arrow's zero-copy arrays are read-only while a merged
+    batch's are not; one type, so a fresh process compiles (or loads from its cache) the kernel
+    once, not again in the middle of the export (about 0.5 s, issue 17)."""
+    v = np.ascontiguousarray(a).view()
+    v.flags.writeable = False
+    return v
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -800,9 +810,9 @@ def _encode(job: dict) -> list[tuple]:
     try:
         rec_off = np.empty(n + 1, np.uint64)
         log, chan = np.empty(n, np.int64), np.empty(n, np.int64)
-        used = _build(job["t"], job["r"], job["has_r"], job["chan"], job["tail"], job["v"], job["et"], job["echan"],
-                      job["epos"], job["xpay"], job["xoff"], job["seq"], job["base_ns"], job["grr_ns"], MAX_LOG_NS,
-                      job["tgrr_exact"], job["frag"], job["foff"], out, rec_off, log, chan)
+        ins = [_ro(job[k]) for k in ("t", "r", "has_r", "chan", "tail", "v", "et", "echan", "epos", "xpay", "xoff")]
+        used = _build(*ins, job["seq"], job["base_ns"], job["grr_ns"], MAX_LOG_NS, _ro(job["tgrr_exact"]),
+                      _ro(job["frag"]), _ro(job["foff"]), out, rec_off, log, chan)
         cctx = getattr(_local, "cctx", None)
         if cctx is None:  # a compressor is not shared between threads
             cctx = _local.cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
@@ -1068,8 +1078,8 @@ class _Track:
     def _fixes(self, x) -> list[tuple]:
         comp = self.comp_of_code[x["code"]]  # 0, 1, 2 for XS, YS, ZS, -1 for another quantity
         state_bin = np.array([0 if self.last_bin is None else self.last_bin, self.last_bin is not None], np.int64)
-        idx, r = _track_scan(comp, x["t"], x["v"], self.val, self.t, state_bin, self.ex.grr_ns, FIX_PERIOD_NS,
-                             TRIPLE_SPAN_NS)
+        idx, r = _track_scan(_ro(comp), _ro(x["t"]), _ro(x["v"]), self.val, self.t, state_bin, self.ex.grr_ns,
+                             FIX_PERIOD_NS, TRIPLE_SPAN_NS)
         if state_bin[1]:
             self.last_bin = int(state_bin[0])
         if not idx.size:
