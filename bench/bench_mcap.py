@@ -1,11 +1,13 @@
 """Benchmark: MCAP export against the Parquet archive of the same input (issue 17).
 
-    python bench/bench_mcap.py [--words 10000000] [--passes 10]
+    python bench/bench_mcap.py [--words 10000000] [--passes 10] [--repeat 1]
 
 Writes the synthetic recordings of bench/bench_archive.py, builds the archive (decode + Parquet)
 in one child process, then writes the MCAP from that archive in another, and prints both times,
 the ratio MCAP / archive (target <= 1.0 on 10 M words) and the MCAP child's peak resident memory
-(target < 1.5 GB on 50 M words).
+(target < 1.5 GB on 50 M words). With ``--repeat N`` the archive and the MCAP are built N times,
+alternating, and the median of the N ratios is printed too (on a shared machine one run's ratio
+moves by ±25 %).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -68,6 +72,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--words", type=int, default=10_000_000)
     ap.add_argument("--passes", type=int, default=10)
+    ap.add_argument("--repeat", type=int, default=1, help="build both N times, alternating; print the medians")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         rec = Path(tmp) / "rec"
@@ -77,11 +82,15 @@ def main() -> None:
         (Path(tmp) / "rec-warm").mkdir()
         make(Path(tmp) / "rec-warm", 64_000, 2)
         print(f"made {args.passes} recordings of {args.words:,} words in {time.perf_counter() - t0:.1f} s")
-        arch = Path(tmp) / "archive"
-        a = _child(ARCHIVE, str(rec), str(arch))
-        for p in rec.iterdir():  # disk: the recordings are no longer needed
-            p.unlink()
-        m = _child(MCAP, str(arch), str(Path(tmp) / "out.mcap"))
+        runs = []
+        for k in range(max(args.repeat, 1)):
+            arch = Path(tmp) / f"archive{k}"
+            a = _child(ARCHIVE, str(rec), str(arch))
+            m = _child(MCAP, str(arch), str(Path(tmp) / "out.mcap"))
+            runs.append((a, m))
+            if k:  # disk: one archive is enough
+                shutil.rmtree(arch)
+                shutil.rmtree(str(arch) + "-warm", ignore_errors=True)
         size = os.path.getsize(Path(tmp) / "out.mcap")
     print(f"archive (decode + Parquet): {a['words']:,} words, {a['samples']:,} samples in {a['seconds']:.2f} s, "
           f"peak {a['peak_mb']:.0f} MB")
@@ -90,6 +99,12 @@ def main() -> None:
           "(target < 1500 on 50 M words)")
     print(f"ratio MCAP / archive: {m['seconds'] / a['seconds']:.2f} (target <= 1.0); CPU time (all threads): "
           f"MCAP {m['cpu_s']:.1f} s, archive {a['cpu_s']:.1f} s, ratio {m['cpu_s'] / a['cpu_s']:.2f}")
+    if len(runs) > 1:
+        wall = [m["seconds"] / a["seconds"] for a, m in runs]
+        cpu = [m["cpu_s"] / a["cpu_s"] for a, m in runs]
+        print(f"{len(runs)} runs: wall ratios {', '.join(f'{r:.2f}' for r in wall)}, "
+              f"median {statistics.median(wall):.2f}; "
+              f"CPU ratios {', '.join(f'{r:.2f}' for r in cpu)}, median {statistics.median(cpu):.2f}")
 
 
 if __name__ == "__main__":
