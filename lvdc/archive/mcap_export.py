@@ -465,6 +465,7 @@ class _Stream:
             table = pf.read(columns=cols).sort_by("time")
             self._it = iter(table.to_batches(max_chunksize=batch_rows))
         self._last_t = None
+        self._ahead = None  # the read-ahead batch (a future on ex.reader)
         self.exhausted = False
 
     def column(self, b: pa.RecordBatch, name: str):
@@ -496,9 +497,22 @@ class _Stream:
             last = t[-1] if t.size else last
         return True
 
+    def _read(self):
+        return next(self._it, None)
+
     def next(self):
-        """The next non-empty prepared batch, or None at the end."""
-        for b in self._it:
+        """The next non-empty prepared batch, or None at the end. With the export's reader thread
+        (``ex.reader``) the batch after it is read meanwhile: Arrow decodes Parquet without the GIL,
+        beside the merge on the main thread (one batch ahead a stream)."""
+        reader = self.ex.reader
+        while True:
+            if reader is None:
+                b = self._read()
+            else:
+                b = (self._ahead or reader.submit(self._read)).result()
+                self._ahead = reader.submit(self._read) if b is not None else None
+            if b is None:
+                break
             self.batch_start, self._row = self._row, self._row + b.num_rows
             r = self.ex.prepare(b, self)
             if r is not None:
@@ -558,6 +572,7 @@ class _Export:
         self._tail_lut = np.full(0, -1, np.int64)
         self._pool = None
         self._free: queue.SimpleQueue = queue.SimpleQueue()  # output buffers the workers hand back
+        self.reader = None  # the thread that reads the samples files ahead (write_mcap sets it)
 
     def pool(self):
         """(fragment bytes, fragment offsets): a snapshot, rebuilt only when a tail was added."""
@@ -930,6 +945,7 @@ class _Extras:
         self._issues = self._issue_messages(root)
         self._events = self._event_batches(root, self._table_file(root, "events"))
         self._ev = None
+        self._ev_ahead = None  # the next batch of event messages being built (a future on ex.reader)
 
     def _table_file(self, root: Path, table: str) -> Path | None:
         """The table's one file: the one the manifest lists (missing: an error), else one found."""
@@ -1021,11 +1037,23 @@ class _Extras:
             payload = payload.combine_chunks()
         return t, np.full(t.size, self.chan_issues, np.int64), payload
 
+    def _next_events(self):
+        """The next batch of event messages, the one after it built meanwhile on the export's
+        reader thread (Arrow's string kernels run without the GIL)."""
+        if self._events is None:
+            return None
+        reader = self.ex.reader
+        if reader is None:
+            return next(self._events, None)
+        ev = (self._ev_ahead or reader.submit(next, self._events, None)).result()
+        self._ev_ahead = reader.submit(next, self._events, None) if ev is not None else None
+        return ev
+
     def until(self, t_max: int | None) -> list[tuple]:
         """The pending messages with time <= t_max (all with None): [(t, chan, payload)]."""
         while True:  # events: read on until a batch reaches past t_max
             if self._ev is None:
-                self._ev = next(self._events, None) if self._events is not None else None
+                self._ev = self._next_events()
                 if self._ev is None:
                     self._events = None
                     break
@@ -1356,7 +1384,9 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
     extras = _Extras(root, ex, chan_of_topic["/lvdc/log/events"], chan_of_topic["/lvdc/log/issues"])
     track = _Track(ex, chan_of_topic["/lvdc/ground_track"])
     counters = np.zeros(n_groups + 1 + len(EXTRA_TOPICS), np.int64)
-    with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool:
+    with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool, \
+            ThreadPoolExecutor(max_workers=1) as reader:
+        ex.reader = reader
         mf = _File(f)
         mf.write(MCAP0_MAGIC)
         Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
