@@ -1361,13 +1361,27 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
     A table the archive's manifest lists that is missing or damaged raises :class:`ArchiveError`,
     and no MCAP (or layout) is left behind.
     """
+    _return_freed_memory()
+    # Arrow's allocations for the export from the system allocator, not its default (mimalloc): this
+    # machine's kernel gives mimalloc's arenas transparent huge pages (THP "madvise"), and the first
+    # touch of each zeroes 2 MiB: 1.9 s of kernel time on 10 M words, every export in a fresh process
+    # (perf: clear_page_erms under do_huge_pmd_anonymous_page; issue 17). Arrow buffers keep the pool
+    # they came from, so the default pool is put back after the export.
+    previous = pa.default_memory_pool()
+    pa.set_memory_pool(pa.system_memory_pool())
+    try:
+        return _write_mcap(archive_dir, path, _batch_rows)
+    finally:
+        pa.set_memory_pool(previous)
+
+
+def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
     root = Path(archive_dir)
     try:
         manifest = json.loads((root / "manifest.json").read_text())
         dict_rows = json.loads((root / "_dictionary.json").read_text())
     except (OSError, ValueError) as exc:
         raise ArchiveError(f"{root}: not a readable archive (manifest.json, _dictionary.json): {exc}") from exc
-    _return_freed_memory()
     ex = _Export(manifest, dict_rows, _batch_rows)
     clash = sorted(set(EXTRA_TOPICS) & {f"/lvdc/{g}" for g in ex.groups})
     if clash:
