@@ -41,7 +41,8 @@ Field names are Foxglove message-path identifiers (:func:`field_names`): ``1/R``
 Streaming (issue 17): every samples file is sorted by time, so the files are merged k ways in
 batches (memory flat in the input size); each batch's records (samples, and the Log and LocationFix
 messages of its time merged in) are built in one compiled pass over plain arrays, and cut into
-chunks, compressed and CRC'd on two worker threads; the main thread reads, merges and writes.
+chunks, compressed and CRC'd on two worker threads; a reader thread reads ahead, the main thread
+merges, a writer thread writes the chunks in order.
 """
 
 from __future__ import annotations
@@ -1399,7 +1400,7 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
     track = _Track(ex, chan_of_topic["/lvdc/ground_track"])
     counters = np.zeros(n_groups + 1 + len(EXTRA_TOPICS), np.int64)
     with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool, \
-            ThreadPoolExecutor(max_workers=1) as reader:
+            ThreadPoolExecutor(max_workers=1) as reader, ThreadPoolExecutor(max_workers=1) as writer:
         ex.reader = reader
         mf = _File(f)
         mf.write(MCAP0_MAGIC)
@@ -1435,22 +1436,25 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
             "grr_utc_ns": str(ex.grr_ns)}).write(mf.rb)
         mf.metadata_indexes.append(MetadataIndex(offset=md_start, length=mf.rb.count, name="lvdc"))
         mf.flush()
-        # the main thread reads and merges; WORKERS threads build and compress batches; the chunks
-        # are written in batch order, at most WORKERS batches in flight (memory flat). The Log
-        # and LocationFix messages that fall in a batch's time go into it, so the whole file is in
-        # log_time order.
+        # the main thread merges; WORKERS threads build and compress batches; the writer thread
+        # writes their chunks in batch order; at most WORKERS + 1 batches in flight (memory flat).
+        # The Log and LocationFix messages that fall in a batch's time go into it, so the whole file
+        # is in log_time order.
+        def write(encoded):
+            mf.write_chunks(encoded.result())
+
         inflight: deque = deque()
         try:
             for x in ex.merged(streams):
                 more = _combine(extras.until(int(x["t"][-1])) + track.fixes(x))
-                inflight.append(pool.submit(_encode, ex.job(x, counters, has_recv, more)))
-                if len(inflight) >= WORKERS:
-                    mf.write_chunks(inflight.popleft().result())
+                inflight.append(writer.submit(write, pool.submit(_encode, ex.job(x, counters, has_recv, more))))
+                if len(inflight) > WORKERS:
+                    inflight.popleft().result()
             more = _combine(extras.until(None))
             if more is not None:
-                inflight.append(pool.submit(_encode, ex.job(None, counters, has_recv, more)))
+                inflight.append(writer.submit(write, pool.submit(_encode, ex.job(None, counters, has_recv, more))))
             while inflight:
-                mf.write_chunks(inflight.popleft().result())
+                inflight.popleft().result()
         except pa.ArrowException as exc:
             raise ArchiveError(f"{root}: a table could not be read to the end ({exc}); the MCAP was not written") \
                 from exc
