@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -76,14 +77,81 @@ def _archive(root: Path, passes, grr_ns=GRR_NS, mission="SA-203", row_group_size
 
 
 def _read(path):
+    """(summary, metadata, [(channel, message, payload)]): every message decoded by its schema, the
+    samples' protobuf by mcap-protobuf-support (the protobuf package) into the dict the JSON
+    messages were (``_as_dict``), each checked to re-serialize to its exact bytes."""
+    from mcap.decoder import DecoderFactory as JsonFactory
     from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    class Json(JsonFactory):
+        def decoder_for(self, message_encoding, schema):
+            return json.loads if message_encoding == "json" else None
 
     with open(path, "rb") as f:
-        r = make_reader(f)
+        r = make_reader(f, decoder_factories=[DecoderFactory(), Json()])
         summary = r.get_summary()
         meta = {m.name: m.metadata for m in r.iter_metadata()}
-        msgs = [(ch, msg, json.loads(msg.data)) for _, ch, msg in r.iter_messages(log_time_order=False)]
+        msgs = []
+        for sch, ch, msg, dec in r.iter_decoded_messages(log_time_order=False):
+            if ch.message_encoding == "protobuf":
+                assert sch.encoding == "protobuf" and dec.DESCRIPTOR.full_name == sch.name
+                assert dec.SerializeToString(deterministic=True) == msg.data  # canonical: fields in order, no extras
+                msgs.append((ch, msg, _as_dict(dec)))
+            else:
+                assert ch.message_encoding == "json" and sch.encoding == "jsonschema"
+                msgs.append((ch, msg, dec))
     return summary, meta, msgs
+
+
+def _as_dict(m) -> dict:
+    """A sample message as the JSON message held it: timestamp as {sec, nsec}, source by its enum
+    name, receipt_unix_ns None when absent (if the schema has it), only the quantity set."""
+    d = m.DESCRIPTOR
+    out = {"timestamp": {"sec": m.timestamp.seconds, "nsec": m.timestamp.nanos}, "time_unix_ns": m.time_unix_ns}
+    if "receipt_unix_ns" in d.fields_by_name:
+        out["receipt_unix_ns"] = m.receipt_unix_ns if m.HasField("receipt_unix_ns") else None
+    out.update({"t_grr_s": m.t_grr_s, "station": m.station,
+                "source": d.enum_types_by_name["Source"].values_by_number[m.source].name,
+                "quality": m.quality, "quality_flags": list(m.quality_flags)})
+    (set_,) = [f for f, _ in m.ListFields() if f.containing_oneof is not None and f.containing_oneof.name == "quantity"]
+    out[set_.name] = getattr(m, set_.name)
+    return out
+
+
+def _fields(schema) -> set[str]:
+    """The field names of a channel's schema (a JSON schema's properties, a protobuf message's fields)."""
+    if schema.encoding == "jsonschema":
+        return set(json.loads(schema.data)["properties"])
+    return set(_message_descriptor(schema).fields_by_name)
+
+
+def _message_descriptor(schema):
+    from google.protobuf import descriptor_pb2, descriptor_pool
+
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    for fd in fds.file:  # dependencies first, as the set lists them
+        pool.Add(fd)
+    return pool.FindMessageTypeByName(schema.name)
+
+
+def _bits(v: float) -> bytes:
+    """A double's 8 bytes: equal values compare equal, a NaN included (the value keeps NaN and
+    infinities, which the JSON messages held as null)."""
+    return struct.pack("<d", v)
+
+
+def _comments(schema) -> dict[str, str]:
+    """Field name -> the comment the FileDescriptorSet keeps on it (SourceCodeInfo)."""
+    from google.protobuf import descriptor_pb2
+
+    (fd,) = [f for f in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file if f.package == "lvdc"]
+    out = {}
+    for loc in fd.source_code_info.location:
+        if len(loc.path) == 4 and tuple(loc.path[:3]) == (4, 0, 2):
+            out[fd.message_type[0].field[loc.path[3]].name] = loc.leading_comments.strip()
+    return out
 
 
 def _value_field(payload, schema_fields):
@@ -177,9 +245,16 @@ def test_every_message_says_its_source_and_quality_flags(tmp_path):
     got = [(p["source"], p["quality"], p["quality_flags"]) for _, _, p in msgs]
     assert got == [("realtime", 0, []), ("realtime", 1, ["crc_frame"]), ("realtime", 9, ["crc_frame", "also_received"]),
                    ("compressed", 0, []), ("compressed", 0, []), ("compressed", 0, [])]
-    schema = json.loads(next(iter(s.schemas.values())).data)
-    assert schema["properties"]["source"]["enum"] == ["realtime", "compressed"]
-    assert schema["properties"]["quality_flags"]["items"]["enum"] == list(QUALITY_FLAGS)
+    for ch in s.channels.values():  # the sample schemas: source an enum of the names, flags strings
+        if ch.topic in EXTRA_TOPICS:
+            continue
+        d = _message_descriptor(s.schemas[ch.schema_id])
+        assert [v.name for v in d.enum_types_by_name["Source"].values] == ["realtime", "compressed", "other"]
+        assert d.fields_by_name["source"].enum_type is d.enum_types_by_name["Source"]
+        flags = d.fields_by_name["quality_flags"]
+        assert flags.is_repeated and flags.type == flags.TYPE_STRING
+        assert f"{Q_CRC_FRAME}=crc_frame" in _comments(s.schemas[ch.schema_id])["quality"]
+    assert list(QUALITY_FLAGS)[:4] == ["crc_frame", "invalid", "unknown_id", "also_received"]
 
 
 # --- finding: timestamp.sec negative, refused by foxglove-sdk -------------------------------------
@@ -230,14 +305,15 @@ def test_field_names_are_message_path_identifiers_with_the_mnemonic_kept(tmp_pat
     write_mcap(arch, tmp_path / "o.mcap")
     s, _, msgs = _read(tmp_path / "o.mcap")
     for ch in s.channels.values():
-        props = json.loads(s.schemas[ch.schema_id].data)["properties"]
+        props = _fields(s.schemas[ch.schema_id])
         assert all(IDENT.match(k) for k in props)
         if ch.topic in EXTRA_TOPICS:  # foxglove.* messages: their own fields
             continue
+        doc = _comments(s.schemas[ch.schema_id])
         mn = json.loads(ch.metadata["mnemonics"])
         units = json.loads(ch.metadata["units"])
         for field, mnemonic in mn.items():
-            assert props[field]["description"].startswith(f"{mnemonic} [{D[mnemonic].unit}]")
+            assert field in props and doc[field].startswith(f"{mnemonic} [{D[mnemonic].unit}]")
             assert units[field] == D[mnemonic].unit
     nav = next(ch for ch in s.channels.values() if ch.topic == "/lvdc/navigation")
     assert json.loads(nav.metadata["mnemonics"])["R_INV"] == "1/R"
@@ -252,6 +328,154 @@ def test_field_name_collisions_are_resolved_deterministically():
     assert fn["A_OVER_B"] == "A_OVER_B" and fn["X_1"] == "X_1"  # an identifier keeps its name
     assert fn["A/B"] != "A_OVER_B" and fn["quality"] != "quality"  # never a reserved field
     assert fn == field_names(["A/B", "A_OVER_B", "X(1)", "X_1", "quality", "9X", "", "é"])
+    # the other names of a sample message's protobuf scope: the oneof, the enum and its values
+    scope = ["quantity", "Source", "realtime", "compressed", "other", "_receipt_unix_ns"]
+    fn = field_names(scope + ["XS"])
+    assert all(fn[k] != k for k in scope) and fn["XS"] == "XS" and len(set(fn.values())) == len(fn)
+
+
+# --- issue 17: the samples as protobuf -------------------------------------------------------------
+
+def _rows_renamed(arch: Path, rename: dict) -> list[dict]:
+    """Rewrite the archive's dictionary with some mnemonics or groups renamed (hostile names)."""
+    rows = json.loads((arch / "_dictionary.json").read_text())
+    for r in rows:
+        r["name"] = rename.get(r["name"], r["name"])
+        r["group"] = rename.get("group:" + r["group"], r["group"])
+    (arch / "_dictionary.json").write_text(json.dumps(rows))
+    return rows
+
+
+def test_the_schema_is_a_file_descriptor_set_protobuf_builds_as_documented(tmp_path):
+    """The hand-encoded FileDescriptorSet: the protobuf package builds it (DescriptorPool), with the
+    documented numbers, types, oneof and enum, the comments holding the mnemonic and unit, and a
+    group or mnemonic that is no identifier or a reserved name still gives a valid message."""
+    from google.protobuf.descriptor import FieldDescriptor as F
+
+    t = GRR_NS + np.arange(1, 5) * s_ns
+    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", t, ["XS", "quantity", "realtime", "CHIX"],
+                                           receipt_ns=t + 1)])
+    _rows_renamed(arch, {"YS": "quantity", "ZS": "realtime", "group:guidance": "guid-ance 2"})
+    write_mcap(arch, tmp_path / "o.mcap")
+    s, _, msgs = _read(tmp_path / "o.mcap")
+    by_topic = {ch.topic: s.schemas[ch.schema_id] for ch in s.channels.values()}
+    nav = _message_descriptor(by_topic["/lvdc/navigation"])
+    assert nav.full_name == "lvdc.navigation" and nav.file.name == "lvdc/navigation.proto"
+    assert nav.file.dependencies[0].name == "google/protobuf/timestamp.proto"
+    fixed = [(f.name, f.number, f.type) for f in nav.fields if f.number < 16]
+    assert fixed == [("timestamp", 1, F.TYPE_MESSAGE), ("time_unix_ns", 2, F.TYPE_SINT64),
+                     ("receipt_unix_ns", 3, F.TYPE_SINT64), ("t_grr_s", 4, F.TYPE_DOUBLE),
+                     ("station", 5, F.TYPE_STRING), ("source", 6, F.TYPE_ENUM), ("quality", 7, F.TYPE_UINT32),
+                     ("quality_flags", 8, F.TYPE_STRING)]
+    assert nav.fields_by_name["timestamp"].message_type.full_name == "google.protobuf.Timestamp"
+    assert nav.fields_by_name["receipt_unix_ns"].has_presence  # proto3 optional: absent is not 0
+    values = [f for f in nav.fields if f.number >= 16]
+    nav_rows = [m for m in D if m.group == "navigation"]
+    assert [f.number for f in values] == list(range(16, 16 + len(nav_rows)))
+    assert all(f.type == F.TYPE_DOUBLE and f.containing_oneof.name == "quantity" for f in values)
+    assert [f.json_name for f in nav.fields] == [f.name for f in nav.fields]
+    fn = field_names([r["name"] for r in json.loads((arch / "_dictionary.json").read_text())])
+    renamed = {"YS": "quantity", "ZS": "realtime"}
+    assert [f.name for f in values] == [fn[renamed.get(m.name, m.name)] for m in nav_rows]
+    assert "quantity" not in [f.name for f in values] and "realtime" not in [f.name for f in values]
+    assert _comments(by_topic["/lvdc/navigation"])["XS"].startswith("XS [m]: ")
+    # a group that is no identifier: its topic kept, its message an identifier
+    assert by_topic["/lvdc/guid-ance 2"].name == "lvdc.guid_ance_2"
+    assert _message_descriptor(by_topic["/lvdc/guid-ance 2"]).full_name == "lvdc.guid_ance_2"
+    got = {(ch.topic, k) for ch, _, p in msgs for k in p if k in json.loads(ch.metadata["mnemonics"])}
+    assert got == {("/lvdc/navigation", "XS"), ("/lvdc/navigation", fn["quantity"]),
+                   ("/lvdc/navigation", fn["realtime"]), ("/lvdc/guid-ance 2", "CHIX")}
+
+
+_EPOCHS = st.sampled_from([GRR_NS, 1_700_000_000 * s_ns])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(-2**62, 2**62), st.integers(-2**62, 2**62), st.booleans(),
+                          st.integers(0, 2**64 - 1), st.integers(0, 255),
+                          st.sampled_from(["realtime", "compressed", "x"]), st.sampled_from(NAMES)),
+                min_size=1, max_size=40), _EPOCHS)
+def test_property_the_kernel_encodes_what_the_protobuf_library_decodes(rows, grr_ns):
+    """Varints, ZigZag sint64 and doubles (any bits: NaN payloads, infinities, -0) from the compiled
+    builder, against the protobuf package's own decoding, record header included; the bytes are
+    the protobuf package's canonical serialization."""
+    from google.protobuf import descriptor_pool, message_factory
+    from google.protobuf.descriptor_pb2 import FileDescriptorSet
+
+    from lvdc.archive.mcap_export import MAX_LOG_NS, _build, _descriptor_set, _Export
+
+    rows = sorted(rows)  # a batch is in time order
+    manifest = {"grr_utc_ns": grr_ns, "files": [], "passes": []}
+    dict_rows = D.to_rows()
+    ex = _Export(manifest, dict_rows, 64)
+    n = len(rows)
+    t = np.array([r[0] for r in rows], np.int64)
+    x = {"t": t, "r": np.array([r[1] for r in rows], np.int64), "r_null": np.array([not r[2] for r in rows]),
+         "v": np.array([r[3] for r in rows], np.uint64).view(np.float64), "q": np.array([r[4] for r in rows], np.uint8),
+         "ctx": np.array([ex.ctx("CYI", r[5]) for r in rows], np.int64),
+         "code": np.array([ex.name_code[r[6]] for r in rows], np.int64)}
+    job = ex.job(x, np.zeros(len(ex.groups) + 4, np.int64), True)
+    out = np.zeros(n * 200, np.uint8)
+    rec_off, log, chan = np.zeros(n + 1, np.uint64), np.zeros(n, np.int64), np.zeros(n, np.int64)
+    seq0 = job["seq"].copy()
+    used = _build(job["t"], job["r"], job["has_r"], job["chan"], job["tail"], job["v"], job["et"], job["echan"],
+                  job["epos"], job["xpay"], job["xoff"], job["seq"], job["base_ns"], job["grr_ns"], MAX_LOG_NS,
+                  job["tgrr_exact"], job["frag"], job["foff"], out, rec_off, log, chan)
+    buf = out[:used].tobytes()
+    classes = {}
+    for g in ex.groups:
+        pool = descriptor_pool.DescriptorPool()
+        for fd in FileDescriptorSet.FromString(_descriptor_set(g, [r for r in dict_rows if r["group"] == g],
+                                                                ex.fields, True)).file:
+            pool.Add(fd)
+        classes[g] = message_factory.GetMessageClass(pool.FindMessageTypeByName(f"lvdc.{g}"))
+    base = grr_ns if grr_ns < 0 else 0
+    for i, (ti, ri, has_r, vbits, q, source, name) in enumerate(rows):
+        rec = buf[int(rec_off[i]):int(rec_off[i + 1])]
+        op, length, ch, seq, log_t, pub_t = struct.unpack_from("<BQHIQQ", rec)
+        lg = min(max(ti - base, 0), MAX_LOG_NS)
+        assert (op, length, log_t) == (5, len(rec) - 9, lg)
+        assert pub_t == (ri - base if has_r and base <= ri <= base + MAX_LOG_NS else lg)
+        group = D[name].group
+        assert ch == ex.groups.index(group) + 1 and seq == seq0[ch]
+        seq0[ch] += 1
+        m = classes[group].FromString(rec[31:])
+        assert rec[31:] == m.SerializeToString(deterministic=True)
+        assert (m.timestamp.seconds, m.timestamp.nanos) == divmod(lg, s_ns)
+        assert m.time_unix_ns == ti and m.HasField("receipt_unix_ns") == has_r
+        assert m.receipt_unix_ns == (ri if has_r else 0)
+        assert _bits(m.t_grr_s) == _bits((ti - grr_ns) / s_ns)  # Python's correctly rounded division
+        assert m.station == "CYI" and m.source == {"realtime": 0, "compressed": 1, "x": 2}[source]
+        assert m.quality == q and list(m.quality_flags) == [k for k, bit in QUALITY_FLAGS.items() if q & bit]
+        assert m.WhichOneof("quantity") == ex.fields[name]
+        assert struct.unpack("<Q", _bits(getattr(m, ex.fields[name])))[0] == vbits
+
+
+def test_a_flipped_bit_in_a_chunk_is_caught_by_its_crc(tmp_path):
+    """Corruption: one bit flipped in each chunk's records in turn (in the compressed bytes a
+    decompression or CRC error; the reader never hands out a damaged protobuf message)."""
+    import zstandard
+    from mcap.exceptions import McapError
+    from mcap.records import Chunk
+    from mcap.stream_reader import CRCValidationError, StreamReader
+
+    t = GRR_NS + np.arange(1, 3001) * s_ns // 10
+    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", t, (NAMES * 300)[:3000])])
+    write_mcap(arch, tmp_path / "o.mcap")
+    data = (tmp_path / "o.mcap").read_bytes()
+    with open(tmp_path / "o.mcap", "rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(chunks) >= 1 and all(c.compression == "zstd" for c in chunks)
+    rng = np.random.default_rng(17)
+    for c in chunks:
+        at = data.find(c.data)
+        pos = at + int(rng.integers(0, len(c.data)))
+        bad = bytearray(data)
+        bad[pos] ^= 1 << int(rng.integers(0, 8))
+        (tmp_path / "bad.mcap").write_bytes(bytes(bad))
+        caught = (CRCValidationError, McapError, zstandard.ZstdError)
+        with open(tmp_path / "bad.mcap", "rb") as f, pytest.raises(caught):
+            list(StreamReader(f, validate_crcs=True).records)
 
 
 # --- the file reads back, streamed in global time order --------------------------------------------
@@ -285,22 +509,22 @@ def test_reads_back_message_for_message_in_time_order_across_overlapping_passes(
     assert [(r.channel_id, r.sequence, r.log_time, r.data) for r in linear] == [
         (m.channel_id, m.sequence, m.log_time, m.data) for _, m, _ in msgs]
     assert len(s.chunk_indexes) > 1
-    # every sample once, its value exact (NaN as null), in its group's channel with a running sequence
+    # every sample once, its value exact, in its group's channel with a running sequence
     truth = sorted((int(t), p["station"], nm, v) for p in passes for t, nm, v in zip(p["t_ns"], p["names"], p["values"])
                    if nm in D)
     got = []
     seq = {}
     for ch, m, p in msgs:
-        fields = set(json.loads(s.schemas[ch.schema_id].data)["properties"])
+        fields = _fields(s.schemas[ch.schema_id])
         k = _value_field(p, fields - {"timestamp", "time_unix_ns", "t_grr_s", "station", "source", "quality",
                                       "quality_flags", "receipt_unix_ns"})
         mn = json.loads(ch.metadata["mnemonics"])[k]
         assert ch.topic == f"/lvdc/{D[mn].group}"
         assert m.sequence == seq.get(ch.id, 0)
         seq[ch.id] = m.sequence + 1
-        got.append((p["time_unix_ns"], p["station"], mn, p[k]))
-    assert sorted(got, key=lambda r: r[:3]) == sorted(
-        [(t, st, nm, None if np.isnan(v) else v) for t, st, nm, v in truth], key=lambda r: r[:3])
+        got.append((p["time_unix_ns"], p["station"], mn, _bits(p[k])))
+    # the value bit for bit (NaN kept: the JSON messages had null)
+    assert sorted(got) == sorted((t, st, nm, _bits(v)) for t, st, nm, v in truth)
     assert summary["messages_per_channel"] == {ch.topic: c for ch in s.channels.values()
                                                if (c := s.statistics.channel_message_counts.get(ch.id, 0))}
 
@@ -368,7 +592,8 @@ def _sdk_message(schema_name: str, p: dict):
 
 
 def _pad_archive(tmp_path):
-    """Samples at 1-4 s, a position held fixed in space 200 km over the pad, two events, one issue."""
+    """Samples at 1-4 s, a position held fixed in space 200 km over the pad, two events, one issue;
+    receipt times 2 s after the sample's (none for the first)."""
     from lvdc.telemetry.geo import PadFrame, geodetic_to_ecef
 
     frame = PadFrame()
@@ -378,8 +603,17 @@ def _pad_archive(tmp_path):
         name = ("XS", "YS", "ZS", "CHIX")[k % 4]
         t.append(GRR_NS + 1 * s_ns + k * s_ns // 4)
         names.append(name)
-        vals.append(r["XYZ".index(name[0])] if name != "CHIX" else 0.25)
-    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", t, names, values=vals)])
+        # CHIX: a value, NaN, infinity and 0 (a oneof member, kept though it is the default)
+        vals.append(r["XYZ".index(name[0])] if name != "CHIX" else (0.25, np.nan, np.inf, 0.0)[k // 4])
+    # received 2 s after it was taken, except the first word (no receipt time)
+    receipt = np.array(t, np.int64) + 2 * s_ns
+    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", t, names, values=vals, receipt_ns=receipt)])
+    f = next((arch / "samples").rglob("*.parquet"))
+    tab = pq.read_table(f)
+    rt = tab.column("receipt_time").combine_chunks()
+    tab = tab.set_column(tab.schema.get_field_index("receipt_time"), tab.schema.field("receipt_time"),
+                         pa.array([None] + rt.to_pylist()[1:], rt.type))
+    pq.write_table(tab, f, sorting_columns=[pq.SortingColumn(0)])
     _events(arch, [(1.6, "time_base", "TB1", 1, "BDA", "bda"), (2.6, "switch_selector", 'SS "7"\n', 0o17, "BDA", "bda")])
     _issues(arch, [("/rec/bda.lvdc", "BDA", "bda", 1234, 5, "crc_frame", "frame CRC 0x1234 != 0x4321")])
     return arch, frame, r
@@ -398,7 +632,8 @@ def test_events_and_issues_are_foxglove_logs_and_the_track_is_location_fixes(tmp
     for ch, m, p in msgs:
         by_topic.setdefault(ch.topic, []).append((m, p))
         sch = s.schemas[ch.schema_id]
-        _validator(sch.data).validate(p)  # every message, the samples' too, against its channel's schema
+        if sch.encoding == "jsonschema":  # (the samples' protobuf: decoded strictly by _read)
+            _validator(sch.data).validate(p)
         assert p["timestamp"]["sec"] * s_ns + p["timestamp"]["nsec"] == m.log_time
         if sch.name.startswith("foxglove."):
             _sdk_message(sch.name, p)
@@ -437,7 +672,7 @@ def test_the_layout_beside_the_mcap_is_foxglove_sdk_layout_and_names_fields_that
     assert summary["layout"] == str(lp) == str(layout_path(tmp_path / "flight.mcap"))
     got = json.loads(lp.read_text())
     s, _, _ = _read(tmp_path / "flight.mcap")
-    fields = {ch.topic: set(json.loads(s.schemas[ch.schema_id].data)["properties"]) for ch in s.channels.values()}
+    fields = {ch.topic: _fields(s.schemas[ch.schema_id]) for ch in s.channels.values()}
     plots = []
     for title, names in LAYOUT_PLOTS:
         units = sorted({D[n].unit for n in names})
@@ -546,17 +781,19 @@ def test_property_every_sample_reads_back_exactly_in_order(rows, grr_ns):
         s, _, msgs = _read(tmp / "o.mcap")
     assert summary["sample_messages"] == len(rows)
     assert [m.log_time for _, m, _ in msgs] == sorted(m.log_time for _, m, _ in msgs)
-    got = sorted((p["time_unix_ns"], p["station"], json.loads(ch.metadata["mnemonics"])[k], p[k], p["quality"],
+    got = sorted((p["time_unix_ns"], p["station"], json.loads(ch.metadata["mnemonics"])[k], _bits(p[k]), p["quality"],
                   p["t_grr_s"]) for ch, _, p in msgs if ch.topic not in EXTRA_TOPICS
                  for k in [next(f for f in p if f in json.loads(ch.metadata["mnemonics"]))])
-    want = sorted((grr_ns + r[0], ("BDA", "CYI", "CRO")[r[4]], r[1], r[2] if np.isfinite(r[2]) else None, r[3],
+    want = sorted((grr_ns + r[0], ("BDA", "CYI", "CRO")[r[4]], r[1], _bits(r[2]), r[3],
                    r[0] / 1e9) for r in rows)
     assert got == want
 
 
 def test_reads_in_the_typescript_reader_as_in_python(tmp_path):
-    """@mcap/core (the reader Foxglove is built on), indexed and streamed with CRCs checked: the same
-    topics, schemas and messages in the same order as the Python reader."""
+    """@mcap/core (the reader Foxglove is built on), indexed and streamed with CRCs checked, and
+    protobufjs decoding the samples as Foxglove does: the same topics, schemas (the protobuf ones as
+    the message types protobufjs builds) and messages, field for field, in the same order as the
+    Python reader (mcap-protobuf-support)."""
     import shutil
     import subprocess
 
@@ -573,9 +810,50 @@ def test_reads_in_the_typescript_reader_as_in_python(tmp_path):
                          text=True, check=True, timeout=120)
     ts = json.loads(out.stdout)
     s, _, msgs = _read(tmp_path / "o.mcap")
-    assert {int(k): (c["topic"], c["schema"], c["schemaEncoding"], c["schemaJson"]) for k, c in ts["channels"].items()} == {
-        ch.id: (ch.topic, s.schemas[ch.schema_id].name, "jsonschema", json.loads(s.schemas[ch.schema_id].data))
-        for ch in s.channels.values()}
+    want = {}
+    for ch in s.channels.values():
+        sch = s.schemas[ch.schema_id]
+        c = {"topic": ch.topic, "encoding": ch.message_encoding, "schema": sch.name, "schemaEncoding": sch.encoding}
+        if sch.encoding == "protobuf":  # the message type protobufjs built from the FileDescriptorSet
+            d = _message_descriptor(sch)
+            c["fields"] = [[f.name, f.number, _PBJS_TYPE.get(f.type) or "." + (f.message_type or f.enum_type).full_name,
+                            f.is_repeated, f.containing_oneof.name if f.containing_oneof else None] for f in d.fields]
+            c["enums"] = {e.name: {v.name: v.number for v in e.values} for e in d.enum_types}
+        else:
+            c["schemaJson"] = json.loads(sch.data)
+        want[ch.id] = c
+    assert {int(k): c for k, c in ts["channels"].items()} == want
+    assert {c["schemaEncoding"] for c in want.values()} == {"protobuf", "jsonschema"}
     assert ts["streamDone"] and ts["orderedByLogTime"] and ts["indexed"] == ts["messageCount"] == len(msgs)
     assert [(m["channel"], m["sequence"], int(m["logTime"]), m["data"]) for m in ts["messages"]] == [
-        (m.channel_id, m.sequence, m.log_time, p) for _, m, p in msgs]
+        (m.channel_id, m.sequence, m.log_time, _as_protobufjs(s.schemas[ch.schema_id], p) if ch.message_encoding ==
+         "protobuf" else p) for ch, m, p in msgs]
+
+
+_PBJS_TYPE = {1: "double", 9: "string", 13: "uint32", 18: "sint64"}  # FieldDescriptor.TYPE_* -> protobufjs
+
+
+def _as_protobufjs(schema, p: dict) -> dict:
+    """A sample message as protobufjs's toObject gives it with Foxglove's options (defaults: every
+    field, a oneof's only when set: one quantity, receipt_unix_ns only if present), 64-bit integers
+    as text, the enum as its number, and a double that is not finite as its name."""
+    source = _message_descriptor(schema).enum_types_by_name["Source"].values_by_name[p["source"]].number
+    out = {"timestamp": {"seconds": str(p["timestamp"]["sec"]), "nanos": p["timestamp"]["nsec"]},
+           "time_unix_ns": str(p["time_unix_ns"]), "source": source, "quality_flags": p["quality_flags"]}
+    for k, v in p.items():
+        if k in out or (k == "receipt_unix_ns" and v is None):
+            continue
+        out[k] = str(v) if k == "receipt_unix_ns" else v
+        if isinstance(v, float) and not np.isfinite(v):
+            out[k] = "NaN" if np.isnan(v) else ("Infinity" if v > 0 else "-Infinity")
+    return out
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.one_of(st.none(), st.text(), st.sampled_from(["TB1", 'SS "7"\n', "a\\b", "é", "\x7f"])),
+                max_size=30))
+def test_property_log_text_literals_are_what_json_dumps_writes(texts):
+    """The Log messages' string literals, escaped in Arrow where plain: the text json.dumps writes."""
+    from lvdc.archive.mcap_export import _lit
+
+    assert _lit(pa.array(texts, pa.string())).to_pylist() == [json.dumps(t if t is not None else "") for t in texts]

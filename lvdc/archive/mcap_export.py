@@ -1,18 +1,27 @@
 """MCAP export of an archive's samples, plottable in Foxglove.
 
-One channel per measurement group (``/lvdc/<group>``), JSON messages with a JSON schema, one
-message per sample of a known quantity, in global ``log_time`` order, zstd chunks with message
-indexes, units and mnemonics in channel metadata and a file Metadata record ``lvdc``.
+One channel per measurement group (``/lvdc/<group>``), protobuf messages (issue 17: about a third
+of the JSON messages' bytes, built without printing a number), one message per sample of a known
+quantity, in global ``log_time`` order, zstd chunks with message indexes, units and mnemonics in
+channel metadata and a file Metadata record ``lvdc``. The Log (``/lvdc/log/*``) and LocationFix
+(``/lvdc/ground_track``) channels, few messages, stay JSON with Foxglove's JSON schemas.
 
-A message (the channel's schema lists every field)::
+A group's schema (encoding ``protobuf``, name ``lvdc.<group>``) is a FileDescriptorSet encoded here
+(:func:`_descriptor_set`, no protobuf runtime needed) of ``google/protobuf/timestamp.proto`` and
+``lvdc/<group>.proto``; the fields keep the JSON messages' names (proto3)::
 
-    {"timestamp": {"sec": 120, "nsec": 250000000},   # on the log_time epoch (below), Foxglove time
-     "time_unix_ns": -110192691750000000,             # the true sample time, ns since 1970 UTC
-     "receipt_unix_ns": ...,                          # ground receipt time, if the archive has it
-     "t_grr_s": 120.25, "station": "BDA",
-     "source": "realtime",                            # or "compressed": reconstructed from a dump
-     "quality": 9, "quality_flags": ["crc_frame", "also_received"],
-     "XS": 6373000.5}                                  # the value, under the quantity's field name
+    google.protobuf.Timestamp timestamp = 1;   // {seconds: 120, nanos: 250000000} on the log_time epoch
+    sint64 time_unix_ns = 2;                   // the true sample time, ns since 1970 UTC
+    optional sint64 receipt_unix_ns = 3;       // ground receipt time, if the archive has the column
+    double t_grr_s = 4;                        // 120.25
+    string station = 5;                        // "BDA"
+    Source source = 6;                         // enum realtime = 0, compressed = 1 (from a dump), other
+    uint32 quality = 7;                        // 9
+    repeated string quality_flags = 8;         // ["crc_frame", "also_received"]
+    oneof quantity { double XS = 16; ... }     // the value, under the quantity's field name
+
+The value is a oneof member, so a decoder that fills in defaults (Foxglove's) still shows only the
+message's own quantity; it is written even when 0, and NaN and infinities are kept (JSON had null).
 
 Time: ``log_time`` is the sample's time in ns since the Unix epoch. MCAP timestamps are unsigned,
 and Foxglove's seconds are uint32, so neither can hold dates before 1970 (AS-203 flew in 1966):
@@ -26,12 +35,14 @@ MCAP, counted (``samples_bad_time``) and returned as an issue row (kind ``mcap_t
 whole file lost.
 
 Field names are Foxglove message-path identifiers (:func:`field_names`): ``1/R`` is ``R_INV``,
-``F/M`` is ``F_OVER_M``, ``T(I)`` is ``T_I``; the mnemonic and unit stay in the schema property's
-``title``/``description`` and in the channel metadata (``mnemonics``, ``units``).
+``F/M`` is ``F_OVER_M``, ``T(I)`` is ``T_I``; the mnemonic and unit stay in the schema's comments
+(``"XS [m]: ..."``) and in the channel metadata (``mnemonics``, ``units``).
 
 Streaming (issue 17): every samples file is sorted by time, so the files are merged k ways in
-batches (memory flat in the input size); each batch's messages and their MCAP records are built in
-one compiled pass over plain arrays, and chunks are compressed and written on a second thread.
+batches (memory flat in the input size); each batch's records (samples, and the Log and LocationFix
+messages of its time merged in) are built in one compiled pass over plain arrays, and cut into
+chunks, compressed and CRC'd on two worker threads; a reader thread reads ahead, the main thread
+merges, a writer thread writes the chunks in order.
 """
 
 from __future__ import annotations
@@ -59,7 +70,7 @@ except ImportError:  # pragma: no cover - isal is installed with lvdc
     from zlib import crc32
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
+from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex, Schema,
                           Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC
 from numba import njit
@@ -80,11 +91,13 @@ EARLY_TOLERANCE_NS = S_NS
 MAX_LOG_NS = (2**32 - 1) * S_NS + S_NS - 1
 SOURCES = ("realtime", "compressed")
 CHUNK_BYTES = 1 << 20  # mcap's default chunk size
-ZSTD_LEVEL = 1  # 3.4x faster than level 3 on these messages, 12 % larger (bench/bench_mcap.py)
+ZSTD_LEVEL = -4  # zstd "fast" level: 1.8x the speed of level 1 on these records, 23 % larger (bench/bench_mcap.py)
 _BATCH_ROWS = 1 << 16
 WORKERS = 2  # threads building and compressing batches (the machine's two cores)
+# the fixed fields, and the other names in a sample message's protobuf scope (the value oneof, the
+# nested enum and its values, receipt_unix_ns's synthetic oneof): no quantity field may take them
 _FIXED = ("timestamp", "time_unix_ns", "receipt_unix_ns", "t_grr_s", "station", "source", "quality",
-          "quality_flags")
+          "quality_flags", "quantity", "Source", "realtime", "compressed", "other", "_receipt_unix_ns")
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 
@@ -119,10 +132,22 @@ def field_names(mnemonics) -> dict[str, str]:
 # Positions are uint64 throughout: numba checks a signed index for wraparound on every byte, which
 # keeps LLVM from vectorizing the copies (the kernel ran 4x slower with int64 positions, measured in
 # session 4). Mixing uint64 with an int64 gives a float in numba, hence the typed constants.
-_U0, _U1, _U2, _U8, _U9, _U10, _U100 = (np.uint64(k) for k in (0, 1, 2, 8, 9, 10, 100))
+_U0, _U1, _U2, _U7, _U8, _U9 = (np.uint64(k) for k in (0, 1, 2, 7, 8, 9))
 _U_S = np.uint64(S_NS)
-_P10 = np.array([10**k for k in range(20)], np.uint64)
-_D2 = np.frombuffer("".join(f"{k:02d}" for k in range(100)).encode(), np.uint8).copy()
+_U_7F, _U_80 = np.uint64(0x7F), np.uint64(0x80)
+# protobuf wire keys (field number << 3 | wire type; 0 varint, 1 64-bit, 2 length-delimited) of
+# the sample message's fixed fields (the numbers in _FIELD_NO) and of Timestamp's seconds, nanos
+_K_TS, _K_TIME, _K_RECV, _K_TGRR, _K_SEC, _K_NSEC = 0x0A, 0x10, 0x18, 0x21, 0x08, 0x10
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    """A read-only, C-contiguous view of a kernel's input: numba compiles one function per array
+    type, read-only or not included, and Arrow's zero-copy arrays are read-only while a merged
+    batch's are not; one type, so a fresh process compiles (or loads from its cache) the kernel
+    once, not again in the middle of the export (about 0.5 s, issue 17)."""
+    v = np.ascontiguousarray(a).view()
+    v.flags.writeable = False
+    return v
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -130,39 +155,6 @@ def _copy(out, p, src, a, b):
     for j in range(b - a):
         out[p + j] = src[a + j]
     return p + (b - a)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _put_uint(out, p, u):
-    lo, hi = 1, 20
-    while lo < hi:  # the digit count: a binary search over the powers of ten
-        mid = (lo + hi) >> 1
-        if u >= _P10[mid]:
-            lo = mid + 1
-        else:
-            hi = mid
-    end = p + np.uint64(lo)
-    e = end
-    while u >= _U100:  # two digits at a time from a table
-        r = (u % _U100) * _U2
-        u //= _U100
-        out[e - _U1] = _D2[r + _U1]
-        out[e - _U2] = _D2[r]
-        e -= _U2
-    if u >= _U10:
-        out[e - _U1] = _D2[u * _U2 + _U1]
-        out[e - _U2] = _D2[u * _U2]
-    else:
-        out[e - _U1] = np.uint8(48 + u)
-    return end
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _put_int(out, p, v):
-    if v < 0:
-        out[p] = 45
-        return _put_uint(out, p + _U1, np.uint64(-v))
-    return _put_uint(out, p, np.uint64(v))
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -174,97 +166,273 @@ def _put_le(out, p, v, nbytes):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _sequence(chan, counters):
-    """Each message's ``sequence``: its number on its channel (u32 in MCAP), counted on."""
-    seq = np.empty(chan.size, np.int64)
-    for i in range(chan.size):
-        c = chan[i]
-        seq[i] = counters[c] & 0xFFFFFFFF
-        counters[c] += 1
-    return seq
+def _put_varint(out, p, u):
+    """Base-128 varint of the unsigned ``u`` (protobuf encoding guide, "Base 128 Varints")."""
+    while u >= _U_80:
+        out[p] = np.uint8((u & _U_7F) | _U_80)
+        u >>= _U7
+        p += _U1
+    out[p] = np.uint8(u)
+    return p + _U1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _build(t, grr_ns, log, pub, recv, rstate, has_recv, chan, seq, tail, val, vstr, voff, xi, xpay, xoff,
-           frag, foff, out, rec_off):
-    """MCAP Message records (opcode, length, channel, sequence, log/publish time, JSON) into ``out``.
+def _zigzag(v):
+    """sint64's ZigZag mapping: 0, -1, 1, -2 ... to 0, 1, 2, 3 ... (the sign moved to bit 0)."""
+    return np.uint64(v << 1) ^ np.uint64(v >> 63)
 
-    Fragments 0-5 of ``frag`` are the fixed JSON between the numbers, ``tail[i]`` the row's
-    ``,"station":..,"quality_flags":[..],"XS":`` (one fragment per station, source, quality and
-    quantity). ``rstate`` 0: no receipt time, 1: the same as the sample time, 2: another. A row
-    with ``xi >= 0`` is a ready payload ``xpay[xoff[xi]:xoff[xi + 1]]`` (a Log or LocationFix).
-    Returns the bytes written; ``rec_off[i]`` is where record i starts.
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _header(out, p, chan, seq, lg, pub):
+    """A Message record's fixed part (opcode, [length], channel, sequence, log and publish time)."""
+    out[p] = 0x05
+    _put_le(out, p + np.uint64(9), chan, 2)
+    _put_le(out, p + np.uint64(11), seq & 0xFFFFFFFF, 4)  # u32 in MCAP: counted on, wrapping
+    _put_le(out, p + np.uint64(15), lg, 8)
+    _put_le(out, p + np.uint64(23), pub, 8)
+    return p + np.uint64(31)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _build(t, recv, has_r, chan, tail, val_bits, et, echan, epos, xpay, xoff, seq, base_ns, grr_ns, max_log,
+           tgrr_exact, frag, foff, out, rec_off, log, mchan):
+    """MCAP Message records (opcode, length, channel, sequence, log/publish time, payload) into
+    ``out``: the samples (``t`` ...) and, merged in, the extra messages (``et`` ...), extra j
+    before sample ``epos[j]`` (so after the samples of its time).
+
+    A record's ``log`` is its time on the log_time epoch (``t - base_ns``, held in 0 ..
+    ``max_log``); a sample's publish time is its receipt time on that epoch where ``has_r`` and it
+    fits, else ``log``; ``seq`` holds each channel's next sequence number and is counted on. A
+    sample's protobuf message, fields in number order as protobuf serializes them, zero scalars
+    left out (proto3): ``timestamp`` (seconds, nanos of ``log``), ``time_unix_ns`` (``t``, sint64),
+    ``receipt_unix_ns`` (where ``has_r``), ``t_grr_s`` (``(t - grr_ns) / 1e9``, or
+    ``tgrr_exact[i]`` if that is not empty), then ``frag[foff[tail[i]]:foff[tail[i] + 1]]``
+    (station, source, quality, quality_flags and the value field's key, one fragment per station,
+    source, quality and quantity) and the value's 8 bytes (``val_bits``). An extra's payload is
+    ready: ``xpay[xoff[j]:xoff[j + 1]]`` (a Log or LocationFix, JSON). Returns the bytes written;
+    record k starts at ``rec_off[k]``, its log time is ``log[k]`` and its channel ``mchan[k]``.
     """
     p = _U0
     n = t.size
-    for i in range(n):
-        rec_off[i] = p
-        out[p] = 0x05
-        _put_le(out, p + np.uint64(9), chan[i], 2)
-        _put_le(out, p + np.uint64(11), seq[i], 4)
-        _put_le(out, p + np.uint64(15), log[i], 8)
-        _put_le(out, p + np.uint64(23), pub[i], 8)
-        q = p + np.uint64(31)
-        x = xi[i]
-        if x >= 0:
-            q = _copy(out, q, xpay, xoff[x], xoff[x + 1])
+    m = et.size
+    exact = tgrr_exact.size > 0
+    f64 = np.empty(1, np.float64)  # a double's bits, through a view (numba has no scalar bit cast)
+    f64_bits = f64.view(np.uint64)
+    j = 0
+    k = 0
+    for i in range(n + 1):
+        while j < m and (i == n or epos[j] <= i):  # the extras that go before sample i
+            c = echan[j]
+            lg = min(max(et[j] - base_ns, 0), max_log)
+            rec_off[k], log[k], mchan[k] = p, lg, c
+            q = _header(out, p, c, seq[c], lg, lg)
+            seq[c] += 1
+            q = _copy(out, q, xpay, xoff[j], xoff[j + 1])
             _put_le(out, p + _U1, q - p - _U9, 8)
             p = q
-            continue
-        q = _copy(out, q, frag, foff[0], foff[1])  # {"timestamp":{"sec":
-        lg = np.uint64(log[i])
-        s = lg // _U_S
-        q = _put_uint(out, q, s)
-        q = _copy(out, q, frag, foff[1], foff[2])  # ,"nsec":
-        q = _put_uint(out, q, lg - s * _U_S)
-        q = _copy(out, q, frag, foff[2], foff[3])  # },"time_unix_ns":
-        a = q
-        q = _put_int(out, q, t[i])
-        b = q
-        if has_recv:
-            q = _copy(out, q, frag, foff[3], foff[4])  # ,"receipt_unix_ns":
-            r = rstate[i]
-            if r == 0:
-                q = _copy(out, q, frag, foff[5], foff[6])  # null
-            elif r == 1:
-                q = _copy(out, q, out, a, b)  # the sample time's digits again
-            else:
-                q = _put_int(out, q, recv[i])
-        q = _copy(out, q, frag, foff[4], foff[5])  # ,"t_grr_s":
-        # (time - GRR) in ns as an exact decimal: it parses to the same double as (t - grr) / 1e9
-        d = t[i] - grr_ns
-        if d < 0:
-            out[q] = 45
-            q += _U1
-            d = -d
-        du = np.uint64(d)
-        sd = du // _U_S
-        q = _put_uint(out, q, sd)
-        out[q] = 46
-        q += _U1
-        f = du - sd * _U_S
-        for j in range(9):  # nine fraction digits, then the trailing zeros dropped (one kept)
-            out[q + np.uint64(8 - j)] = np.uint8(48 + f % _U10)
-            f //= _U10
-        nd = _U9
-        while nd > _U1 and out[q + nd - _U1] == 48:
-            nd -= _U1
-        q += nd
-        k = tail[i]
-        q = _copy(out, q, frag, foff[k], foff[k + 1])
-        if np.isfinite(val[i]):
-            q = _copy(out, q, vstr, voff[i], voff[i + 1])
-        else:  # JSON has no NaN or Infinity
-            q = _copy(out, q, frag, foff[5], foff[6])  # null
-        out[q] = 125  # }
-        q += _U1
+            j += 1
+            k += 1
+        if i == n:
+            break
+        c = chan[i]
+        lg = min(max(t[i] - base_ns, 0), max_log)
+        pub = lg
+        if has_r[i] and recv[i] >= base_ns and recv[i] <= base_ns + max_log:
+            pub = recv[i] - base_ns
+        rec_off[k], log[k], mchan[k] = p, lg, c
+        q = _header(out, p, c, seq[c], lg, pub)
+        seq[c] += 1
+        k += 1
+        out[q] = _K_TS
+        ln = q + _U1  # the Timestamp's length: at most 12 bytes, one byte
+        q += _U2
+        ul = np.uint64(lg)
+        s = ul // _U_S
+        if s != _U0:
+            out[q] = _K_SEC
+            q = _put_varint(out, q + _U1, s)
+        ns = ul - s * _U_S
+        if ns != _U0:
+            out[q] = _K_NSEC
+            q = _put_varint(out, q + _U1, ns)
+        out[ln] = np.uint8(q - ln - _U1)
+        if t[i] != 0:
+            out[q] = _K_TIME
+            q = _put_varint(out, q + _U1, _zigzag(t[i]))
+        if has_r[i]:  # proto3 optional: present whenever the archive has the time, 0 included
+            out[q] = _K_RECV
+            q = _put_varint(out, q + _U1, _zigzag(recv[i]))
+        tg = tgrr_exact[i] if exact else np.float64(t[i] - grr_ns) / 1e9
+        if tg != 0.0:
+            out[q] = _K_TGRR
+            f64[0] = tg
+            _put_le(out, q + _U1, f64_bits[0], 8)
+            q += _U9
+        kk = tail[i]
+        q = _copy(out, q, frag, foff[kk], foff[kk + 1])
+        _put_le(out, q, val_bits[i], 8)  # a oneof member: written even when 0 (NaN and inf kept)
+        q += _U8
         _put_le(out, p + _U1, q - p - _U9, 8)  # record length: everything after opcode and length
         p = q
-    rec_off[n] = p
+    rec_off[k] = p
     return p
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _chunk_index(chan, log, rec_off, a, e, n_chan):
+    """The message index of records a..e (one chunk): (log_time, offset in the chunk) pairs grouped
+    by channel in channel order, time order kept (a counting sort), and the count per channel."""
+    counts = np.zeros(n_chan, np.int64)
+    for i in range(a, e):
+        counts[chan[i]] += 1
+    start = np.zeros(n_chan, np.int64)
+    for c in range(1, n_chan):
+        start[c] = start[c - 1] + counts[c - 1]
+    entries = np.empty((e - a, 2), np.uint64)
+    base = rec_off[a]
+    for i in range(a, e):
+        c = chan[i]
+        j = start[c]
+        entries[j, 0] = np.uint64(log[i])
+        entries[j, 1] = rec_off[i] - base
+        start[c] = j + 1
+    return entries, counts
+
+
+# --- the protobuf schema: a FileDescriptorSet, itself protobuf, encoded here -----------------------
+# (google/protobuf/descriptor.proto; no protobuf runtime needed to write it, the tests parse it
+# with the protobuf package and protobufjs). Field numbers of the messages used:
+# FileDescriptorSet.file 1; FileDescriptorProto name 1, package 2, dependency 3, message_type 4,
+# source_code_info 9, syntax 12; DescriptorProto name 1, field 2, enum_type 4, oneof_decl 8;
+# FieldDescriptorProto name 1, number 3, label 4, type 5, type_name 6, oneof_index 9, json_name 10,
+# proto3_optional 17; OneofDescriptorProto name 1; EnumDescriptorProto name 1, value 2;
+# EnumValueDescriptorProto name 1, number 2; SourceCodeInfo location 1; Location path 1, span 2,
+# leading_comments 3.
+_LABEL_OPTIONAL, _LABEL_REPEATED = 1, 3
+_T_DOUBLE, _T_STRING, _T_MESSAGE, _T_UINT32, _T_ENUM, _T_SINT64 = 1, 9, 11, 13, 14, 18
+# the sample message's fixed fields: name -> (number, type, label, type name, comment)
+_FIELD_NO = {"timestamp": 1, "time_unix_ns": 2, "receipt_unix_ns": 3, "t_grr_s": 4, "station": 5, "source": 6,
+             "quality": 7, "quality_flags": 8}
+VALUE_FIELD_BASE = 16  # the quantities' fields: 16, 17, ... in dictionary order (two-byte keys)
+SOURCE_OTHER = "other"  # a source name the archive's schema does not define (realtime, compressed)
+TIMESTAMP_PROTO = "google/protobuf/timestamp.proto"
+
+
+def _pb_varint(u: int) -> bytes:
+    out = bytearray()
+    while u >= 0x80:
+        out.append(u & 0x7F | 0x80)
+        u >>= 7
+    out.append(u)
+    return bytes(out)
+
+
+def _pb_key(number: int, wire: int) -> bytes:
+    return _pb_varint(number << 3 | wire)
+
+
+def _pb_int(number: int, v: int) -> bytes:
+    return _pb_key(number, 0) + _pb_varint(v)
+
+
+def _pb_bytes(number: int, data: bytes | str) -> bytes:
+    data = data.encode() if isinstance(data, str) else data
+    return _pb_key(number, 2) + _pb_varint(len(data)) + data
+
+
+def _pb_field(name: str, number: int, type_: int, *, label: int = _LABEL_OPTIONAL, type_name: str = "",
+              oneof: int | None = None, proto3_optional: bool = False) -> bytes:
+    b = _pb_bytes(1, name) + _pb_int(3, number) + _pb_int(4, label) + _pb_int(5, type_)
+    if type_name:
+        b += _pb_bytes(6, type_name)
+    if oneof is not None:
+        b += _pb_int(9, oneof)
+    b += _pb_bytes(10, name)  # json_name: the field's own name (no camelCase clashes between mnemonics)
+    if proto3_optional:
+        b += _pb_int(17, 1)
+    return b
+
+
+def _pb_enum(name: str, values) -> bytes:
+    return _pb_bytes(1, name) + b"".join(_pb_bytes(2, _pb_bytes(1, v) + _pb_int(2, k)) for k, v in enumerate(values))
+
+
+def _pb_file(name: str, package: str, messages: list[bytes], *, deps=(), comments=()) -> bytes:
+    b = _pb_bytes(1, name) + _pb_bytes(2, package) + b"".join(_pb_bytes(3, d) for d in deps)
+    b += b"".join(_pb_bytes(4, m) for m in messages)
+    if comments:  # SourceCodeInfo: a comment on each (path) of the file, as protoc keeps them
+        locs = [_pb_bytes(1, b"".join(_pb_varint(k) for k in path)) + _pb_bytes(2, b"\x00\x00\x00")
+                + _pb_bytes(3, " " + text + "\n") for path, text in comments]
+        b += _pb_bytes(9, b"".join(_pb_bytes(1, loc) for loc in locs))
+    return b + _pb_bytes(12, "proto3")
+
+
+# google/protobuf/timestamp.proto's Timestamp, the well-known type Foxglove reads as a time
+_TIMESTAMP_FILE = _pb_file(TIMESTAMP_PROTO, "google.protobuf", [
+    _pb_bytes(1, "Timestamp") + _pb_bytes(2, _pb_field("seconds", 1, 3)) + _pb_bytes(2, _pb_field("nanos", 2, 5))])
+
+
+def message_name(groups) -> dict[str, str]:
+    """Protobuf message name of each group (``lvdc.<name>``): :func:`field_names`' identifiers."""
+    return field_names(groups)
+
+
+def _descriptor_set(msg: str, rows: list[dict], fields: dict, has_recv: bool) -> bytes:
+    """The FileDescriptorSet of group message ``lvdc.<msg>`` (MCAP schema encoding ``protobuf``).
+
+    ``syntax = "proto3"``; in ``.proto`` terms::
+
+        message <msg> {
+          enum Source { realtime = 0; compressed = 1; other = 2; }
+          google.protobuf.Timestamp timestamp = 1;   // on the log_time epoch
+          sint64 time_unix_ns = 2;
+          optional sint64 receipt_unix_ns = 3;       // only if the archive has receipt_time
+          double t_grr_s = 4;
+          string station = 5;
+          Source source = 6;
+          uint32 quality = 7;
+          repeated string quality_flags = 8;
+          oneof quantity { double XS = 16; double YS = 17; ... }   // the group's quantities
+        }
+    """
+    qual = ", ".join(f"{v}={k}" for k, v in QUALITY_FLAGS.items())
+    fixed = [
+        ("timestamp", _T_MESSAGE, {"type_name": ".google.protobuf.Timestamp"},
+         "sample time on the log_time epoch (the lvdc metadata record's log_time_epoch: unix, or grr for a "
+         "mission before 1970)"),
+        ("time_unix_ns", _T_SINT64, {}, "sample time, ns since 1970-01-01 UTC (negative before)"),
+        ("receipt_unix_ns", _T_SINT64, {"oneof": 1, "proto3_optional": True},
+         "ground receipt time, ns since 1970-01-01 UTC (absent: not known)"),
+        ("t_grr_s", _T_DOUBLE, {}, "mission time from guidance reference release [s]"),
+        ("station", _T_STRING, {}, "ground station that received the word"),
+        ("source", _T_ENUM, {"type_name": f".lvdc.{msg}.Source"},
+         "realtime: telemetered as taken; compressed: reconstructed (lossy) from a compression dump"),
+        ("quality", _T_UINT32, {}, f"bit flags: {qual}"),
+        ("quality_flags", _T_STRING, {"label": _LABEL_REPEATED}, "names of the quality bits set"),
+    ]
+    if not has_recv:
+        fixed = [f for f in fixed if f[0] != "receipt_unix_ns"]
+    parts, comments = [], []
+    for k, (name, type_, kw, doc) in enumerate(fixed):
+        parts.append(_pb_bytes(2, _pb_field(name, _FIELD_NO[name], type_, **kw)))
+        comments.append(([4, 0, 2, k], doc))
+    for j, r in enumerate(rows):
+        doc = f"{r['name']} [{r['unit']}]" + (f": {r['description']}" if r.get("description") else "")
+        parts.append(_pb_bytes(2, _pb_field(fields[r["name"]], VALUE_FIELD_BASE + j, _T_DOUBLE, oneof=0)))
+        comments.append(([4, 0, 2, len(fixed) + j], doc))
+    body = (_pb_bytes(1, msg) + b"".join(parts) + _pb_bytes(4, _pb_enum("Source", SOURCES + (SOURCE_OTHER,)))
+            + _pb_bytes(8, _pb_bytes(1, "quantity")))  # oneof 0: the one quantity a message carries
+    if has_recv:  # proto3 optional is a synthetic oneof, after the real ones
+        body += _pb_bytes(8, _pb_bytes(1, "_receipt_unix_ns"))
+    comments.insert(0, ([4, 0], f"lvdc.{msg}: one sample of a quantity of this measurement group"))
+    lvdc_file = _pb_file(f"lvdc/{msg}.proto", "lvdc", [body], deps=[TIMESTAMP_PROTO], comments=comments)
+    return _pb_bytes(1, _TIMESTAMP_FILE) + _pb_bytes(1, lvdc_file)
+
+
 # --- reading the samples in time order --------------------------------------------------------------
+
+_ISSUE_COLUMNS = ("pass_id", "frame", "byte_offset")  # read only for a batch with a bad time
+
 
 class _Stream:
     """One samples file as a stream of prepared batches (good rows only), in time order."""
@@ -286,13 +454,39 @@ class _Stream:
         declared = md.num_row_groups > 0 and all(
             (sc := md.row_group(i).sorting_columns) and sc[0].column_index == names.index("time")
             and not sc[0].descending for i in range(md.num_row_groups))
+        self.pf, self.lazy, self._group = pf, [], None
+        self.batch_start = self._row = 0  # the file row of the batch's first row, and of the next's
         if declared or self._sorted(pf, batch_rows):
-            self._it = pf.iter_batches(batch_size=batch_rows, columns=cols)
+            # the columns only an issue row needs are read when a batch has one (_column): they
+            # were 40 % of the reading CPU; Arrow's thread pool is off (the workers fill the cores)
+            self.lazy = [c for c in _ISSUE_COLUMNS if c in cols]
+            self._it = pf.iter_batches(batch_size=batch_rows, columns=[c for c in cols if c not in self.lazy],
+                                       use_threads=False)
         else:  # not sorted by time (not one the archive writes): a pass fits in memory, sort it
             table = pf.read(columns=cols).sort_by("time")
             self._it = iter(table.to_batches(max_chunksize=batch_rows))
         self._last_t = None
+        self._ahead = None  # the read-ahead batch (a future on ex.reader)
         self.exhausted = False
+
+    def column(self, b: pa.RecordBatch, name: str):
+        """Column ``name`` of batch ``b`` (None if the file has none): from the batch, or for a lazy
+        one read from the batch's row groups (the last group read is kept: bad rows come in runs)."""
+        if name in b.schema.names:
+            return b.column(name)
+        if name not in self.lazy:
+            return None
+        parts, pos, start, end = [], 0, self.batch_start, self.batch_start + b.num_rows
+        md = self.pf.metadata
+        for i in range(md.num_row_groups):
+            k = md.row_group(i).num_rows
+            if pos < end and pos + k > start:
+                if self._group is None or self._group[0] != i:
+                    self._group = (i, self.pf.read_row_group(i, columns=self.lazy))
+                a = max(start - pos, 0)
+                parts.append(self._group[1].column(name).slice(a, min(end - pos, k) - a))
+            pos += k
+        return pa.chunked_array([c for p in parts for c in p.chunks], parts[0].type).combine_chunks()
 
     @staticmethod
     def _sorted(pf, batch_rows) -> bool:
@@ -304,9 +498,23 @@ class _Stream:
             last = t[-1] if t.size else last
         return True
 
+    def _read(self):
+        return next(self._it, None)
+
     def next(self):
-        """The next non-empty prepared batch, or None at the end."""
-        for b in self._it:
+        """The next non-empty prepared batch, or None at the end. With the export's reader thread
+        (``ex.reader``) the batch after it is read meanwhile: Arrow decodes Parquet without the GIL,
+        beside the merge on the main thread (one batch ahead a stream)."""
+        reader = self.ex.reader
+        while True:
+            if reader is None:
+                b = self._read()
+            else:
+                b = (self._ahead or reader.submit(self._read)).result()
+                self._ahead = reader.submit(self._read) if b is not None else None
+            if b is None:
+                break
+            self.batch_start, self._row = self._row, self._row + b.num_rows
             r = self.ex.prepare(b, self)
             if r is not None:
                 return r
@@ -314,12 +522,17 @@ class _Stream:
         return None
 
 
+def _filled(col, fill):
+    """``col`` with its nulls set to ``fill`` (not copied when it has none: most columns)."""
+    return col if col.null_count == 0 else col.fill_null(fill)
+
+
 def _codes(col, lut_of: dict) -> np.ndarray:
     """int codes of a (dictionary) string column through ``lut_of`` (value -> code, -1 unknown)."""
     if not pa.types.is_dictionary(col.type):
         col = pc.dictionary_encode(col)
     lut = np.array([lut_of.get(v, -1) for v in col.dictionary.to_pylist()] + [-1], np.int64)
-    idx = col.indices.fill_null(len(col.dictionary)).to_numpy(zero_copy_only=False)
+    idx = _filled(col.indices, len(col.dictionary)).to_numpy(zero_copy_only=False)
     return lut[idx]
 
 
@@ -344,15 +557,23 @@ class _Export:
         self.bad = 0
         self.unknown = 0
         self.issues: list[dict] = []
-        self._field_frags = [(",%s:" % json.dumps(self.fields[r["name"]])).encode() for r in rows]
-        self._qual_frags = [f'{q},"quality_flags":{json.dumps([k for k, bit in QUALITY_FLAGS.items() if q & bit], separators=(",", ":"))}'.encode()
-                            for q in range(256)]
-        # fragments 0-5 the fixed JSON; then one tail per (station and source, quality, quantity) seen
-        self._frags = [b'{"timestamp":{"sec":', b',"nsec":', b'},"time_unix_ns":', b',"receipt_unix_ns":',
-                       b',"t_grr_s":', b"null"]
+        self.messages = message_name(self.groups)  # group -> protobuf message name (lvdc.<name>)
+        # each quantity's field number in its group's message: 16, 17, ... in dictionary order
+        pos_in_group = {g: 0 for g in self.groups}
+        self.value_no = []
+        for r in rows:
+            self.value_no.append(VALUE_FIELD_BASE + pos_in_group[r["group"]])
+            pos_in_group[r["group"]] += 1
+        self._field_frags = [_pb_key(no, 1) for no in self.value_no]  # the double's key
+        self._qual_frags = [(_pb_int(_FIELD_NO["quality"], q) if q else b"")
+                            + b"".join(_pb_bytes(_FIELD_NO["quality_flags"], k)
+                                       for k, bit in QUALITY_FLAGS.items() if q & bit) for q in range(256)]
+        # one tail per (station and source, quality, quantity) seen
+        self._frags: list[bytes] = []
         self._tail_lut = np.full(0, -1, np.int64)
         self._pool = None
         self._free: queue.SimpleQueue = queue.SimpleQueue()  # output buffers the workers hand back
+        self.reader = None  # the thread that reads the samples files ahead (write_mcap sets it)
 
     def pool(self):
         """(fragment bytes, fragment offsets): a snapshot, rebuilt only when a tail was added."""
@@ -360,18 +581,21 @@ class _Export:
             lens = np.array([len(f) for f in self._frags], np.uint64)
             foff = np.zeros(lens.size + 1, np.uint64)
             np.cumsum(lens, out=foff[1:])
-            self._pool = (np.frombuffer(b"".join(self._frags), np.uint8), foff, int(lens[6:].max(initial=0)))
+            self._pool = (np.frombuffer(b"".join(self._frags), np.uint8), foff, int(lens.max(initial=0)))
         return self._pool
 
     def ctx(self, station: str, source: str) -> int:
         key = (station, source)
         if key not in self.ctx_of:
             self.ctx_of[key] = len(self.ctx_frags)
-            self.ctx_frags.append(f',"station":{json.dumps(station)},"source":{json.dumps(source)},"quality":'.encode())
+            # proto3 leaves out the enum's zero (realtime); a name the schema lacks is "other"
+            code = SOURCES.index(source) if source in SOURCES else len(SOURCES)
+            self.ctx_frags.append(_pb_bytes(_FIELD_NO["station"], station.encode("utf-8", "backslashreplace"))
+                                  + (_pb_int(_FIELD_NO["source"], code) if code else b""))
         return self.ctx_of[key]
 
     def tails(self, ctx: np.ndarray, q: np.ndarray, code: np.ndarray) -> np.ndarray:
-        """Each row's tail fragment (station, source, quality and flags, field name), made once."""
+        """Each row's tail fragment (station, source, quality and flags, the value's key), made once."""
         nc = len(self.rows)
         key = (ctx.astype(np.int64) * 256 + q) * nc + code
         need = len(self.ctx_frags) * 256 * nc
@@ -396,7 +620,7 @@ class _Export:
         if not n:
             return None
         tcol = b.column("time").cast(pa.int64())
-        t = tcol.fill_null(np.iinfo(np.int64).min).to_numpy(zero_copy_only=False)
+        t = _filled(tcol, np.iinfo(np.int64).min).to_numpy(zero_copy_only=False)
         code = _codes(b.column("name"), self.name_code)
         known = code >= 0
         # bad times: none, more than 1 s before GRR, or past the last Foxglove timestamp
@@ -423,16 +647,16 @@ class _Export:
             src, sdict = None, ["realtime"]
         station = self.station_of(b, st)
         lut = np.array([self.ctx(station, s) for s in sdict] + [self.ctx(station, "realtime")], np.int64)
-        ctx = (lut[src.indices.fill_null(len(sdict)).to_numpy(zero_copy_only=False)] if src is not None
+        ctx = (lut[_filled(src.indices, len(sdict)).to_numpy(zero_copy_only=False)] if src is not None
                else np.full(n, lut[0]))
-        q = (b.column("quality").cast(pa.uint8()).fill_null(0).to_numpy(zero_copy_only=False)
+        q = (_filled(b.column("quality").cast(pa.uint8()), 0).to_numpy(zero_copy_only=False)
              if "quality" in b.schema.names else np.zeros(n, np.uint8))
         out = {"t": k(t), "code": k(code), "ctx": k(ctx), "q": k(q),
-               "v": k(b.column("value").cast(pa.float64()).fill_null(np.nan).to_numpy(zero_copy_only=False))}
+               "v": k(_filled(b.column("value").cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False))}
         if st.has_receipt:
             r = b.column("receipt_time").cast(pa.int64())
             out["r_null"] = k(r.is_null().to_numpy(zero_copy_only=False))
-            out["r"] = k(r.fill_null(0).to_numpy(zero_copy_only=False))
+            out["r"] = k(_filled(r, 0).to_numpy(zero_copy_only=False))
         return out
 
     def station_of(self, b, st) -> str:
@@ -447,14 +671,16 @@ class _Export:
         self.bad += idx.size
 
         def col(name, fill):
-            if name not in b.schema.names:
+            c = st.column(b, name)
+            if c is None:
                 return np.full(n, fill, np.int64)
-            return b.column(name).cast(pa.int64()).fill_null(fill).to_numpy(zero_copy_only=False)
+            return c.cast(pa.int64()).fill_null(fill).to_numpy(zero_copy_only=False)
 
         frame, off = col("frame", -1)[idx], col("byte_offset", -1)[idx]
         ts = t[idx]
-        pass_ids = (b.column("pass_id").take(pa.array(idx)).cast(pa.string()).to_pylist()
-                    if "pass_id" in b.schema.names else [""] * idx.size)
+        pid_col = st.column(b, "pass_id")
+        pass_ids = (pid_col.take(pa.array(idx)).cast(pa.string()).to_pylist() if pid_col is not None
+                    else [""] * idx.size)
         reason = np.where(ts == np.iinfo(np.int64).min, 0, np.where(ts < lo, 1, 2))
         start = np.ones(idx.size, bool)
         start[1:] = (frame[1:] != frame[:-1]) | (reason[1:] != reason[:-1]) | (np.diff(idx) != 1)
@@ -546,31 +772,35 @@ class _Export:
                  "q": np.empty(0, np.uint8), "v": np.empty(0)}
         t = x["t"]
         n = t.size
-        log = np.maximum(t - self.base_ns, 0)
         if has_recv and "r" in x:
-            r, rnull = x["r"], x["r_null"]
-            ok = ~rnull & (r >= self.base_ns) & (r <= self.base_ns + MAX_LOG_NS)
-            pub = np.where(ok, r - self.base_ns, log)
-            rstate = np.where(rnull, 0, np.where(r == t, 1, 2)).astype(np.int8)
+            r, has_r = x["r"], ~x["r_null"]
         else:
-            r, rstate, pub = np.zeros(n, np.int64), np.zeros(n, np.int8), log
-        cols = {"t": t, "log": log, "pub": pub, "r": r, "rstate": rstate, "chan": self.chan_of_name[x["code"]],
-                "tail": self.tails(x["ctx"], x["q"], x["code"]), "v": x["v"], "xi": np.full(n, -1, np.int64)}
+            r, has_r = np.zeros(n, np.int64), np.zeros(n, bool)
+        cols = {"t": t, "r": r, "has_r": has_r, "chan": self.chan_of_name[x["code"]],
+                "tail": self.tails(x["ctx"], x["q"], x["code"]),
+                "v": np.ascontiguousarray(x["v"], np.float64).view(np.uint64)}
+        et, echan, epos = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
         xpay, xoff = np.zeros(0, np.uint8), np.zeros(1, np.uint64)
         if extra is not None and extra[0].size:
             et, echan, payload = extra
-            pos = np.searchsorted(t, et, side="right")  # after the samples of the same time
-            elog = np.clip(et - self.base_ns, 0, MAX_LOG_NS)
-            fill = {"t": et, "log": elog, "pub": elog, "r": 0, "rstate": 0, "chan": echan, "tail": 0, "v": 0.0,
-                    "xi": np.arange(et.size)}
-            cols = {k: np.insert(v, pos, fill[k]) for k, v in cols.items()}
+            epos = np.searchsorted(t, et, side="right")  # after the samples of the same time
             bufs = payload.buffers()
             xoff = np.frombuffer(bufs[1], np.int32, count=len(payload) + 1, offset=payload.offset * 4).astype(np.uint64)
             xpay = np.frombuffer(bufs[2], np.uint8) if bufs[2] is not None else xpay
-        cols["seq"] = _sequence(cols["chan"], counters)
+        # sequences: each channel's next number as this batch starts (the kernel counts on from it)
+        seq = counters.copy()
+        counters += np.bincount(cols["chan"], minlength=counters.size) + np.bincount(echan, minlength=counters.size)
+        # t_grr_s: (t - GRR) / 1e9, the double nearest the exact quotient (as the decimal text of the
+        # JSON messages parsed): the kernel's one IEEE division of exact operands is that up to
+        # 2**53 ns (104 days); past it (the batch is in time order: its ends tell) Python's
+        # correctly rounded int division, for the whole batch
+        exact = np.zeros(0)
+        if n and max(abs(int(t[0]) - self.grr_ns), abs(int(t[-1]) - self.grr_ns)) > 2**53:
+            exact = np.array([(int(v) - self.grr_ns) / S_NS for v in t.tolist()])
         frag, foff, max_tail = self.pool()
-        return {**cols, "grr_ns": self.grr_ns, "has_recv": has_recv, "xpay": xpay, "xoff": xoff, "frag": frag,
-                "foff": foff, "max_tail": max_tail, "free": self._free}
+        return {**cols, "et": et, "echan": echan, "epos": epos, "seq": seq, "tgrr_exact": exact,
+                "base_ns": self.base_ns, "grr_ns": self.grr_ns, "n_chan": counters.size, "xpay": xpay, "xoff": xoff,
+                "frag": frag, "foff": foff, "max_tail": max_tail, "free": self._free}
 
 
 _local = threading.local()
@@ -580,16 +810,12 @@ def _encode(job: dict) -> list[tuple]:
     """Build a batch's records and cut them into compressed chunks with their message indexes (a
     worker thread: numba, Arrow, zstd and zlib release the GIL). Returns one tuple a chunk:
     (compressed bytes, first and last log time, CRC of the records, their size, message index)."""
-    v, log, chan = job["v"], job["log"], job["chan"]
-    n = log.size
+    n = job["t"].size + job["et"].size
     if not n:
         return []
-    vs = pc.cast(pa.array(v), pa.string())  # shortest round-trip text, as repr gives
-    vbuf = vs.buffers()
-    voff = np.frombuffer(vbuf[1], np.int32, count=n + 1, offset=vs.offset * 4).astype(np.uint64)
-    vstr = np.frombuffer(vbuf[2], np.uint8) if vbuf[2] is not None else np.zeros(0, np.uint8)
-    # the most a record can take: header, fixed JSON, five numbers of at most 21 characters, tail, value
-    need = n * (31 + 80 + 5 * 21 + 1 + job["max_tail"]) + vstr.size + job["xpay"].size
+    # the most a record can take: header 31, Timestamp 12, two sint64 keys and varints 22, t_grr_s 9,
+    # the tail, the value 8 (and the JSON payloads of the extra messages)
+    need = n * (31 + 12 + 22 + 9 + 8 + job["max_tail"]) + job["xpay"].size
     free = job["free"]
     try:  # reuse a buffer: fresh pages cost a page fault each, a third of the building time
         out = free.get_nowait()
@@ -599,9 +825,10 @@ def _encode(job: dict) -> list[tuple]:
         out = np.empty(need, np.uint8)
     try:
         rec_off = np.empty(n + 1, np.uint64)
-        used = _build(job["t"], job["grr_ns"], log, job["pub"], job["r"], job["rstate"], job["has_recv"], chan,
-                      job["seq"], job["tail"], v, vstr, voff, job["xi"], job["xpay"], job["xoff"], job["frag"],
-                      job["foff"], out, rec_off)
+        log, chan = np.empty(n, np.int64), np.empty(n, np.int64)
+        ins = [_ro(job[k]) for k in ("t", "r", "has_r", "chan", "tail", "v", "et", "echan", "epos", "xpay", "xoff")]
+        used = _build(*ins, job["seq"], job["base_ns"], job["grr_ns"], MAX_LOG_NS, _ro(job["tgrr_exact"]),
+                      _ro(job["frag"]), _ro(job["foff"]), out, rec_off, log, chan)
         cctx = getattr(_local, "cctx", None)
         if cctx is None:  # a compressor is not shared between threads
             cctx = _local.cctx = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
@@ -613,18 +840,13 @@ def _encode(job: dict) -> list[tuple]:
             e = min(max(e, a + 1), n)
             lo, hi = int(rec_off[a]), int(rec_off[e])
             data = mv[lo:hi]
-            ch, lt, ro = chan[a:e], log[a:e], rec_off[a:e] - np.uint64(lo)
-            order = np.argsort(ch, kind="stable")  # per channel, keeping time order
-            chs = ch[order]
-            cuts = np.flatnonzero(np.diff(chs)) + 1
-            index = []
-            for s, t_ in zip(np.r_[0, cuts].tolist(), np.r_[cuts, chs.size].tolist()):
-                sel = order[s:t_]
-                entries = np.empty((sel.size, 2), "<u8")
-                entries[:, 0] = lt[sel]
-                entries[:, 1] = ro[sel]
-                index.append((int(chs[s]), entries.tobytes()))
-            chunks.append((cctx.compress(data), int(lt[0]), int(lt[-1]), crc32(data), hi - lo, index))
+            entries, counts = _chunk_index(chan, log, rec_off, a, e, job["n_chan"])
+            index, k = [], 0
+            for c in np.flatnonzero(counts).tolist():
+                m = int(counts[c])
+                index.append((c, entries[k:k + m].tobytes()))
+                k += m
+            chunks.append((cctx.compress(data), int(log[a]), int(log[e - 1]), crc32(data), hi - lo, index))
             a = e
         return chunks
     finally:
@@ -682,11 +904,19 @@ TRIPLE_SPAN_NS = 2 * S_NS
 
 
 def _lit(col) -> pa.Array:
-    """JSON string literals (quoted, escaped) of a string column, escaped once per distinct value."""
+    """JSON string literals (quoted, escaped) of a string column, as ``json.dumps`` writes them:
+    printable ASCII without ``"`` or ``\\`` only quoted (vectorized), any other value escaped by
+    ``json.dumps``, once per distinct value."""
     d = pc.dictionary_encode(pc.fill_null(pc.cast(col, pa.string()), ""))
     if isinstance(d, pa.ChunkedArray):
         d = d.combine_chunks()
-    return pa.array([json.dumps(v) for v in d.dictionary.to_pylist()], pa.string()).take(d.indices)
+    vals = d.dictionary
+    lits = pc.binary_join_element_wise('"', vals, '"', "")
+    other = pc.invert(pc.match_substring_regex(vals, r"^[\x20\x21\x23-\x5b\x5d-\x7e]*$"))
+    if pc.any(other).as_py():
+        lits = pc.replace_with_mask(lits, other, pa.array(
+            [json.dumps(v) for v in pc.filter(vals, other).to_pylist()], pa.string()))
+    return lits.take(d.indices)
 
 
 def _inner(col) -> pa.Array:
@@ -716,6 +946,7 @@ class _Extras:
         self._issues = self._issue_messages(root)
         self._events = self._event_batches(root, self._table_file(root, "events"))
         self._ev = None
+        self._ev_ahead = None  # the next batch of event messages being built (a future on ex.reader)
 
     def _table_file(self, root: Path, table: str) -> Path | None:
         """The table's one file: the one the manifest lists (missing: an error), else one found."""
@@ -764,11 +995,12 @@ class _Extras:
         log = np.clip(t - self.ex.base_ns, 0, MAX_LOG_NS)
         file = pa.array([self.ex.file_of.get(p, "") for p in b.column("pass_id").cast(pa.string()).to_pylist()]) \
             if self.ex.file_of else pa.array([""] * len(b), pa.string())
+        kind = _inner(b.column("kind"))
         payload = _join(*_stamp(log), f',"level":{LOG_INFO},"message":"', _inner(b.column("name")), " (",
-                        _inner(b.column("kind")), ", code ", _inner(b.column("code_octal")), ") at GRR",
+                        kind, ", code ", _inner(b.column("code_octal")), ") at GRR",
                         pc.if_else(pc.less(b.column("t_grr_s"), 0), "", "+"), _num(b.column("t_grr_s").to_numpy(zero_copy_only=False)),
                         " s, received at ", _inner(b.column("station")), " in pass ", _inner(b.column("pass_id")),
-                        '","name":"events/', _inner(b.column("kind")), '","file":', _lit(file), ',"line":0}')
+                        '","name":"events/', kind, '","file":', _lit(file), ',"line":0}')
         return t, np.full(t.size, self.chan_events, np.int64), payload
 
     def _issue_messages(self, root: Path):
@@ -806,11 +1038,23 @@ class _Extras:
             payload = payload.combine_chunks()
         return t, np.full(t.size, self.chan_issues, np.int64), payload
 
+    def _next_events(self):
+        """The next batch of event messages, the one after it built meanwhile on the export's
+        reader thread (Arrow's string kernels run without the GIL)."""
+        if self._events is None:
+            return None
+        reader = self.ex.reader
+        if reader is None:
+            return next(self._events, None)
+        ev = (self._ev_ahead or reader.submit(next, self._events, None)).result()
+        self._ev_ahead = reader.submit(next, self._events, None) if ev is not None else None
+        return ev
+
     def until(self, t_max: int | None) -> list[tuple]:
         """The pending messages with time <= t_max (all with None): [(t, chan, payload)]."""
         while True:  # events: read on until a batch reaches past t_max
             if self._ev is None:
-                self._ev = next(self._events, None) if self._events is not None else None
+                self._ev = self._next_events()
                 if self._ev is None:
                     self._events = None
                     break
@@ -843,6 +1087,9 @@ class _Track:
         self.ex, self.chan = ex, chan
         self.codes = np.array([ex.name_code.get(n, -1) for n in ("XS", "YS", "ZS")], np.int64)
         self.on = bool((self.codes >= 0).all())
+        self.comp_of_code = np.full(len(ex.rows), -1, np.int64)
+        if self.on:
+            self.comp_of_code[self.codes] = np.arange(3)
         self.val = np.full(3, np.nan)
         self.t = np.full(3, np.iinfo(np.int64).min // 2)
         self.last_bin = None
@@ -858,36 +1105,16 @@ class _Track:
             return self._fixes(x)
 
     def _fixes(self, x) -> list[tuple]:
-        m = np.isin(x["code"], self.codes)
-        if not m.any():
-            return []
-        comp = np.searchsorted(self.codes[np.argsort(self.codes)], x["code"][m])
-        comp = np.argsort(self.codes)[comp]  # 0, 1, 2 for XS, YS, ZS
-        t, v = x["t"][m], x["v"][m]
-        pos = np.arange(t.size)
-        vals, times = [], []
-        for k in range(3):  # each component carried forward to every row: the latest value at that time
-            last = np.maximum.accumulate(np.where(comp == k, pos, -1))
-            have = last >= 0
-            vals.append(np.where(have, v[np.maximum(last, 0)], self.val[k]))
-            times.append(np.where(have, t[np.maximum(last, 0)], self.t[k]))
-            if have[-1]:
-                self.val[k], self.t[k] = v[last[-1]], t[last[-1]]
-        r = np.stack(vals, axis=1)
-        tt = np.stack(times, axis=1)
-        ok = np.isfinite(r).all(axis=1) & (tt.max(axis=1) - tt.min(axis=1) <= TRIPLE_SPAN_NS)
-        ok &= np.linalg.norm(np.where(np.isfinite(r), r, 0), axis=1) > 0
-        bins = (t - self.ex.grr_ns) // FIX_PERIOD_NS
-        if self.last_bin is not None:
-            ok &= bins > self.last_bin
-        idx = np.flatnonzero(ok)
+        comp = self.comp_of_code[x["code"]]  # 0, 1, 2 for XS, YS, ZS, -1 for another quantity
+        state_bin = np.array([0 if self.last_bin is None else self.last_bin, self.last_bin is not None], np.int64)
+        idx, r = _track_scan(_ro(comp), _ro(x["t"]), _ro(x["v"]), self.val, self.t, state_bin, self.ex.grr_ns,
+                             FIX_PERIOD_NS, TRIPLE_SPAN_NS)
+        if state_bin[1]:
+            self.last_bin = int(state_bin[0])
         if not idx.size:
             return []
-        first = np.ones(idx.size, bool)
-        first[1:] = bins[idx[1:]] != bins[idx[:-1]]
-        idx = idx[first]
-        self.last_bin = int(bins[idx[-1]])
-        lat, lon, h = self.frame.to_geodetic((t[idx] - self.ex.grr_ns) / 1e9, r[idx])
+        t = x["t"]
+        lat, lon, h = self.frame.to_geodetic((t[idx] - self.ex.grr_ns) / 1e9, r)
         good = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h)
         idx, lat, lon, h = idx[good], lat[good], lon[good], h[good]
         if not idx.size:
@@ -898,6 +1125,38 @@ class _Track:
                         '"position_covariance_type":0}')
         self.count += idx.size
         return [(t[idx], np.full(idx.size, self.chan, np.int64), payload)]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _track_scan(comp, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns):
+    """The rows of a batch that are ground-track fixes, in one pass: at each XS, YS or ZS row
+    (``comp`` 0, 1, 2) the latest of each component (``val``, ``tv``: carried across batches) is a
+    position if all three are finite, not all zero and taken within ``span_ns``; the first such row
+    in each ``period_ns`` bin of mission time after the last fix's (``state_bin``: bin, have one) is
+    a fix. Returns the rows and their positions (n, 3)."""
+    n = t.size
+    rows = np.empty(n, np.int64)
+    pos = np.empty((n, 3))
+    k = 0
+    for i in range(n):
+        c = comp[i]
+        if c < 0:
+            continue
+        val[c] = v[i]
+        tv[c] = t[i]
+        x, y, z = val[0], val[1], val[2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            continue
+        if max(tv[0], tv[1], tv[2]) - min(tv[0], tv[1], tv[2]) > span_ns or not np.sqrt(x * x + y * y + z * z) > 0:
+            continue
+        b = (t[i] - grr_ns) // period_ns
+        if state_bin[1] and b <= state_bin[0]:
+            continue
+        state_bin[0], state_bin[1] = b, 1
+        rows[k] = i
+        pos[k, 0], pos[k, 1], pos[k, 2] = x, y, z
+        k += 1
+    return rows[:k], pos[:k]
 
 
 def _combine(parts: list[tuple]):
@@ -919,7 +1178,7 @@ class _File:
     """The MCAP records around the message chunks (mcap's own record classes), with its indexes."""
 
     def __init__(self, f):
-        self.f = f
+        self.f, self.pos = f, 0
         self.rb = RecordBuilder()
         self.chunk_indexes: list[ChunkIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
@@ -928,7 +1187,14 @@ class _File:
         self.end_ns = 0
 
     def flush(self):
-        self.f.write(self.rb.end())
+        self.write(self.rb.end())
+
+    def write(self, data) -> None:
+        self.f.write(data)
+        self.pos += len(data)  # counted: BufferedWriter.tell() was 10 % of the main thread's time
+
+    def tell(self) -> int:
+        return self.pos
 
     def write_chunks(self, chunks: list[tuple]):
         """Write encoded chunks (:func:`_encode`) and their message indexes, in order."""
@@ -936,14 +1202,15 @@ class _File:
             if self.start_ns is None:
                 self.start_ns = start
             self.end_ns = end
-            chunk = Chunk(compression="zstd", data=data, message_start_time=start, message_end_time=end,
-                          uncompressed_crc=crc, uncompressed_size=size)
             self.flush()
-            chunk_start = self.f.tell()
-            chunk.write(self.rb)
-            chunk_len = self.rb.count
-            self.flush()
-            idx_start = pos = self.f.tell()
+            chunk_start = self.tell()
+            # the Chunk record (MCAP spec: opcode, length; start, end, uncompressed size, CRC,
+            # compression, records), its header packed here so the compressed bytes are not copied
+            body = 8 + 8 + 8 + 4 + 4 + 4 + 8 + len(data)
+            self.write(struct.pack("<BQQQQII4sQ", Opcode.CHUNK, body, start, end, size, crc, 4, b"zstd", len(data)))
+            self.write(data)
+            chunk_len = 9 + body
+            idx_start = pos = self.tell()
             offsets = {}
             parts = []
             for ch, entries in index:
@@ -951,7 +1218,7 @@ class _File:
                 offsets[ch] = pos
                 parts += [rec, entries]
                 pos += len(rec) + len(entries)
-            self.f.write(b"".join(parts))
+            self.write(b"".join(parts))
             self.chunk_indexes.append(ChunkIndex(
                 message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
                 chunk_length=chunk_len, message_index_offsets=offsets, message_index_length=pos - idx_start,
@@ -960,7 +1227,7 @@ class _File:
     def finish(self, schemas, channels, counts: dict[int, int], metadata_count: int):
         DataEnd(0).write(self.rb)
         self.flush()
-        summary_start = self.f.tell()
+        summary_start = self.tell()
         sb = RecordBuilder()
         offsets = []
 
@@ -986,39 +1253,10 @@ class _File:
         data = sb.end()
         crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start),
                          zlib.crc32(data))
-        self.f.write(data)
+        self.write(data)
         Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc).write(self.rb)
         self.flush()
-        self.f.write(MCAP0_MAGIC)
-
-
-def _schema(g: str, rows: list[dict], fields: dict, has_recv: bool) -> dict:
-    qual = ", ".join(f"{v}={k}" for k, v in QUALITY_FLAGS.items())
-    props = {
-        "timestamp": {"type": "object", "title": "time",
-                      "description": "sample time on the log_time epoch (the lvdc metadata record's "
-                                     "log_time_epoch: unix, or grr for a mission before 1970)",
-                      "properties": {"sec": {"type": "integer", "minimum": 0, "maximum": 2**32 - 1},
-                                     "nsec": {"type": "integer", "minimum": 0, "maximum": S_NS - 1}}},
-        "time_unix_ns": {"type": "integer", "description": "sample time, ns since 1970-01-01 UTC (negative before)"},
-    }
-    if has_recv:
-        props["receipt_unix_ns"] = {"type": ["integer", "null"],
-                                    "description": "ground receipt time, ns since 1970-01-01 UTC"}
-    props.update({
-        "t_grr_s": {"type": "number", "description": "mission time from guidance reference release [s]"},
-        "station": {"type": "string", "description": "ground station that received the word"},
-        "source": {"type": "string", "enum": list(SOURCES),
-                   "description": "realtime: telemetered as taken; compressed: reconstructed (lossy) from a "
-                                  "compression dump"},
-        "quality": {"type": "integer", "minimum": 0, "maximum": 255, "description": f"bit flags: {qual}"},
-        "quality_flags": {"type": "array", "items": {"type": "string", "enum": list(QUALITY_FLAGS)},
-                          "description": "names of the quality bits set"},
-    })
-    for r in rows:
-        desc = f"{r['name']} [{r['unit']}]" + (f": {r['description']}" if r.get("description") else "")
-        props[fields[r["name"]]] = {"type": ["number", "null"], "title": r["name"], "description": desc}
-    return {"type": "object", "title": f"lvdc.{g}", "properties": props}
+        self.write(MCAP0_MAGIC)
 
 
 # the Plot panels of the layout written beside the MCAP: (title, quantities); a quantity the
@@ -1124,13 +1362,27 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
     A table the archive's manifest lists that is missing or damaged raises :class:`ArchiveError`,
     and no MCAP (or layout) is left behind.
     """
+    _return_freed_memory()
+    # Arrow's allocations for the export from the system allocator, not its default (mimalloc): this
+    # machine's kernel gives mimalloc's arenas transparent huge pages (THP "madvise"), and the first
+    # touch of each zeroes 2 MiB: 1.9 s of kernel time on 10 M words, every export in a fresh process
+    # (perf: clear_page_erms under do_huge_pmd_anonymous_page; issue 17). Arrow buffers keep the pool
+    # they came from, so the default pool is put back after the export.
+    previous = pa.default_memory_pool()
+    pa.set_memory_pool(pa.system_memory_pool())
+    try:
+        return _write_mcap(archive_dir, path, _batch_rows)
+    finally:
+        pa.set_memory_pool(previous)
+
+
+def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
     root = Path(archive_dir)
     try:
         manifest = json.loads((root / "manifest.json").read_text())
         dict_rows = json.loads((root / "_dictionary.json").read_text())
     except (OSError, ValueError) as exc:
         raise ArchiveError(f"{root}: not a readable archive (manifest.json, _dictionary.json): {exc}") from exc
-    _return_freed_memory()
     ex = _Export(manifest, dict_rows, _batch_rows)
     clash = sorted(set(EXTRA_TOPICS) & {f"/lvdc/{g}" for g in ex.groups})
     if clash:
@@ -1147,21 +1399,24 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
     extras = _Extras(root, ex, chan_of_topic["/lvdc/log/events"], chan_of_topic["/lvdc/log/issues"])
     track = _Track(ex, chan_of_topic["/lvdc/ground_track"])
     counters = np.zeros(n_groups + 1 + len(EXTRA_TOPICS), np.int64)
-    with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool:
+    with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool, \
+            ThreadPoolExecutor(max_workers=1) as reader, ThreadPoolExecutor(max_workers=1) as writer:
+        ex.reader = reader
         mf = _File(f)
-        f.write(MCAP0_MAGIC)
+        mf.write(MCAP0_MAGIC)
         Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
         schemas, channels = [], []
         for k, g in enumerate(ex.groups):
             rows = [r for r in dict_rows if r["group"] == g]
-            sch = Schema(id=k + 1, name=f"lvdc.{g}", encoding="jsonschema",
-                         data=json.dumps(_schema(g, rows, ex.fields, has_recv)).encode())
+            msg = ex.messages[g]
+            sch = Schema(id=k + 1, name=f"lvdc.{msg}", encoding="protobuf",
+                         data=_descriptor_set(msg, rows, ex.fields, has_recv))
             meta = {"units": json.dumps({ex.fields[r["name"]]: r["unit"] for r in rows}),
                     "mnemonics": json.dumps({ex.fields[r["name"]]: r["name"] for r in rows}),
                     "id_octal": json.dumps({ex.fields[r["name"]]: r.get("id_octal", "") for r in rows}),
                     "dictionary_sha256": sha, "log_time_epoch": ex.epoch}
             schemas.append(sch)
-            channels.append(Channel(id=k + 1, topic=f"/lvdc/{g}", message_encoding="json", schema_id=k + 1,
+            channels.append(Channel(id=k + 1, topic=f"/lvdc/{g}", message_encoding="protobuf", schema_id=k + 1,
                                     metadata=meta))
         fox_id = {}
         for name in dict.fromkeys(EXTRA_TOPICS.values()):
@@ -1174,29 +1429,32 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
         for rec in schemas + channels:
             rec.write(mf.rb)
         mf.flush()
-        md_start = f.tell()
+        md_start = mf.tell()
         Metadata(name="lvdc", metadata={
             "mission": str(manifest["mission"]), "dictionary": manifest["dictionary"]["name"],
             "dictionary_sha256": sha, "log_time_epoch": ex.epoch, "grr_utc": str(manifest.get("grr_utc", "")),
             "grr_utc_ns": str(ex.grr_ns)}).write(mf.rb)
         mf.metadata_indexes.append(MetadataIndex(offset=md_start, length=mf.rb.count, name="lvdc"))
         mf.flush()
-        # the main thread reads and merges; WORKERS threads build and compress batches; the chunks
-        # are written in batch order, at most WORKERS batches in flight (memory flat). The Log
-        # and LocationFix messages that fall in a batch's time go into it, so the whole file is in
-        # log_time order.
+        # the main thread merges; WORKERS threads build and compress batches; the writer thread
+        # writes their chunks in batch order; at most WORKERS + 1 batches in flight (memory flat).
+        # The Log and LocationFix messages that fall in a batch's time go into it, so the whole file
+        # is in log_time order.
+        def write(encoded):
+            mf.write_chunks(encoded.result())
+
         inflight: deque = deque()
         try:
             for x in ex.merged(streams):
                 more = _combine(extras.until(int(x["t"][-1])) + track.fixes(x))
-                inflight.append(pool.submit(_encode, ex.job(x, counters, has_recv, more)))
-                if len(inflight) >= WORKERS:
-                    mf.write_chunks(inflight.popleft().result())
+                inflight.append(writer.submit(write, pool.submit(_encode, ex.job(x, counters, has_recv, more))))
+                if len(inflight) > WORKERS:
+                    inflight.popleft().result()
             more = _combine(extras.until(None))
             if more is not None:
-                inflight.append(pool.submit(_encode, ex.job(None, counters, has_recv, more)))
+                inflight.append(writer.submit(write, pool.submit(_encode, ex.job(None, counters, has_recv, more))))
             while inflight:
-                mf.write_chunks(inflight.popleft().result())
+                inflight.popleft().result()
         except pa.ArrowException as exc:
             raise ArchiveError(f"{root}: a table could not be read to the end ({exc}); the MCAP was not written") \
                 from exc
