@@ -17,6 +17,15 @@ MB: glibc cannot be told to adjust it again, and 32 MB is where its own adjustme
 program that frees large arrays. Nothing happens where the C library has no ``mallopt`` (macOS,
 musl): the thresholds are an optimisation, never needed for a correct result.
 
+Inside the block NumPy also stops asking for transparent huge pages for its large arrays (its
+``madvise(MADV_HUGEPAGE)`` on arrays of 4 MiB and more; the runtime form of NumPy's documented
+``NUMPY_MADVISE_HUGEPAGE=0``, left alone when the user has set that variable). On a kernel in THP
+"madvise" mode the first touch of each such page zeroes 2 MiB, and arrays made on worker threads
+come from per-thread heaps that glibc unmaps when they empty, whatever the thresholds: a 2-worker
+build on the development machine spent 36 % of its samples in ``clear_page_erms`` under
+``do_huge_pmd_anonymous_page`` (perf); 20 M words, 2 workers: system time 2.4-6.1 s -> 0.6-1.0 s,
+wall 4.2-6.7 s -> 3.1-3.7 s (issue 17).
+
 Process-wide by nature (the heap is the process's): the first block to enter sets the
 thresholds, the last to leave restores them. This module sits at the bottom of the arrows: it
 imports nothing from lvdc.
@@ -24,6 +33,8 @@ imports nothing from lvdc.
 
 from __future__ import annotations
 
+import os
+import sys
 import threading
 from contextlib import contextmanager
 from typing import Iterator
@@ -39,6 +50,7 @@ _TRIM_AFTER_BYTES = 2 * _MMAP_THRESHOLD_BYTES  # glibc's own rule: twice the mma
 
 _lock = threading.Lock()
 _depth = [0]
+_numpy_was = [None]  # NumPy's huge-page setting before the outermost block (None: not changed)
 
 
 def _libc():
@@ -51,24 +63,43 @@ def _libc():
         return None
 
 
+def _numpy_huge_pages(enabled: bool) -> bool | None:
+    """Set NumPy's huge-page advice if NumPy is loaded and the user has not chosen it; the setting
+    before, or None when nothing was changed."""
+    if "NUMPY_MADVISE_HUGEPAGE" in os.environ or "numpy" not in sys.modules:
+        return None
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage
+    except ImportError:  # pragma: no cover - NumPy 1.x
+        try:
+            from numpy.core.multiarray import _set_madvise_hugepage
+        except ImportError:
+            return None
+    return bool(_set_madvise_hugepage(enabled))
+
+
 @contextmanager
 def keep_freed_memory() -> Iterator[bool]:
-    """Within this block freed memory stays in the process for reuse (see the module's text);
-    yields whether the C library took the setting (glibc) or nothing changed."""
+    """Within this block freed memory stays in the process for reuse and NumPy's large arrays are
+    not advised into huge pages (see the module's text); yields whether the C library took the
+    heap setting (glibc) or the heap is as it was."""
     libc = _libc()
-    if libc is None:
-        yield False
-        return
     with _lock:
         if _depth[0] == 0:
-            libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)
-            libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_DURING_BYTES)
+            _numpy_was[0] = _numpy_huge_pages(False)
+            if libc is not None:
+                libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)
+                libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_DURING_BYTES)
         _depth[0] += 1
     try:
-        yield True
+        yield libc is not None
     finally:
         with _lock:
             _depth[0] -= 1
             if _depth[0] == 0:
-                libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_AFTER_BYTES)
-                libc.malloc_trim(0)
+                if _numpy_was[0] is not None:
+                    _numpy_huge_pages(_numpy_was[0])
+                    _numpy_was[0] = None
+                if libc is not None:
+                    libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_AFTER_BYTES)
+                    libc.malloc_trim(0)

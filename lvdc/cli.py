@@ -592,23 +592,6 @@ def _flown_orbit_rows(orbit: dict) -> list[list[str]]:
     ]
 
 
-def _numpy_small_pages() -> None:
-    """NumPy's transparent huge pages off for a long pipeline in one process (``lvdc demo``), which
-    frees and allocates large arrays step after step: each fresh page is faulted in and zeroed, and
-    on a virtual machine that hands freed pages back to its host that costs system time (issue 17;
-    most of the demo's kernel time was zeroing pages: perf, ``clear_page_erms``). With
-    ``NUMPY_MADVISE_HUGEPAGE=0`` (NumPy's documented switch, read when NumPy is imported; a value set
-    by the user is kept) a fresh array is paged in 4 KiB at a time, not zeroed 2 MiB at a time:
-    system time 1.5 -> 1.0 s (median of five alternated demo runs on the development VM). The
-    other half, freed memory reused instead of faulted in again, is :func:`lvdc._heap.keep_freed_memory`
-    around the run (about 30 % fewer page faults, 0.3 s less system time, the same peak).
-    """
-    import os
-
-    if "numpy" not in sys.modules:
-        os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
-
-
 @cli.command("demo")
 @click.option("--out", "out_dir", default="lvdc-demo", show_default=True, type=click.Path(file_okay=False),
               help="Directory for the run, the recordings, the archive, the MCAP file and report.html.")
@@ -627,8 +610,6 @@ def demo_cmd(ctx: click.Context, out_dir: str, orbits: float, as_json: bool) -> 
     import gc
 
     from lvdc._heap import keep_freed_memory
-
-    _numpy_small_pages()
     from lvdc.mission import run_demo
 
     # what is imported lives to the end: the collector need not walk it again at every full
@@ -643,6 +624,8 @@ def demo_cmd(ctx: click.Context, out_dir: str, orbits: float, as_json: bool) -> 
             else:
                 bar.update(task, description=step, completed=f)
 
+        # one long pipeline in this process: freed arrays reused, no huge pages zeroed for NumPy's
+        # (lvdc._heap; most of the demo's system time was the kernel zeroing fresh pages, issue 17)
         with keep_freed_memory():
             s = run_demo(out_dir, orbits=orbits, progress=progress)
     if as_json:

@@ -152,3 +152,45 @@ def test_files_under_sync_at_end_are_not_fsynced_one_by_one(tmp_path, monkeypatc
         _files.commit_file(tmp, tmp_path / "outside.bin")
         assert synced == [tmp.name]  # a sibling of the staging folder is not under it
     assert (tmp_path / "stage" / "a.txt").read_text() == "a" and (tmp_path / "stage" / "b.bin").read_bytes() == b"b"
+
+
+def _anon_huge_kb() -> int:
+    import re
+    from pathlib import Path
+
+    text = Path("/proc/self/smaps_rollup").read_text()
+    return int(re.search(r"AnonHugePages:\s*(\d+) kB", text).group(1))
+
+
+def test_numpy_arrays_get_no_huge_pages_inside_keep_freed_memory():
+    """lvdc._heap: inside the block NumPy does not madvise its large arrays into transparent huge
+    pages. On this machine's kernel (THP "madvise") each first touch of such an array zeroed 2 MiB:
+    36 % of a 2-worker archive build's samples were clear_page_erms under do_huge_pmd_anonymous_page
+    (perf), system time 2.4-6 s of 7-11 s CPU on 20 M words, 0.6-1.0 s without (issue 17). Outside
+    the block NumPy's own default holds (the user's NUMPY_MADVISE_HUGEPAGE is respected)."""
+    import os
+    from pathlib import Path
+
+    import pytest
+
+    from lvdc._heap import keep_freed_memory
+
+    thp = Path("/sys/kernel/mm/transparent_hugepage/enabled")
+    if not thp.exists() or "[madvise]" not in thp.read_text() or not Path("/proc/self/smaps_rollup").exists():
+        pytest.skip("transparent huge pages are not in 'madvise' mode here: nothing to prove")
+    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
+        pytest.skip("the user chose NumPy's huge-page setting: lvdc keeps it")
+
+    def huge_kb_of_a_fresh_array() -> int:
+        before = _anon_huge_kb()
+        a = np.ones(64 << 20, np.uint8)  # 64 MiB, above every mmap threshold: fresh pages
+        grown = _anon_huge_kb() - before
+        del a
+        return grown
+
+    with keep_freed_memory():
+        inside = huge_kb_of_a_fresh_array()
+    outside = huge_kb_of_a_fresh_array()
+    if outside == 0:
+        pytest.skip("the kernel gave NumPy's madvised array no huge pages: nothing to compare")
+    assert inside == 0
