@@ -86,12 +86,16 @@ def main() -> None:
         for k in range(max(args.repeat, 1)):
             arch = Path(tmp) / f"archive{k}"
             a = _child(ARCHIVE, str(rec), str(arch))
-            m = _child(MCAP, str(arch), str(Path(tmp) / "out.mcap"))
+            # a new file each run, as each archive is a new folder: replacing the last run's file
+            # would add the unlink of ~600 MB (0.3 s here) to the MCAP's time only
+            out = Path(tmp) / f"out{k}.mcap"
+            m = _child(MCAP, str(arch), str(out))
             runs.append((a, m))
+            size = os.path.getsize(out)
             if k:  # disk: one archive is enough
                 shutil.rmtree(arch)
                 shutil.rmtree(str(arch) + "-warm", ignore_errors=True)
-        size = os.path.getsize(Path(tmp) / "out.mcap")
+                os.unlink(out)
     print(f"archive (decode + Parquet): {a['words']:,} words, {a['samples']:,} samples in {a['seconds']:.2f} s, "
           f"peak {a['peak_mb']:.0f} MB")
     print(f"MCAP: {m['messages']:,} messages in {m['seconds']:.2f} s = {m['messages'] / m['seconds'] / 1e6:.2f} M/s, "

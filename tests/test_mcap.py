@@ -857,3 +857,22 @@ def test_property_log_text_literals_are_what_json_dumps_writes(texts):
     from lvdc.archive.mcap_export import _lit
 
     assert _lit(pa.array(texts, pa.string())).to_pylist() == [json.dumps(t if t is not None else "") for t in texts]
+
+
+def test_a_position_under_the_surface_is_not_a_location_fix(tmp_path):
+    """Damaged navigation (XS, YS, ZS 1 to 3 km from the Earth's centre) is no place on the map: the
+    MCAP's ground track keeps the same positions as the report's (lvdc.telemetry.geo.plausible_position:
+    finite and at least 6,000 km out); the good position a second later is a fix."""
+    from lvdc.telemetry.geo import PadFrame, geodetic_to_ecef
+
+    r = PadFrame().to_space_fixed(0.0, geodetic_to_ecef(28.5, -80.6, 200_000.0)[0])
+    t = [GRR_NS + s_ns + k * s_ns // 4 for k in range(3)] + [GRR_NS + 3 * s_ns + k * s_ns // 4 for k in range(3)]
+    names = ["XS", "YS", "ZS"] * 2
+    vals = [1000.0, 2000.0, 3000.0, *r]  # 3.7 km from the centre at 1-1.5 s, then 6,570 km at 3-3.5 s
+    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", t, names, values=vals)])
+    summary = write_mcap(arch, tmp_path / "o.mcap")
+    _, _, msgs = _read(tmp_path / "o.mcap")
+    fixes = [m.log_time for ch, m, _ in msgs if ch.topic == "/lvdc/ground_track"]
+    # none in the damaged second (main had one at 1.5 s); one in the good one, once the latest three
+    # components make a position (the components are carried forward one by one, as they arrive)
+    assert len(fixes) == summary["location_fixes"] == 1 and 3 * s_ns <= fixes[0] <= 3.5 * s_ns

@@ -77,9 +77,10 @@ from numba import njit
 
 from lvdc import __version__
 from lvdc._files import atomic_file, atomic_write_text
+from lvdc._heap import keep_freed_memory
 from lvdc.decoders.decode import QUALITY_FLAGS
 from lvdc.errors import ArchiveError
-from lvdc.telemetry.geo import PadFrame
+from lvdc.telemetry.geo import MIN_POSITION_RADIUS_M, PadFrame
 
 __all__ = ["write_mcap", "field_names", "layout_path", "check_layout_path", "FOXGLOVE_SCHEMAS", "EXTRA_TOPICS",
            "LAYOUT_PLOTS"]
@@ -1108,7 +1109,7 @@ class _Track:
         comp = self.comp_of_code[x["code"]]  # 0, 1, 2 for XS, YS, ZS, -1 for another quantity
         state_bin = np.array([0 if self.last_bin is None else self.last_bin, self.last_bin is not None], np.int64)
         idx, r = _track_scan(_ro(comp), _ro(x["t"]), _ro(x["v"]), self.val, self.t, state_bin, self.ex.grr_ns,
-                             FIX_PERIOD_NS, TRIPLE_SPAN_NS)
+                             FIX_PERIOD_NS, TRIPLE_SPAN_NS, MIN_POSITION_RADIUS_M ** 2)
         if state_bin[1]:
             self.last_bin = int(state_bin[0])
         if not idx.size:
@@ -1128,10 +1129,11 @@ class _Track:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _track_scan(comp, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns):
+def _track_scan(comp, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns, min_r2):
     """The rows of a batch that are ground-track fixes, in one pass: at each XS, YS or ZS row
     (``comp`` 0, 1, 2) the latest of each component (``val``, ``tv``: carried across batches) is a
-    position if all three are finite, not all zero and taken within ``span_ns``; the first such row
+    position if all three are finite, at least ``sqrt(min_r2)`` from the centre and taken within
+    ``span_ns``; the first such row
     in each ``period_ns`` bin of mission time after the last fix's (``state_bin``: bin, have one) is
     a fix. Returns the rows and their positions (n, 3)."""
     n = t.size
@@ -1147,7 +1149,9 @@ def _track_scan(comp, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns):
         x, y, z = val[0], val[1], val[2]
         if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
             continue
-        if max(tv[0], tv[1], tv[2]) - min(tv[0], tv[1], tv[2]) > span_ns or not np.sqrt(x * x + y * y + z * z) > 0:
+        # geo.plausible_position's rule (one for the report's map and this track): at least
+        # MIN_POSITION_RADIUS_M from the centre, else damaged navigation, not a place
+        if max(tv[0], tv[1], tv[2]) - min(tv[0], tv[1], tv[2]) > span_ns or not x * x + y * y + z * z >= min_r2:
             continue
         b = (t[i] - grr_ns) // period_ns
         if state_bin[1] and b <= state_bin[0]:
@@ -1368,10 +1372,12 @@ def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = 
     # touch of each zeroes 2 MiB: 1.9 s of kernel time on 10 M words, every export in a fresh process
     # (perf: clear_page_erms under do_huge_pmd_anonymous_page; issue 17). Arrow buffers keep the pool
     # they came from, so the default pool is put back after the export.
+    # NumPy's batch arrays likewise not in huge pages, freed ones reused (lvdc._heap)
     previous = pa.default_memory_pool()
     pa.set_memory_pool(pa.system_memory_pool())
     try:
-        return _write_mcap(archive_dir, path, _batch_rows)
+        with keep_freed_memory():
+            return _write_mcap(archive_dir, path, _batch_rows)
     finally:
         pa.set_memory_pool(previous)
 
