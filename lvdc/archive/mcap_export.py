@@ -502,25 +502,35 @@ class _Stream:
     def _read(self):
         return next(self._it, None)
 
+    def _read_prepared(self):
+        """The next non-empty prepared batch (or None at the end) and the side effects of the
+        batches read for it (counts, issue rows), which the main thread applies in stream order
+        (:meth:`_Export.apply`): this runs on the reader thread, and the issue rows' order and
+        merging must not depend on how far it has read ahead."""
+        effects = []
+        while True:
+            b = self._read()
+            if b is None:
+                return None, effects
+            self.batch_start, self._row = self._row, self._row + b.num_rows
+            r = self.ex.prepare(b, self, effects)
+            if r is not None:
+                return r, effects
+
     def next(self):
         """The next non-empty prepared batch, or None at the end. With the export's reader thread
-        (``ex.reader``) the batch after it is read meanwhile: Arrow decodes Parquet without the GIL,
-        beside the merge on the main thread (one batch ahead a stream)."""
+        (``ex.reader``) the batch after it is read and prepared meanwhile (Parquet decoding, casts,
+        codes, tails: issue 17, the main thread only merges), one batch ahead a stream."""
         reader = self.ex.reader
-        while True:
-            if reader is None:
-                b = self._read()
-            else:
-                b = (self._ahead or reader.submit(self._read)).result()
-                self._ahead = reader.submit(self._read) if b is not None else None
-            if b is None:
-                break
-            self.batch_start, self._row = self._row, self._row + b.num_rows
-            r = self.ex.prepare(b, self)
-            if r is not None:
-                return r
-        self.exhausted = True
-        return None
+        if reader is None:
+            r, effects = self._read_prepared()
+        else:
+            r, effects = (self._ahead or reader.submit(self._read_prepared)).result()
+            self._ahead = reader.submit(self._read_prepared) if r is not None else None
+        self.ex.apply(effects)
+        if r is None:
+            self.exhausted = True
+        return r
 
 
 def _filled(col, fill):
@@ -573,11 +583,16 @@ class _Export:
         self._frags: list[bytes] = []
         self._tail_lut = np.full(0, -1, np.int64)
         self._pool = None
+        self._lock = threading.Lock()  # the tails and their fragment pool
         self._free: queue.SimpleQueue = queue.SimpleQueue()  # output buffers the workers hand back
         self.reader = None  # the thread that reads the samples files ahead (write_mcap sets it)
 
     def pool(self):
         """(fragment bytes, fragment offsets): a snapshot, rebuilt only when a tail was added."""
+        with self._lock:
+            return self._snapshot()
+
+    def _snapshot(self):
         if self._pool is None:
             lens = np.array([len(f) for f in self._frags], np.uint64)
             foff = np.zeros(lens.size + 1, np.uint64)
@@ -596,7 +611,12 @@ class _Export:
         return self.ctx_of[key]
 
     def tails(self, ctx: np.ndarray, q: np.ndarray, code: np.ndarray) -> np.ndarray:
-        """Each row's tail fragment (station, source, quality and flags, the value's key), made once."""
+        """Each row's tail fragment (station, source, quality and flags, the value's key), made once
+        (on the reader thread, while the main thread may take a :meth:`pool` snapshot: locked)."""
+        with self._lock:
+            return self._tails(ctx, q, code)
+
+    def _tails(self, ctx, q, code):
         nc = len(self.rows)
         key = (ctx.astype(np.int64) * 256 + q) * nc + code
         need = len(self.ctx_frags) * 256 * nc
@@ -616,7 +636,9 @@ class _Export:
             idx = self._tail_lut[key]
         return idx
 
-    def prepare(self, b: pa.RecordBatch, st: _Stream):
+    def prepare(self, b: pa.RecordBatch, st: _Stream, effects: list):
+        """A read batch's good rows as plain arrays, with their channels and tails; the counts and
+        issue rows go to ``effects`` (see :meth:`apply`)."""
         n = b.num_rows
         if not n:
             return None
@@ -627,10 +649,10 @@ class _Export:
         # bad times: none, more than 1 s before GRR, or past the last Foxglove timestamp
         lo, hi = self.grr_ns - EARLY_TOLERANCE_NS, self.base_ns + MAX_LOG_NS
         good_t = (t >= lo) & (t <= hi)
-        self.unknown += int(n - known.sum())
+        effects.append(("unknown", int(n - known.sum())))
         bad = known & ~good_t
         if bad.any():
-            self._issues(b, st, t, bad, lo)
+            self._issues(b, st, t, bad, lo, effects)
         keep = known & good_t
         if not keep.any():
             return None
@@ -652,7 +674,9 @@ class _Export:
                else np.full(n, lut[0]))
         q = (_filled(b.column("quality").cast(pa.uint8()), 0).to_numpy(zero_copy_only=False)
              if "quality" in b.schema.names else np.zeros(n, np.uint8))
-        out = {"t": k(t), "code": k(code), "ctx": k(ctx), "q": k(q),
+        code, ctx, q = k(code), k(ctx), k(q)
+        out = {"t": k(t), "code": code, "ctx": ctx, "q": q, "chan": self.chan_of_name[code],
+               "tail": self.tails(ctx, q, code),
                "v": k(_filled(b.column("value").cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False))}
         if st.has_receipt:
             r = b.column("receipt_time").cast(pa.int64())
@@ -665,11 +689,27 @@ class _Export:
             return st.station
         return str(b.column("station")[0])
 
-    def _issues(self, b, st, t, bad, lo):
+    def apply(self, effects: list) -> None:
+        """The counts and issue rows of prepared batches (:meth:`prepare`), in the order read: an
+        issue row continues the last one when it is the same frame (a frame cut by a batch)."""
+        for kind, v in effects:
+            if kind == "unknown":
+                self.unknown += v
+            elif kind == "bad":
+                self.bad += v
+            else:
+                last = self.issues[-1] if self.issues else None
+                if last is not None and last["_key"] == v["_key"]:
+                    last["_n"] += v["_n"]  # the same frame continued from the previous batch
+                    last["detail"] = last["_detail"].format(n=last["_n"])
+                else:
+                    self.issues.append(v)
+
+    def _issues(self, b, st, t, bad, lo, effects):
         """Issue rows for the bad-time samples of a batch: one per frame (run of equal frames)."""
         n = b.num_rows
         idx = np.flatnonzero(bad)
-        self.bad += idx.size
+        effects.append(("bad", int(idx.size)))
 
         def col(name, fill):
             c = st.column(b, name)
@@ -699,17 +739,12 @@ class _Export:
                 why = (f"is {(int(ts[a]) - self.base_ns) / 1e9 / 86400 / 365.25:.0f} years after the log_time "
                        "epoch, past the last time a Foxglove timestamp (uint32 seconds) can hold")
             cnt = int(e - a)
-            last = self.issues[-1] if self.issues else None
-            if (last is not None and last["_key"] == (str(st.path), pid, int(frame[a]), r)):
-                last["_n"] += cnt  # the same frame continued from the previous batch
-                last["detail"] = last["_detail"].format(n=last["_n"])
-                continue
             when = "" if r == 0 else f" (time {np.datetime64(int(ts[a]), 'ns')}Z)"
             detail = f"{{n}} sample(s) of frame {int(frame[a])}: time{when} {why}; left out of the MCAP"
-            self.issues.append({"file": self.file_of.get(pid, str(st.path)), "station": station, "pass_id": pid,
-                                "offset": int(off[a]), "frame": int(frame[a]), "kind": "mcap_time",
-                                "detail": detail.format(n=cnt), "length": 0, "raw": b"",
-                                "_key": (str(st.path), pid, int(frame[a]), r), "_n": cnt, "_detail": detail})
+            effects.append(("issue", {"file": self.file_of.get(pid, str(st.path)), "station": station,
+                                      "pass_id": pid, "offset": int(off[a]), "frame": int(frame[a]),
+                                      "kind": "mcap_time", "detail": detail.format(n=cnt), "length": 0, "raw": b"",
+                                      "_key": (str(st.path), pid, int(frame[a]), r), "_n": cnt, "_detail": detail}))
 
     def merged(self, streams: list[_Stream]):
         """Batches of good rows from all streams in global time order (k-way merge by batches)."""
@@ -777,8 +812,9 @@ class _Export:
             r, has_r = x["r"], ~x["r_null"]
         else:
             r, has_r = np.zeros(n, np.int64), np.zeros(n, bool)
-        cols = {"t": t, "r": r, "has_r": has_r, "chan": self.chan_of_name[x["code"]],
-                "tail": self.tails(x["ctx"], x["q"], x["code"]),
+        cols = {"t": t, "r": r, "has_r": has_r,
+                "chan": x["chan"] if "chan" in x else self.chan_of_name[x["code"]],
+                "tail": x["tail"] if "tail" in x else self.tails(x["ctx"], x["q"], x["code"]),
                 "v": np.ascontiguousarray(x["v"], np.float64).view(np.uint64)}
         et, echan, epos = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
         xpay, xoff = np.zeros(0, np.uint8), np.zeros(1, np.uint64)
@@ -1406,7 +1442,8 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
     track = _Track(ex, chan_of_topic["/lvdc/ground_track"])
     counters = np.zeros(n_groups + 1 + len(EXTRA_TOPICS), np.int64)
     with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool, \
-            ThreadPoolExecutor(max_workers=1) as reader, ThreadPoolExecutor(max_workers=1) as writer:
+            ThreadPoolExecutor(max_workers=1) as reader, ThreadPoolExecutor(max_workers=1) as writer, \
+            ThreadPoolExecutor(max_workers=1) as assembler:
         ex.reader = reader
         mf = _File(f)
         mf.write(MCAP0_MAGIC)
@@ -1442,23 +1479,30 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
             "grr_utc_ns": str(ex.grr_ns)}).write(mf.rb)
         mf.metadata_indexes.append(MetadataIndex(offset=md_start, length=mf.rb.count, name="lvdc"))
         mf.flush()
-        # the main thread merges; WORKERS threads build and compress batches; the writer thread
-        # writes their chunks in batch order; at most WORKERS + 1 batches in flight (memory flat).
-        # The Log and LocationFix messages that fall in a batch's time go into it, so the whole file
-        # is in log_time order.
-        def write(encoded):
-            mf.write_chunks(encoded.result())
+        # the reader thread reads and prepares each stream's batches; the main thread merges them;
+        # the assembler thread, in batch order, adds the Log and LocationFix messages of a batch's
+        # time (the track's state and the sequence numbers carry from batch to batch) and hands the
+        # batch to one of WORKERS threads, which build and compress it; the writer thread writes the
+        # chunks in batch order. At most WORKERS + 1 batches in flight (memory flat); the whole
+        # file is in log_time order.
+        def assemble(x):
+            more = _combine(extras.until(None if x is None else int(x["t"][-1])) + track.fixes(x))
+            if x is None and more is None:
+                return None
+            return pool.submit(_encode, ex.job(x, counters, has_recv, more))
+
+        def write(assembled):
+            encoded = assembled.result()
+            if encoded is not None:
+                mf.write_chunks(encoded.result())
 
         inflight: deque = deque()
         try:
             for x in ex.merged(streams):
-                more = _combine(extras.until(int(x["t"][-1])) + track.fixes(x))
-                inflight.append(writer.submit(write, pool.submit(_encode, ex.job(x, counters, has_recv, more))))
+                inflight.append(writer.submit(write, assembler.submit(assemble, x)))
                 if len(inflight) > WORKERS:
                     inflight.popleft().result()
-            more = _combine(extras.until(None))
-            if more is not None:
-                inflight.append(writer.submit(write, pool.submit(_encode, ex.job(None, counters, has_recv, more))))
+            inflight.append(writer.submit(write, assembler.submit(assemble, None)))
             while inflight:
                 inflight.popleft().result()
         except pa.ArrowException as exc:
