@@ -213,6 +213,34 @@ def test_bad_frame_time_tag_no_longer_loses_the_mcap(tmp_path):
     assert len(msgs) == summary["messages"]
 
 
+def test_issue_rows_and_counts_do_not_depend_on_batches_or_the_read_ahead(tmp_path):
+    """Batches are read and prepared on the reader thread, ahead of the merge; their issue rows and
+    counts are applied in stream order, so a frame of bad times cut by batch boundaries is one row,
+    and the rows, counts and messages are those of one batch a stream (issue 17)."""
+    from mcap.reader import make_reader
+
+    def bad_then_good(n_bad, n_good):
+        return GRR_NS + np.concatenate([-(np.arange(n_bad, 0, -1) + 5) * s_ns, np.arange(1, n_good + 1) * s_ns])
+
+    names = ["XS", "NOT_A_QUANTITY", "YS", "ZS"] * 6
+    arch = _archive(tmp_path / "a", [_pass("BDA", "bda", bad_then_good(10, 14), names),
+                                     _pass("CYI", "cyi", bad_then_good(7, 17), names)])
+    runs = {}
+    for rows in (1 << 16, 3, 2, 1):
+        out = tmp_path / f"o{rows}.mcap"
+        s = write_mcap(arch, out, _batch_rows=rows)
+        with out.open("rb") as f:
+            msgs = [(ch.topic, m.log_time, m.sequence, m.data) for _, ch, m in make_reader(f).iter_messages()]
+        runs[rows] = (s["issues"], s["samples_bad_time"], s["samples_unknown_name"], s["messages"], msgs)
+    one = runs[1 << 16]
+    # four rows a frame: BDA's ten bad rows are frames 0, 1 and half of 2, CYI's seven 0 and most of 1
+    assert [(i["pass_id"], i["frame"]) for i in one[0]] == [("bda", 0), ("bda", 1), ("bda", 2),
+                                                            ("cyi", 0), ("cyi", 1)]
+    assert one[1] == 7 + 5 and one[2] == 12  # bad times of known quantities; unknown names (all times)
+    for rows, got in runs.items():
+        assert got == one, rows
+
+
 # --- finding: no samples crashes the export -------------------------------------------------------
 
 @pytest.mark.parametrize("layout", ["no_samples_dir", "empty_samples_dir", "empty_file"])
