@@ -456,6 +456,7 @@ class _Stream:
             (sc := md.row_group(i).sorting_columns) and sc[0].column_index == names.index("time")
             and not sc[0].descending for i in range(md.num_row_groups))
         self.pf, self.lazy, self._group = pf, [], None
+        self._luts: dict = {}
         self.batch_start = self._row = 0  # the file row of the batch's first row, and of the next's
         if declared or self._sorted(pf, batch_rows):
             # the columns only an issue row needs are read when a batch has one (_column): they
@@ -469,6 +470,17 @@ class _Stream:
         self._last_t = None
         self._ahead = None  # the read-ahead batch (a future on ex.reader)
         self.exhausted = False
+
+    def lut(self, key: str, col, lut_of: dict) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`_codes` of a column, its lut kept while the batches' dictionary stays the same
+        (a Parquet column chunk's: the same for every batch of a row group)."""
+        if not pa.types.is_dictionary(col.type):
+            return _codes(col, lut_of)
+        d = col.dictionary
+        kept = self._luts.get(key)
+        if kept is None or not (kept[0] is d or kept[0].equals(d)):
+            kept = self._luts[key] = (d, np.array([lut_of.get(v, -1) for v in d.to_pylist()] + [-1], np.int64))
+        return _filled(col.indices, len(d)).to_numpy(zero_copy_only=False), kept[1]
 
     def column(self, b: pa.RecordBatch, name: str):
         """Column ``name`` of batch ``b`` (None if the file has none): from the batch, or for a lazy
@@ -544,13 +556,48 @@ def _filled(col, fill):
     return col if col.null_count == 0 else col.fill_null(fill)
 
 
-def _codes(col, lut_of: dict) -> np.ndarray:
-    """int codes of a (dictionary) string column through ``lut_of`` (value -> code, -1 unknown)."""
+def _codes(col, lut_of: dict) -> tuple[np.ndarray, np.ndarray]:
+    """A (dictionary) string column as (indices, lut): ``lut[indices]`` are the values' codes
+    through ``lut_of`` (value -> code, -1 unknown and null)."""
     if not pa.types.is_dictionary(col.type):
         col = pc.dictionary_encode(col)
     lut = np.array([lut_of.get(v, -1) for v in col.dictionary.to_pylist()] + [-1], np.int64)
-    idx = _filled(col.indices, len(col.dictionary)).to_numpy(zero_copy_only=False)
-    return lut[idx]
+    return _filled(col.indices, len(col.dictionary)).to_numpy(zero_copy_only=False), lut
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _prep(t, name_idx, name_lut, src_idx, ctx_lut, q, v, r, r_valid, lo, hi, chan_of_name, tail_lut, nc,
+          o_t, o_code, o_ctx, o_q, o_v, o_chan, o_tail, o_r, o_rnull, counts):
+    """A read batch's good rows (a known quantity, a time in ``lo`` .. ``hi``) in one pass, into
+    the ``o_*`` arrays: code, context (station and source), channel and tail (-1: not made yet)
+    looked up; ``counts`` gets the unknown names, the bad times of known ones, the tails missing.
+    Returns the rows kept."""
+    k = 0
+    unknown = 0
+    bad = 0
+    miss = 0
+    n_lut = tail_lut.size
+    for i in range(t.size):
+        c = name_lut[name_idx[i]]
+        if c < 0:
+            unknown += 1
+            continue
+        ti = t[i]
+        if ti < lo or ti > hi:
+            bad += 1
+            continue
+        cx = ctx_lut[src_idx[i]]
+        qq = np.int64(q[i])
+        key = (cx * 256 + qq) * nc + c
+        tl = tail_lut[key] if key < n_lut else -1
+        if tl < 0:
+            miss += 1
+        o_t[k], o_code[k], o_ctx[k], o_q[k], o_v[k] = ti, c, cx, q[i], v[i]
+        o_chan[k], o_tail[k] = chan_of_name[c], tl
+        o_r[k], o_rnull[k] = r[i], not r_valid[i]
+        k += 1
+    counts[0], counts[1], counts[2] = unknown, bad, miss
+    return k
 
 
 class _Export:
@@ -622,14 +669,17 @@ class _Export:
         with self._lock:
             return self._tails(ctx, q, code)
 
-    def _tails(self, ctx, q, code):
-        nc = len(self.rows)
-        key = (ctx.astype(np.int64) * 256 + q) * nc + code
-        need = len(self.ctx_frags) * 256 * nc
+    def _grow_tail_lut(self):
+        need = len(self.ctx_frags) * 256 * len(self.rows)
         if self._tail_lut.size < need:
             lut = np.full(need, -1, np.int64)
             lut[:self._tail_lut.size] = self._tail_lut
             self._tail_lut = lut
+
+    def _tails(self, ctx, q, code):
+        nc = len(self.rows)
+        key = (ctx.astype(np.int64) * 256 + q) * nc + code
+        self._grow_tail_lut()
         idx = self._tail_lut[key]
         miss = idx < 0
         if miss.any():
@@ -650,44 +700,51 @@ class _Export:
             return None
         tcol = b.column("time").cast(pa.int64())
         t = _filled(tcol, np.iinfo(np.int64).min).to_numpy(zero_copy_only=False)
-        code = _codes(b.column("name"), self.name_code)
-        known = code >= 0
+        name_idx, name_lut = st.lut("name", b.column("name"), self.name_code)
         # bad times: none, more than 1 s before GRR, or past the last Foxglove timestamp
         lo, hi = self.grr_ns - EARLY_TOLERANCE_NS, self.base_ns + MAX_LOG_NS
-        good_t = (t >= lo) & (t <= hi)
-        effects.append(("unknown", int(n - known.sum())))
-        bad = known & ~good_t
-        if bad.any():
-            self._issues(b, st, t, bad, lo, effects)
-        keep = known & good_t
-        if not keep.any():
-            return None
-        sel = None if keep.all() else np.flatnonzero(keep)
-
-        def k(a):
-            return a if sel is None else a[sel]
-
         if "source" in b.schema.names:
             src = b.column("source")
             if not pa.types.is_dictionary(src.type):
                 src = pc.dictionary_encode(src)
             sdict = [s if s is not None else "realtime" for s in src.dictionary.to_pylist()]
+            src_idx = _filled(src.indices, len(sdict)).to_numpy(zero_copy_only=False)
         else:
-            src, sdict = None, ["realtime"]
+            sdict, src_idx = ["realtime"], np.zeros(n, np.int32)
         station = self.station_of(b, st)
-        lut = np.array([self.ctx(station, s) for s in sdict] + [self.ctx(station, "realtime")], np.int64)
-        ctx = (lut[_filled(src.indices, len(sdict)).to_numpy(zero_copy_only=False)] if src is not None
-               else np.full(n, lut[0]))
+        ctx_lut = np.array([self.ctx(station, s) for s in sdict] + [self.ctx(station, "realtime")], np.int64)
         q = (_filled(b.column("quality").cast(pa.uint8()), 0).to_numpy(zero_copy_only=False)
              if "quality" in b.schema.names else np.zeros(n, np.uint8))
-        code, ctx, q = k(code), k(ctx), k(q)
-        out = {"t": k(t), "code": code, "ctx": ctx, "q": q, "chan": self.chan_of_name[code],
-               "tail": self.tails(ctx, q, code),
-               "v": k(_filled(b.column("value").cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False))}
+        v = _filled(b.column("value").cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False)
         if st.has_receipt:
-            r = b.column("receipt_time").cast(pa.int64())
-            out["r_null"] = k(r.is_null().to_numpy(zero_copy_only=False))
-            out["r"] = k(_filled(r, 0).to_numpy(zero_copy_only=False))
+            rc = b.column("receipt_time").cast(pa.int64())
+            r_valid = rc.is_valid().to_numpy(zero_copy_only=False)
+            r = _filled(rc, 0).to_numpy(zero_copy_only=False)
+        else:
+            r_valid, r = np.zeros(n, bool), np.zeros(n, np.int64)
+        nc = len(self.rows)
+        with self._lock:
+            self._grow_tail_lut()
+            tail_lut = self._tail_lut
+        o = {"t": np.empty(n, np.int64), "code": np.empty(n, np.int64), "ctx": np.empty(n, np.int64),
+             "q": np.empty(n, np.uint8), "v": np.empty(n, np.float64), "chan": np.empty(n, np.int64),
+             "tail": np.empty(n, np.int64), "r": np.empty(n, np.int64), "r_null": np.empty(n, bool)}
+        counts = np.zeros(3, np.int64)
+        m = _prep(_ro(t), _ro(name_idx), _ro(name_lut), _ro(src_idx), _ro(ctx_lut), _ro(q), _ro(v), _ro(r),
+                  _ro(r_valid), lo, hi, _ro(self.chan_of_name), _ro(tail_lut), nc, o["t"], o["code"], o["ctx"],
+                  o["q"], o["v"], o["chan"], o["tail"], o["r"], o["r_null"], counts)
+        unknown, n_bad, miss = (int(c) for c in counts)
+        effects.append(("unknown", unknown))
+        if n_bad:
+            code = name_lut[name_idx]
+            self._issues(b, st, t, (code >= 0) & ~((t >= lo) & (t <= hi)), lo, effects)
+        if not m:
+            return None
+        out = {k: a[:m] for k, a in o.items()}
+        if not st.has_receipt:
+            del out["r"], out["r_null"]
+        if miss:  # tails not seen before: made here, the rows looked up again
+            out["tail"] = self.tails(out["ctx"], out["q"], out["code"])
         return out
 
     def station_of(self, b, st) -> str:
