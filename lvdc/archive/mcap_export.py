@@ -1279,33 +1279,11 @@ def _combine(parts: list[tuple]):
 
 # --- the file ---------------------------------------------------------------------------------------
 
-def _writeback():
-    """Linux's ``sync_file_range`` (or None): starts writing a range of the file to disk without
-    waiting, so the fsync at the end (atomic_file) waits for the last part only, not for the
-    whole 600 MB written during the export (0.22 s at 10 M words, issue 17)."""
-    try:
-        fn = ctypes.CDLL(None, use_errno=True).sync_file_range
-    except (OSError, AttributeError):
-        return None
-    fn.argtypes = (ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint)
-    fn.restype = ctypes.c_int
-    return fn
-
-
-_SYNC_FILE_RANGE_WRITE = 2  # <fcntl.h>: start writeback of the range's dirty pages, do not wait
-WRITEBACK_BYTES = 16 << 20  # written this much more: start its writeback
-
-
 class _File:
     """The MCAP records around the message chunks (mcap's own record classes), with its indexes."""
 
     def __init__(self, f):
         self.f, self.pos = f, 0
-        self._sync, self._synced = _writeback(), 0
-        try:
-            self._fd = f.fileno()
-        except (AttributeError, OSError, ValueError):  # not a file of the system (a test's buffer)
-            self._sync = None
         self.rb = RecordBuilder()
         self.chunk_indexes: list[ChunkIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
@@ -1350,10 +1328,6 @@ class _File:
                 message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
                 chunk_length=chunk_len, message_index_offsets=offsets, message_index_length=pos - idx_start,
                 compression="zstd", compressed_size=len(data), uncompressed_size=size))
-        if self._sync is not None and self.pos - self._synced >= WRITEBACK_BYTES:
-            self.f.flush()
-            self._sync(self._fd, self._synced, self.pos - self._synced, _SYNC_FILE_RANGE_WRITE)  # errors: fsync's
-            self._synced = self.pos
 
     def finish(self, schemas, channels, counts: dict[int, int], metadata_count: int):
         DataEnd(0).write(self.rb)
