@@ -1140,6 +1140,13 @@ class _Extras:
             payload = payload.combine_chunks()
         return t, np.full(t.size, self.chan_issues, np.int64), payload
 
+    def prefetch(self, pool) -> None:
+        """Start building the first batch of event messages on ``pool`` (idle while the streams'
+        first batches are read): it checks the table's order, 0.15 s at 10 M words, and the
+        first samples batch waits for it (issue 17)."""
+        if self._events is not None and self._ev_ahead is None:
+            self._ev_ahead = pool.submit(next, self._events, None)
+
     def _next_events(self):
         """The next batch of event messages, the one after it built meanwhile on the export's
         reader thread (Arrow's string kernels run without the GIL)."""
@@ -1562,6 +1569,7 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
                 mf.write_chunks(encoded.result())
 
         inflight: deque = deque()
+        extras.prefetch(pool)
         try:
             for x in ex.merged(streams):
                 inflight.append(writer.submit(write, assembler.submit(assemble, x)))
