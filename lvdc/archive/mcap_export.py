@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import os
 import queue
 import re
 import struct
@@ -1286,11 +1287,18 @@ def _combine(parts: list[tuple]):
 
 # --- the file ---------------------------------------------------------------------------------------
 
+SYNC_AHEAD_BYTES = 64 << 20  # written this much more since the last: the syncer thread fdatasyncs
+
+
 class _File:
     """The MCAP records around the message chunks (mcap's own record classes), with its indexes."""
 
-    def __init__(self, f):
+    def __init__(self, f, syncer=None):
         self.f, self.pos = f, 0
+        # the file's data goes to disk during the export, on a thread of its own (``syncer``), so
+        # the fsync at its end (atomic_file) has only the last part left: 0.22 s of 600 MB at 10 M
+        # words with both cores idle (issue 17)
+        self._syncer, self._synced, self._sync_busy = syncer, 0, None
         self.rb = RecordBuilder()
         self.chunk_indexes: list[ChunkIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
@@ -1335,6 +1343,11 @@ class _File:
                 message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
                 chunk_length=chunk_len, message_index_offsets=offsets, message_index_length=pos - idx_start,
                 compression="zstd", compressed_size=len(data), uncompressed_size=size))
+        if self._syncer is not None and self.pos - self._synced >= SYNC_AHEAD_BYTES and (
+                self._sync_busy is None or self._sync_busy.done()):
+            self.f.flush()
+            self._synced = self.pos
+            self._sync_busy = self._syncer.submit(os.fdatasync, self.f.fileno())
 
     def finish(self, schemas, channels, counts: dict[int, int], metadata_count: int):
         DataEnd(0).write(self.rb)
@@ -1515,9 +1528,9 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
     counters = np.zeros(n_groups + 1 + len(EXTRA_TOPICS), np.int64)
     with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool, \
             ThreadPoolExecutor(max_workers=1) as reader, ThreadPoolExecutor(max_workers=1) as writer, \
-            ThreadPoolExecutor(max_workers=1) as assembler:
+            ThreadPoolExecutor(max_workers=1) as assembler, ThreadPoolExecutor(max_workers=1) as syncer:
         ex.reader = reader
-        mf = _File(f)
+        mf = _File(f, syncer)
         mf.write(MCAP0_MAGIC)
         Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
         schemas, channels = [], []
