@@ -530,11 +530,12 @@ class _Stream:
             if r is not None:
                 return r, effects
 
-    def prefetch(self) -> None:
-        """Start reading the first batch (the merge needs every stream's first batch: all of them
-        queued on the reader before any second one, issue 17)."""
-        if self.ex.reader is not None and self._ahead is None and not self.exhausted:
-            self._ahead = self.ex.reader.submit(self._read_prepared)
+    def prefetch(self, executor) -> None:
+        """Start reading the first batch on ``executor`` (the merge needs every stream's first
+        batch: all of them queued before any second one, shared by the reader and the worker
+        pool, idle until the first merge; issue 17). The batches after it are read in turn."""
+        if executor is not None and self._ahead is None and not self.exhausted:
+            self._ahead = executor.submit(self._read_prepared)
 
     def next(self):
         """The next non-empty prepared batch, or None at the end. With the export's reader thread
@@ -640,6 +641,7 @@ class _Export:
         self._lock = threading.Lock()  # the tails and their fragment pool
         self._free: queue.SimpleQueue = queue.SimpleQueue()  # output buffers the workers hand back
         self.reader = None  # the thread that reads the samples files ahead (write_mcap sets it)
+        self.first_pool = None  # where half the streams' first batches are read (write_mcap: the workers)
 
     def pool(self):
         """(fragment bytes, fragment offsets): a snapshot, rebuilt only when a tail was added."""
@@ -655,6 +657,10 @@ class _Export:
         return self._pool
 
     def ctx(self, station: str, source: str) -> int:
+        with self._lock:  # streams' first batches are prepared on two threads
+            return self._ctx(station, source)
+
+    def _ctx(self, station: str, source: str) -> int:
         key = (station, source)
         if key not in self.ctx_of:
             self.ctx_of[key] = len(self.ctx_frags)
@@ -812,8 +818,8 @@ class _Export:
 
     def merged(self, streams: list[_Stream]):
         """Batches of good rows from all streams in global time order (k-way merge by batches)."""
-        for s in streams:
-            s.prefetch()
+        for k, s in enumerate(streams):
+            s.prefetch(self.reader if k % 2 == 0 or self.first_pool is None else self.first_pool)
         buf = [s.next() for s in streams]
         pend, pend_n = [], 0
         while True:
@@ -1529,7 +1535,7 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
     with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool, \
             ThreadPoolExecutor(max_workers=1) as reader, ThreadPoolExecutor(max_workers=1) as writer, \
             ThreadPoolExecutor(max_workers=1) as assembler, ThreadPoolExecutor(max_workers=1) as syncer:
-        ex.reader = reader
+        ex.reader, ex.first_pool = reader, pool
         mf = _File(f, syncer)
         mf.write(MCAP0_MAGIC)
         Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
