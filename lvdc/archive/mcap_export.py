@@ -41,8 +41,11 @@ Field names are Foxglove message-path identifiers (:func:`field_names`): ``1/R``
 Streaming (issue 17): every samples file is sorted by time, so the files are merged k ways in
 batches (memory flat in the input size); each batch's records (samples, and the Log and LocationFix
 messages of its time merged in) are built in one compiled pass over plain arrays, and cut into
-chunks, compressed and CRC'd on two worker threads; a reader thread reads ahead, the main thread
-merges, a writer thread writes the chunks in order.
+chunks, compressed and CRC'd on two worker threads. A reader thread reads and prepares each
+stream's batches ahead (their counts and issue rows applied in stream order), the main thread
+merges, an assembler thread adds the Log and LocationFix messages and the sequence numbers in
+batch order, a writer thread writes the chunks in order and a syncer thread fdatasyncs the file
+as it grows. The bytes do not depend on the threads' timing.
 """
 
 from __future__ import annotations
