@@ -41,14 +41,18 @@ Field names are Foxglove message-path identifiers (:func:`field_names`): ``1/R``
 Streaming (issue 17): every samples file is sorted by time, so the files are merged k ways in
 batches (memory flat in the input size); each batch's records (samples, and the Log and LocationFix
 messages of its time merged in) are built in one compiled pass over plain arrays, and cut into
-chunks, compressed and CRC'd on two worker threads; a reader thread reads ahead, the main thread
-merges, a writer thread writes the chunks in order.
+chunks, compressed and CRC'd on two worker threads. A reader thread reads and prepares each
+stream's batches ahead (their counts and issue rows applied in stream order), the main thread
+merges, an assembler thread adds the Log and LocationFix messages and the sequence numbers in
+batch order, a writer thread writes the chunks in order and a syncer thread fdatasyncs the file
+as it grows. The bytes do not depend on the threads' timing.
 """
 
 from __future__ import annotations
 
 import ctypes
 import json
+import os
 import queue
 import re
 import struct
@@ -456,6 +460,7 @@ class _Stream:
             (sc := md.row_group(i).sorting_columns) and sc[0].column_index == names.index("time")
             and not sc[0].descending for i in range(md.num_row_groups))
         self.pf, self.lazy, self._group = pf, [], None
+        self._luts: dict = {}
         self.batch_start = self._row = 0  # the file row of the batch's first row, and of the next's
         if declared or self._sorted(pf, batch_rows):
             # the columns only an issue row needs are read when a batch has one (_column): they
@@ -469,6 +474,17 @@ class _Stream:
         self._last_t = None
         self._ahead = None  # the read-ahead batch (a future on ex.reader)
         self.exhausted = False
+
+    def lut(self, key: str, col, lut_of: dict) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`_codes` of a column, its lut kept while the batches' dictionary stays the same
+        (a Parquet column chunk's: the same for every batch of a row group)."""
+        if not pa.types.is_dictionary(col.type):
+            return _codes(col, lut_of)
+        d = col.dictionary
+        kept = self._luts.get(key)
+        if kept is None or not (kept[0] is d or kept[0].equals(d)):
+            kept = self._luts[key] = (d, np.array([lut_of.get(v, -1) for v in d.to_pylist()] + [-1], np.int64))
+        return _filled(col.indices, len(d)).to_numpy(zero_copy_only=False), kept[1]
 
     def column(self, b: pa.RecordBatch, name: str):
         """Column ``name`` of batch ``b`` (None if the file has none): from the batch, or for a lazy
@@ -502,25 +518,42 @@ class _Stream:
     def _read(self):
         return next(self._it, None)
 
+    def _read_prepared(self):
+        """The next non-empty prepared batch (or None at the end) and the side effects of the
+        batches read for it (counts, issue rows), which the main thread applies in stream order
+        (:meth:`_Export.apply`): this runs on the reader thread, and the issue rows' order and
+        merging must not depend on how far it has read ahead."""
+        effects = []
+        while True:
+            b = self._read()
+            if b is None:
+                return None, effects
+            self.batch_start, self._row = self._row, self._row + b.num_rows
+            r = self.ex.prepare(b, self, effects)
+            if r is not None:
+                return r, effects
+
+    def prefetch(self, executor) -> None:
+        """Start reading the first batch on ``executor`` (the merge needs every stream's first
+        batch: all of them queued before any second one, shared by the reader and the worker
+        pool, idle until the first merge; issue 17). The batches after it are read in turn."""
+        if executor is not None and self._ahead is None and not self.exhausted:
+            self._ahead = executor.submit(self._read_prepared)
+
     def next(self):
         """The next non-empty prepared batch, or None at the end. With the export's reader thread
-        (``ex.reader``) the batch after it is read meanwhile: Arrow decodes Parquet without the GIL,
-        beside the merge on the main thread (one batch ahead a stream)."""
+        (``ex.reader``) the batch after it is read and prepared meanwhile (Parquet decoding, casts,
+        codes, tails: issue 17, the main thread only merges), one batch ahead a stream."""
         reader = self.ex.reader
-        while True:
-            if reader is None:
-                b = self._read()
-            else:
-                b = (self._ahead or reader.submit(self._read)).result()
-                self._ahead = reader.submit(self._read) if b is not None else None
-            if b is None:
-                break
-            self.batch_start, self._row = self._row, self._row + b.num_rows
-            r = self.ex.prepare(b, self)
-            if r is not None:
-                return r
-        self.exhausted = True
-        return None
+        if reader is None:
+            r, effects = self._read_prepared()
+        else:
+            r, effects = (self._ahead or reader.submit(self._read_prepared)).result()
+            self._ahead = reader.submit(self._read_prepared) if r is not None else None
+        self.ex.apply(effects)
+        if r is None:
+            self.exhausted = True
+        return r
 
 
 def _filled(col, fill):
@@ -528,13 +561,48 @@ def _filled(col, fill):
     return col if col.null_count == 0 else col.fill_null(fill)
 
 
-def _codes(col, lut_of: dict) -> np.ndarray:
-    """int codes of a (dictionary) string column through ``lut_of`` (value -> code, -1 unknown)."""
+def _codes(col, lut_of: dict) -> tuple[np.ndarray, np.ndarray]:
+    """A (dictionary) string column as (indices, lut): ``lut[indices]`` are the values' codes
+    through ``lut_of`` (value -> code, -1 unknown and null)."""
     if not pa.types.is_dictionary(col.type):
         col = pc.dictionary_encode(col)
     lut = np.array([lut_of.get(v, -1) for v in col.dictionary.to_pylist()] + [-1], np.int64)
-    idx = _filled(col.indices, len(col.dictionary)).to_numpy(zero_copy_only=False)
-    return lut[idx]
+    return _filled(col.indices, len(col.dictionary)).to_numpy(zero_copy_only=False), lut
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _prep(t, name_idx, name_lut, src_idx, ctx_lut, q, v, r, r_valid, lo, hi, chan_of_name, tail_lut, nc,
+          o_t, o_code, o_ctx, o_q, o_v, o_chan, o_tail, o_r, o_rnull, counts):
+    """A read batch's good rows (a known quantity, a time in ``lo`` .. ``hi``) in one pass, into
+    the ``o_*`` arrays: code, context (station and source), channel and tail (-1: not made yet)
+    looked up; ``counts`` gets the unknown names, the bad times of known ones, the tails missing.
+    Returns the rows kept."""
+    k = 0
+    unknown = 0
+    bad = 0
+    miss = 0
+    n_lut = tail_lut.size
+    for i in range(t.size):
+        c = name_lut[name_idx[i]]
+        if c < 0:
+            unknown += 1
+            continue
+        ti = t[i]
+        if ti < lo or ti > hi:
+            bad += 1
+            continue
+        cx = ctx_lut[src_idx[i]]
+        qq = np.int64(q[i])
+        key = (cx * 256 + qq) * nc + c
+        tl = tail_lut[key] if key < n_lut else -1
+        if tl < 0:
+            miss += 1
+        o_t[k], o_code[k], o_ctx[k], o_q[k], o_v[k] = ti, c, cx, q[i], v[i]
+        o_chan[k], o_tail[k] = chan_of_name[c], tl
+        o_r[k], o_rnull[k] = r[i], not r_valid[i]
+        k += 1
+    counts[0], counts[1], counts[2] = unknown, bad, miss
+    return k
 
 
 class _Export:
@@ -573,11 +641,17 @@ class _Export:
         self._frags: list[bytes] = []
         self._tail_lut = np.full(0, -1, np.int64)
         self._pool = None
+        self._lock = threading.Lock()  # the tails and their fragment pool
         self._free: queue.SimpleQueue = queue.SimpleQueue()  # output buffers the workers hand back
         self.reader = None  # the thread that reads the samples files ahead (write_mcap sets it)
+        self.first_pool = None  # where half the streams' first batches are read (write_mcap: the workers)
 
     def pool(self):
         """(fragment bytes, fragment offsets): a snapshot, rebuilt only when a tail was added."""
+        with self._lock:
+            return self._snapshot()
+
+    def _snapshot(self):
         if self._pool is None:
             lens = np.array([len(f) for f in self._frags], np.uint64)
             foff = np.zeros(lens.size + 1, np.uint64)
@@ -586,6 +660,10 @@ class _Export:
         return self._pool
 
     def ctx(self, station: str, source: str) -> int:
+        with self._lock:  # streams' first batches are prepared on two threads
+            return self._ctx(station, source)
+
+    def _ctx(self, station: str, source: str) -> int:
         key = (station, source)
         if key not in self.ctx_of:
             self.ctx_of[key] = len(self.ctx_frags)
@@ -596,14 +674,22 @@ class _Export:
         return self.ctx_of[key]
 
     def tails(self, ctx: np.ndarray, q: np.ndarray, code: np.ndarray) -> np.ndarray:
-        """Each row's tail fragment (station, source, quality and flags, the value's key), made once."""
-        nc = len(self.rows)
-        key = (ctx.astype(np.int64) * 256 + q) * nc + code
-        need = len(self.ctx_frags) * 256 * nc
+        """Each row's tail fragment (station, source, quality and flags, the value's key), made once
+        (on the reader thread, while the main thread may take a :meth:`pool` snapshot: locked)."""
+        with self._lock:
+            return self._tails(ctx, q, code)
+
+    def _grow_tail_lut(self):
+        need = len(self.ctx_frags) * 256 * len(self.rows)
         if self._tail_lut.size < need:
             lut = np.full(need, -1, np.int64)
             lut[:self._tail_lut.size] = self._tail_lut
             self._tail_lut = lut
+
+    def _tails(self, ctx, q, code):
+        nc = len(self.rows)
+        key = (ctx.astype(np.int64) * 256 + q) * nc + code
+        self._grow_tail_lut()
         idx = self._tail_lut[key]
         miss = idx < 0
         if miss.any():
@@ -616,48 +702,59 @@ class _Export:
             idx = self._tail_lut[key]
         return idx
 
-    def prepare(self, b: pa.RecordBatch, st: _Stream):
+    def prepare(self, b: pa.RecordBatch, st: _Stream, effects: list):
+        """A read batch's good rows as plain arrays, with their channels and tails; the counts and
+        issue rows go to ``effects`` (see :meth:`apply`)."""
         n = b.num_rows
         if not n:
             return None
         tcol = b.column("time").cast(pa.int64())
         t = _filled(tcol, np.iinfo(np.int64).min).to_numpy(zero_copy_only=False)
-        code = _codes(b.column("name"), self.name_code)
-        known = code >= 0
+        name_idx, name_lut = st.lut("name", b.column("name"), self.name_code)
         # bad times: none, more than 1 s before GRR, or past the last Foxglove timestamp
         lo, hi = self.grr_ns - EARLY_TOLERANCE_NS, self.base_ns + MAX_LOG_NS
-        good_t = (t >= lo) & (t <= hi)
-        self.unknown += int(n - known.sum())
-        bad = known & ~good_t
-        if bad.any():
-            self._issues(b, st, t, bad, lo)
-        keep = known & good_t
-        if not keep.any():
-            return None
-        sel = None if keep.all() else np.flatnonzero(keep)
-
-        def k(a):
-            return a if sel is None else a[sel]
-
         if "source" in b.schema.names:
             src = b.column("source")
             if not pa.types.is_dictionary(src.type):
                 src = pc.dictionary_encode(src)
             sdict = [s if s is not None else "realtime" for s in src.dictionary.to_pylist()]
+            src_idx = _filled(src.indices, len(sdict)).to_numpy(zero_copy_only=False)
         else:
-            src, sdict = None, ["realtime"]
+            sdict, src_idx = ["realtime"], np.zeros(n, np.int32)
         station = self.station_of(b, st)
-        lut = np.array([self.ctx(station, s) for s in sdict] + [self.ctx(station, "realtime")], np.int64)
-        ctx = (lut[_filled(src.indices, len(sdict)).to_numpy(zero_copy_only=False)] if src is not None
-               else np.full(n, lut[0]))
+        ctx_lut = np.array([self.ctx(station, s) for s in sdict] + [self.ctx(station, "realtime")], np.int64)
         q = (_filled(b.column("quality").cast(pa.uint8()), 0).to_numpy(zero_copy_only=False)
              if "quality" in b.schema.names else np.zeros(n, np.uint8))
-        out = {"t": k(t), "code": k(code), "ctx": k(ctx), "q": k(q),
-               "v": k(_filled(b.column("value").cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False))}
+        v = _filled(b.column("value").cast(pa.float64()), np.nan).to_numpy(zero_copy_only=False)
         if st.has_receipt:
-            r = b.column("receipt_time").cast(pa.int64())
-            out["r_null"] = k(r.is_null().to_numpy(zero_copy_only=False))
-            out["r"] = k(_filled(r, 0).to_numpy(zero_copy_only=False))
+            rc = b.column("receipt_time").cast(pa.int64())
+            r_valid = rc.is_valid().to_numpy(zero_copy_only=False)
+            r = _filled(rc, 0).to_numpy(zero_copy_only=False)
+        else:
+            r_valid, r = np.zeros(n, bool), np.zeros(n, np.int64)
+        nc = len(self.rows)
+        with self._lock:
+            self._grow_tail_lut()
+            tail_lut = self._tail_lut
+        o = {"t": np.empty(n, np.int64), "code": np.empty(n, np.int64), "ctx": np.empty(n, np.int64),
+             "q": np.empty(n, np.uint8), "v": np.empty(n, np.float64), "chan": np.empty(n, np.int64),
+             "tail": np.empty(n, np.int64), "r": np.empty(n, np.int64), "r_null": np.empty(n, bool)}
+        counts = np.zeros(3, np.int64)
+        m = _prep(_ro(t), _ro(name_idx), _ro(name_lut), _ro(src_idx), _ro(ctx_lut), _ro(q), _ro(v), _ro(r),
+                  _ro(r_valid), lo, hi, _ro(self.chan_of_name), _ro(tail_lut), nc, o["t"], o["code"], o["ctx"],
+                  o["q"], o["v"], o["chan"], o["tail"], o["r"], o["r_null"], counts)
+        unknown, n_bad, miss = (int(c) for c in counts)
+        effects.append(("unknown", unknown))
+        if n_bad:
+            code = name_lut[name_idx]
+            self._issues(b, st, t, (code >= 0) & ~((t >= lo) & (t <= hi)), lo, effects)
+        if not m:
+            return None
+        out = {k: a[:m] for k, a in o.items()}
+        if not st.has_receipt:
+            del out["r"], out["r_null"]
+        if miss:  # tails not seen before: made here, the rows looked up again
+            out["tail"] = self.tails(out["ctx"], out["q"], out["code"])
         return out
 
     def station_of(self, b, st) -> str:
@@ -665,11 +762,27 @@ class _Export:
             return st.station
         return str(b.column("station")[0])
 
-    def _issues(self, b, st, t, bad, lo):
+    def apply(self, effects: list) -> None:
+        """The counts and issue rows of prepared batches (:meth:`prepare`), in the order read: an
+        issue row continues the last one when it is the same frame (a frame cut by a batch)."""
+        for kind, v in effects:
+            if kind == "unknown":
+                self.unknown += v
+            elif kind == "bad":
+                self.bad += v
+            else:
+                last = self.issues[-1] if self.issues else None
+                if last is not None and last["_key"] == v["_key"]:
+                    last["_n"] += v["_n"]  # the same frame continued from the previous batch
+                    last["detail"] = last["_detail"].format(n=last["_n"])
+                else:
+                    self.issues.append(v)
+
+    def _issues(self, b, st, t, bad, lo, effects):
         """Issue rows for the bad-time samples of a batch: one per frame (run of equal frames)."""
         n = b.num_rows
         idx = np.flatnonzero(bad)
-        self.bad += idx.size
+        effects.append(("bad", int(idx.size)))
 
         def col(name, fill):
             c = st.column(b, name)
@@ -699,20 +812,17 @@ class _Export:
                 why = (f"is {(int(ts[a]) - self.base_ns) / 1e9 / 86400 / 365.25:.0f} years after the log_time "
                        "epoch, past the last time a Foxglove timestamp (uint32 seconds) can hold")
             cnt = int(e - a)
-            last = self.issues[-1] if self.issues else None
-            if (last is not None and last["_key"] == (str(st.path), pid, int(frame[a]), r)):
-                last["_n"] += cnt  # the same frame continued from the previous batch
-                last["detail"] = last["_detail"].format(n=last["_n"])
-                continue
             when = "" if r == 0 else f" (time {np.datetime64(int(ts[a]), 'ns')}Z)"
             detail = f"{{n}} sample(s) of frame {int(frame[a])}: time{when} {why}; left out of the MCAP"
-            self.issues.append({"file": self.file_of.get(pid, str(st.path)), "station": station, "pass_id": pid,
-                                "offset": int(off[a]), "frame": int(frame[a]), "kind": "mcap_time",
-                                "detail": detail.format(n=cnt), "length": 0, "raw": b"",
-                                "_key": (str(st.path), pid, int(frame[a]), r), "_n": cnt, "_detail": detail})
+            effects.append(("issue", {"file": self.file_of.get(pid, str(st.path)), "station": station,
+                                      "pass_id": pid, "offset": int(off[a]), "frame": int(frame[a]),
+                                      "kind": "mcap_time", "detail": detail.format(n=cnt), "length": 0, "raw": b"",
+                                      "_key": (str(st.path), pid, int(frame[a]), r), "_n": cnt, "_detail": detail}))
 
     def merged(self, streams: list[_Stream]):
         """Batches of good rows from all streams in global time order (k-way merge by batches)."""
+        for k, s in enumerate(streams):
+            s.prefetch(self.reader if k % 2 == 0 or self.first_pool is None else self.first_pool)
         buf = [s.next() for s in streams]
         pend, pend_n = [], 0
         while True:
@@ -777,8 +887,9 @@ class _Export:
             r, has_r = x["r"], ~x["r_null"]
         else:
             r, has_r = np.zeros(n, np.int64), np.zeros(n, bool)
-        cols = {"t": t, "r": r, "has_r": has_r, "chan": self.chan_of_name[x["code"]],
-                "tail": self.tails(x["ctx"], x["q"], x["code"]),
+        cols = {"t": t, "r": r, "has_r": has_r,
+                "chan": x["chan"] if "chan" in x else self.chan_of_name[x["code"]],
+                "tail": x["tail"] if "tail" in x else self.tails(x["ctx"], x["q"], x["code"]),
                 "v": np.ascontiguousarray(x["v"], np.float64).view(np.uint64)}
         et, echan, epos = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
         xpay, xoff = np.zeros(0, np.uint8), np.zeros(1, np.uint64)
@@ -1039,6 +1150,13 @@ class _Extras:
             payload = payload.combine_chunks()
         return t, np.full(t.size, self.chan_issues, np.int64), payload
 
+    def prefetch(self, pool) -> None:
+        """Start building the first batch of event messages on ``pool`` (idle while the streams'
+        first batches are read): it checks the table's order, 0.15 s at 10 M words, and the
+        first samples batch waits for it (issue 17)."""
+        if self._events is not None and self._ev_ahead is None:
+            self._ev_ahead = pool.submit(next, self._events, None)
+
     def _next_events(self):
         """The next batch of event messages, the one after it built meanwhile on the export's
         reader thread (Arrow's string kernels run without the GIL)."""
@@ -1178,11 +1296,18 @@ def _combine(parts: list[tuple]):
 
 # --- the file ---------------------------------------------------------------------------------------
 
+SYNC_AHEAD_BYTES = 64 << 20  # written this much more since the last: the syncer thread fdatasyncs
+
+
 class _File:
     """The MCAP records around the message chunks (mcap's own record classes), with its indexes."""
 
-    def __init__(self, f):
+    def __init__(self, f, syncer=None):
         self.f, self.pos = f, 0
+        # the file's data goes to disk during the export, on a thread of its own (``syncer``), so
+        # the fsync at its end (atomic_file) has only the last part left: 0.22 s of 600 MB at 10 M
+        # words with both cores idle (issue 17)
+        self._syncer, self._synced, self._sync_busy = syncer, 0, None
         self.rb = RecordBuilder()
         self.chunk_indexes: list[ChunkIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
@@ -1227,6 +1352,11 @@ class _File:
                 message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
                 chunk_length=chunk_len, message_index_offsets=offsets, message_index_length=pos - idx_start,
                 compression="zstd", compressed_size=len(data), uncompressed_size=size))
+        if self._syncer is not None and self.pos - self._synced >= SYNC_AHEAD_BYTES and (
+                self._sync_busy is None or self._sync_busy.done()):
+            self.f.flush()
+            self._synced = self.pos
+            self._sync_busy = self._syncer.submit(os.fdatasync, self.f.fileno())
 
     def finish(self, schemas, channels, counts: dict[int, int], metadata_count: int):
         DataEnd(0).write(self.rb)
@@ -1406,9 +1536,10 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
     track = _Track(ex, chan_of_topic["/lvdc/ground_track"])
     counters = np.zeros(n_groups + 1 + len(EXTRA_TOPICS), np.int64)
     with atomic_file(out) as f, ThreadPoolExecutor(max_workers=WORKERS) as pool, \
-            ThreadPoolExecutor(max_workers=1) as reader, ThreadPoolExecutor(max_workers=1) as writer:
-        ex.reader = reader
-        mf = _File(f)
+            ThreadPoolExecutor(max_workers=1) as reader, ThreadPoolExecutor(max_workers=1) as writer, \
+            ThreadPoolExecutor(max_workers=1) as assembler, ThreadPoolExecutor(max_workers=1) as syncer:
+        ex.reader, ex.first_pool = reader, pool
+        mf = _File(f, syncer)
         mf.write(MCAP0_MAGIC)
         Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
         schemas, channels = [], []
@@ -1442,23 +1573,31 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
             "grr_utc_ns": str(ex.grr_ns)}).write(mf.rb)
         mf.metadata_indexes.append(MetadataIndex(offset=md_start, length=mf.rb.count, name="lvdc"))
         mf.flush()
-        # the main thread merges; WORKERS threads build and compress batches; the writer thread
-        # writes their chunks in batch order; at most WORKERS + 1 batches in flight (memory flat).
-        # The Log and LocationFix messages that fall in a batch's time go into it, so the whole file
-        # is in log_time order.
-        def write(encoded):
-            mf.write_chunks(encoded.result())
+        # the reader thread reads and prepares each stream's batches; the main thread merges them;
+        # the assembler thread, in batch order, adds the Log and LocationFix messages of a batch's
+        # time (the track's state and the sequence numbers carry from batch to batch) and hands the
+        # batch to one of WORKERS threads, which build and compress it; the writer thread writes the
+        # chunks in batch order. At most WORKERS + 1 batches in flight (memory flat); the whole
+        # file is in log_time order.
+        def assemble(x):
+            more = _combine(extras.until(None if x is None else int(x["t"][-1])) + track.fixes(x))
+            if x is None and more is None:
+                return None
+            return pool.submit(_encode, ex.job(x, counters, has_recv, more))
+
+        def write(assembled):
+            encoded = assembled.result()
+            if encoded is not None:
+                mf.write_chunks(encoded.result())
 
         inflight: deque = deque()
+        extras.prefetch(pool)
         try:
             for x in ex.merged(streams):
-                more = _combine(extras.until(int(x["t"][-1])) + track.fixes(x))
-                inflight.append(writer.submit(write, pool.submit(_encode, ex.job(x, counters, has_recv, more))))
+                inflight.append(writer.submit(write, assembler.submit(assemble, x)))
                 if len(inflight) > WORKERS:
                     inflight.popleft().result()
-            more = _combine(extras.until(None))
-            if more is not None:
-                inflight.append(writer.submit(write, pool.submit(_encode, ex.job(None, counters, has_recv, more))))
+            inflight.append(writer.submit(write, assembler.submit(assemble, None)))
             while inflight:
                 inflight.popleft().result()
         except pa.ArrowException as exc:
