@@ -120,25 +120,23 @@ class _Profile:
     def __init__(self) -> None:
         self.est = self.code = 0.0
         self.n_est = self.n_code = 0
-        code, estimates = modern._Trials.code, modern._Trials.estimates
+        self._restore = (modern._Trials.code, modern._Trials.estimates)
+        modern._Trials.code = self._timed(modern._Trials.code, "code")
+        modern._Trials.estimates = self._timed(modern._Trials.estimates, "est")
+
+    def _timed(self, method, key: str):
+        """``method`` (of modern._Trials) adding its thread CPU time to ``self.<key>`` and a call to
+        ``self.n_<key>``."""
         prof = self
 
-        def timed_code(self, *args):
+        def timed(trials, *args):
             t0 = time.thread_time()
-            r = code(self, *args)
-            prof.code += time.thread_time() - t0
-            prof.n_code += 1
+            r = method(trials, *args)
+            setattr(prof, key, getattr(prof, key) + time.thread_time() - t0)
+            setattr(prof, f"n_{key}", getattr(prof, f"n_{key}") + 1)
             return r
 
-        def timed_estimates(self, *args):
-            t0 = time.thread_time()
-            r = estimates(self, *args)
-            prof.est += time.thread_time() - t0
-            prof.n_est += 1
-            return r
-
-        modern._Trials.code, modern._Trials.estimates = timed_code, timed_estimates
-        self._restore = (code, estimates)
+        return timed
 
     def close(self) -> None:
         modern._Trials.code, modern._Trials.estimates = self._restore

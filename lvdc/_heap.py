@@ -39,7 +39,7 @@ import threading
 from contextlib import contextmanager
 from typing import Iterator
 
-__all__ = ["keep_freed_memory"]
+__all__ = ["keep_freed_memory", "return_freed_memory"]
 
 # glibc <malloc.h>
 _M_TRIM_THRESHOLD = -1
@@ -103,3 +103,12 @@ def keep_freed_memory() -> Iterator[bool]:
                 if libc is not None:
                     libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_AFTER_BYTES)
                     libc.malloc_trim(0)
+
+
+def return_freed_memory() -> None:
+    """Hand the heap's free memory back to the kernel now (glibc ``malloc_trim``; nothing elsewhere):
+    before a step whose peak the user meets, after one that freed much (the MCAP export after the
+    decode in ``lvdc decode --mcap``)."""
+    libc = _libc()
+    if libc is not None:
+        libc.malloc_trim(0)

@@ -127,7 +127,7 @@ def test_keep_freed_memory_nests_and_threads_share_it():
     with _heap.keep_freed_memory():
         with ThreadPoolExecutor(2) as pool:
             depths = list(pool.map(inner, range(4)))
-        assert _heap._depth[0] in (0, 1)  # 0 where the C library has no mallopt: nothing counted
+        assert _heap._depth[0] in (0, 1)  # the block is counted with or without mallopt (NumPy is set too)
     assert _heap._depth[0] == 0
     assert all(d >= _heap._depth[0] for d in depths)
 

@@ -50,7 +50,6 @@ as it grows. The bytes do not depend on the threads' timing.
 
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import queue
@@ -81,7 +80,7 @@ from numba import njit
 
 from lvdc import __version__
 from lvdc._files import atomic_file, atomic_write_text
-from lvdc._heap import keep_freed_memory
+from lvdc._heap import keep_freed_memory, return_freed_memory
 from lvdc.decoders.decode import QUALITY_FLAGS
 from lvdc.errors import ArchiveError
 from lvdc.telemetry.geo import MIN_POSITION_RADIUS_M, PadFrame
@@ -1479,10 +1478,7 @@ def _return_freed_memory() -> None:
     pages in its pool and glibc its freed heap. `lvdc decode --mcap` runs both in one process, and
     its peak is what the user meets (issue 17: under 1.5 GB on 50 M words)."""
     pa.default_memory_pool().release_unused()
-    try:
-        ctypes.CDLL(None).malloc_trim(0)  # glibc only; elsewhere there is nothing to call
-    except (OSError, AttributeError):
-        pass
+    return_freed_memory()
 
 
 def write_mcap(archive_dir: str | Path, path: str | Path, *, _batch_rows: int = _BATCH_ROWS) -> dict:
