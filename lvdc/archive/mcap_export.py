@@ -136,12 +136,13 @@ def field_names(mnemonics) -> dict[str, str]:
 # Positions are uint64 throughout: numba checks a signed index for wraparound on every byte, which
 # keeps LLVM from vectorizing the copies (the kernel ran 4x slower with int64 positions, measured in
 # session 4). Mixing uint64 with an int64 gives a float in numba, hence the typed constants.
-_U0, _U1, _U2, _U7, _U8, _U9 = (np.uint64(k) for k in (0, 1, 2, 7, 8, 9))
+_U0, _U1, _U2, _U7, _U8, _U9, _U16 = (np.uint64(k) for k in (0, 1, 2, 7, 8, 9, 16))
 _U_S = np.uint64(S_NS)
 _U_7F, _U_80 = np.uint64(0x7F), np.uint64(0x80)
 # protobuf wire keys (field number << 3 | wire type; 0 varint, 1 64-bit, 2 length-delimited) of
 # the sample message's fixed fields (the numbers in _FIELD_NO) and of Timestamp's seconds, nanos
 _K_TS, _K_TIME, _K_RECV, _K_TGRR, _K_SEC, _K_NSEC = 0x0A, 0x10, 0x18, 0x21, 0x08, 0x10
+_OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)  # 0x07
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -283,24 +284,45 @@ def _build(t, recv, has_r, chan, tail, val_bits, et, echan, epos, xpay, xoff, se
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _chunk_index(chan, log, rec_off, a, e, n_chan):
-    """The message index of records a..e (one chunk): (log_time, offset in the chunk) pairs grouped
-    by channel in channel order, time order kept (a counting sort), and the count per channel."""
+def _message_indexes(chan, log, rec_off, a, e, n_chan):
+    """The MessageIndex records of records a..e (one chunk), ready to write: one record a channel
+    that has messages there, in channel order (MCAP spec: opcode 0x07, length, channel id, the
+    entries' byte length, then (log_time, offset in the chunk) pairs, u64 each, in time order).
+    Built here in one pass over the records (issue 17: the per-channel ``struct.pack`` and the
+    joins of the entries' bytes were a tenth of the writer's and workers' time). Returns the bytes,
+    the channels and each channel's record's offset in the bytes."""
     counts = np.zeros(n_chan, np.int64)
     for i in range(a, e):
         counts[chan[i]] += 1
-    start = np.zeros(n_chan, np.int64)
-    for c in range(1, n_chan):
-        start[c] = start[c - 1] + counts[c - 1]
-    entries = np.empty((e - a, 2), np.uint64)
+    n_rec = 0
+    for c in range(n_chan):
+        if counts[c]:
+            n_rec += 1
+    out = np.empty(15 * n_rec + 16 * (e - a), np.uint8)
+    chans = np.empty(n_rec, np.int64)
+    rel = np.empty(n_rec, np.int64)
+    nxt = np.zeros(n_chan, np.uint64)  # where each channel's next entry goes (uint64: see above)
+    pos = _U0
+    k = 0
+    for c in range(n_chan):
+        m = np.uint64(counts[c])
+        if m:
+            chans[k], rel[k] = c, pos
+            out[pos] = _OP_MESSAGE_INDEX
+            _put_le(out, pos + _U1, np.uint64(6) + _U16 * m, 8)  # channel id 2 + byte length 4 + entries
+            _put_le(out, pos + _U9, c, 2)
+            _put_le(out, pos + np.uint64(11), _U16 * m, 4)
+            nxt[c] = pos + np.uint64(15)
+            pos += np.uint64(15) + _U16 * m
+            k += 1
     base = rec_off[a]
     for i in range(a, e):
         c = chan[i]
-        j = start[c]
-        entries[j, 0] = np.uint64(log[i])
-        entries[j, 1] = rec_off[i] - base
-        start[c] = j + 1
-    return entries, counts
+        q = nxt[c]
+        _put_le(out, q, log[i], 8)
+        _put_le(out, q + _U8, rec_off[i] - base, 8)
+        nxt[c] = q + _U16
+    return out, chans, rel
 
 
 # --- the protobuf schema: a FileDescriptorSet, itself protobuf, encoded here -----------------------
@@ -951,12 +973,7 @@ def _encode(job: dict) -> list[tuple]:
             e = min(max(e, a + 1), n)
             lo, hi = int(rec_off[a]), int(rec_off[e])
             data = mv[lo:hi]
-            entries, counts = _chunk_index(chan, log, rec_off, a, e, job["n_chan"])
-            index, k = [], 0
-            for c in np.flatnonzero(counts).tolist():
-                m = int(counts[c])
-                index.append((c, entries[k:k + m].tobytes()))
-                k += m
+            index = _message_indexes(chan, log, rec_off, a, e, job["n_chan"])
             chunks.append((cctx.compress(data), int(log[a]), int(log[e - 1]), crc32(data), hi - lo, index))
             a = e
         return chunks
@@ -1338,18 +1355,13 @@ class _File:
             self.write(struct.pack("<BQQQQII4sQ", Opcode.CHUNK, body, start, end, size, crc, 4, b"zstd", len(data)))
             self.write(data)
             chunk_len = 9 + body
-            idx_start = pos = self.tell()
-            offsets = {}
-            parts = []
-            for ch, entries in index:
-                rec = struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + len(entries), ch, len(entries))
-                offsets[ch] = pos
-                parts += [rec, entries]
-                pos += len(rec) + len(entries)
-            self.write(b"".join(parts))
+            idx_start = self.tell()
+            records, chans, rel = index
+            offsets = dict(zip(chans.tolist(), (rel + idx_start).tolist()))
+            self.write(records)
             self.chunk_indexes.append(ChunkIndex(
                 message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
-                chunk_length=chunk_len, message_index_offsets=offsets, message_index_length=pos - idx_start,
+                chunk_length=chunk_len, message_index_offsets=offsets, message_index_length=records.size,
                 compression="zstd", compressed_size=len(data), uncompressed_size=size))
         if self._syncer is not None and self.pos - self._synced >= SYNC_AHEAD_BYTES and (
                 self._sync_busy is None or self._sync_busy.done()):
