@@ -61,6 +61,11 @@ from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not on Windows (no O_DIRECT either)
+    fcntl = None
+
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -1365,6 +1370,112 @@ def _combine(parts: list[tuple]):
 SYNC_AHEAD_BYTES = 64 << 20  # written this much more since the last: the syncer thread fdatasyncs
 
 
+DIRECT_ALIGN = 4096  # O_DIRECT's alignment of buffer, length and offset (the largest logical block size in use)
+DIRECT_BUFFER_BYTES = 8 << 20  # staged and written in pieces of this size
+
+
+class _DirectWriter:
+    """Writes a new file past the page cache (Linux ``O_DIRECT``) through an aligned staging buffer.
+
+    Issue 17: copying the export's 600 MB into the page cache was the process's largest kernel
+    cost (perf: ``copy_folio_from_iter_atomic``, 15 % of a 10 M-word export's samples), and it grew
+    with the page cache the machine held (``dd`` of 629 MB on the development machine: 0.07-0.10 s
+    of system time with ``oflag=direct``, 0.16 s buffered when quiet, 4.8 s once memory was
+    short); the fsync at the end then has no data left to write either. The staging copy is a
+    user-space ``memcpy`` (about 0.06 s for the same bytes). Where the flag is not there or not
+    taken (tmpfs, another system, a first write refused) it writes through ``f`` as any file,
+    and the last part (not a whole block) always does, so the bytes are the same either way."""
+
+    def __init__(self, f, io=None):
+        self.f, self.fd, self.io = f, f.fileno(), io
+        # two staging buffers when an ``io`` thread writes them: one fills while the other is written
+        self.bufs = []
+        for _ in range(2 if io is not None else 1):
+            raw = np.empty(DIRECT_BUFFER_BYTES + DIRECT_ALIGN, np.uint8)
+            a = -raw.ctypes.data % DIRECT_ALIGN
+            self.bufs.append(raw[a:a + DIRECT_BUFFER_BYTES])
+        self.buf, self.n, self.busy, self._rest = self.bufs[0], 0, None, None
+        self.direct = f.tell() == 0 and self._set_direct(True)
+
+    def _set_direct(self, on: bool) -> bool:
+        flag = getattr(os, "O_DIRECT", 0)
+        if not flag or fcntl is None:
+            return False
+        try:
+            fl = fcntl.fcntl(self.fd, fcntl.F_GETFL)
+            fcntl.fcntl(self.fd, fcntl.F_SETFL, fl | flag if on else fl & ~flag)
+            return on
+        except OSError:
+            return False
+
+    def write(self, data) -> None:
+        if not self.direct:
+            self.f.write(data)
+            return
+        src = np.frombuffer(data, np.uint8) if not isinstance(data, np.ndarray) else data.reshape(-1).view(np.uint8)
+        k = 0
+        while k < src.size:
+            m = min(src.size - k, self.buf.size - self.n)
+            self.buf[self.n:self.n + m] = src[k:k + m]
+            self.n += m
+            k += m
+            if self.n == self.buf.size:
+                self._write_buffer()
+                if not self.direct:  # refused: the staged bytes went through f, and so does the rest
+                    self.f.write(src[k:])
+                    return
+
+    def _wait(self) -> None:
+        if self.busy is not None:
+            busy, self.busy = self.busy, None
+            if not busy.result():
+                self._refused()
+
+    def _write_buffer(self) -> None:
+        """The full staging buffer to the file: on the ``io`` thread (the other buffer fills
+        meanwhile), or here."""
+        self._wait()
+        if not self.direct:
+            self.f.write(memoryview(self.buf)[:self.n])
+        elif self.io is None:
+            ok, self.n = self._write_all(self.buf, self.n), 0
+            if not ok:
+                self._refused()
+        else:
+            self.busy = self.io.submit(self._write_all, self.buf, self.n)
+            self.buf = self.bufs[1] if self.buf is self.bufs[0] else self.bufs[0]
+        self.n = 0
+
+    def _write_all(self, buf, n) -> bool:
+        view, done = memoryview(buf)[:n], 0
+        try:
+            while done < n:
+                done += os.write(self.fd, view[done:])
+        except OSError:
+            if done % DIRECT_ALIGN:  # pragma: no cover - a short write, then a refusal: not seen
+                raise
+            self._rest = view[done:]  # refused (a file system that takes the flag, not the writes)
+            return False
+        return True
+
+    def _refused(self) -> None:
+        """Buffered from here on, starting with what the refused write held."""
+        self.direct = self._set_direct(False)
+        rest, self._rest = self._rest, None
+        pending = memoryview(self.buf)[:self.n]  # staged after it (the other buffer)
+        self.f.write(rest)
+        self.f.write(pending)
+        self.n = 0
+
+    def close(self) -> None:
+        """The staged rest (buffered: not a whole block); then ``f`` is a plain file again."""
+        self._wait()
+        if self.direct:
+            self.direct = self._set_direct(False)
+            self.f.write(memoryview(self.buf)[:self.n])
+            self.n = 0
+
+
 class _File:
     """The MCAP records around the message chunks (mcap's own record classes), with its indexes."""
 
@@ -1374,6 +1485,9 @@ class _File:
         # the fsync at its end (atomic_file) has only the last part left: 0.22 s of 600 MB at 10 M
         # words with both cores idle (issue 17)
         self._syncer, self._synced, self._sync_busy = syncer, 0, None
+        self.out = _DirectWriter(f, syncer)
+        if self.out.direct:  # its data reaches the disk as it is written: nothing to sync ahead
+            self._syncer = None
         self.rb = RecordBuilder()
         self.chunk_indexes: list[ChunkIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
@@ -1385,7 +1499,7 @@ class _File:
         self.write(self.rb.end())
 
     def write(self, data) -> None:
-        self.f.write(data)
+        self.out.write(data)
         self.pos += len(data)  # counted: BufferedWriter.tell() was 10 % of the main thread's time
 
     def tell(self) -> int:
@@ -1452,6 +1566,7 @@ class _File:
         Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc).write(self.rb)
         self.flush()
         self.write(MCAP0_MAGIC)
+        self.out.close()
 
 
 # the Plot panels of the layout written beside the MCAP: (title, quantities); a quantity the
