@@ -146,3 +146,23 @@ def test_export_bytes_do_not_depend_on_the_direct_writes(tmp_path, monkeypatch):
     mx.write_mcap(root, tmp_path / "buffered.mcap")
     a, b = (tmp_path / "direct.mcap").read_bytes(), (tmp_path / "buffered.mcap").read_bytes()
     assert len(a) > 8 * mx.DIRECT_ALIGN and a == b
+
+
+TEXT = st.one_of(st.none(), st.text(max_size=12), st.sampled_from(["BDA", "pass00", "TBN", '"q"', "a\\b", "é", "\x01"]))
+
+
+@settings(deadline=None)
+@given(st.lists(TEXT, max_size=30), st.booleans())
+def test_property_json_literals_of_a_column_are_json_dumps(values, sliced):
+    # the Log messages' strings: the plain-text fast path and the escaping one give json.dumps's text
+    import json
+
+    import pyarrow as pa
+
+    col = pa.array(["x"] + values + ["y"], pa.string())
+    if sliced:  # a slice of a batch: the offsets do not start at 0
+        col = col.slice(1, len(values))
+    want = ["x"] + values + ["y"] if not sliced else values
+    lits = [json.dumps("" if v is None else v) for v in want]
+    assert mx._lit(col).to_pylist() == lits
+    assert mx._inner(col).to_pylist() == [v[1:-1] for v in lits]

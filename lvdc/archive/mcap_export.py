@@ -1081,18 +1081,40 @@ EXTRA_TOPICS = {"/lvdc/log/events": "foxglove.Log", "/lvdc/log/issues": "foxglov
 # one fix per second of mission time at most (the first complete position in it): the Map panel
 # needs no more, and a 25 Hz track would outnumber the navigation samples it comes from
 FIX_PERIOD_NS = S_NS
+EVENT_BATCH_ROWS = 8192  # events made into Log messages at a time
 # XS, YS and ZS are sent one word apart; a position whose components are further apart than this
 # (a gap, another pass) is not one position
 TRIPLE_SPAN_NS = 2 * S_NS
+
+
+def _plain(col) -> bool:
+    """Whether every value of a string array (no nulls) is printable ASCII without ``"`` or ``\\``,
+    the text ``json.dumps`` leaves as it is: one pass over the array's bytes (issue 17: a pattern
+    match a value was most of the events' cost, with a different code in each event)."""
+    if len(col) == 0:
+        return True
+    off = np.frombuffer(col.buffers()[1], np.int32, count=len(col) + 1, offset=col.offset * 4)
+    data = col.buffers()[2]
+    if data is None or off[-1] == off[0]:
+        return True
+    b = np.frombuffer(data, np.uint8)[off[0]:off[-1]]
+    return bool(np.all((b >= 0x20) & (b <= 0x7E) & (b != 0x22) & (b != 0x5C)))
+
+
+def _text(col) -> pa.Array:
+    """A column as strings, null as "" (the text the messages give for none)."""
+    c = pc.fill_null(pc.cast(col, pa.string()), "")
+    return c.combine_chunks() if isinstance(c, pa.ChunkedArray) else c
 
 
 def _lit(col) -> pa.Array:
     """JSON string literals (quoted, escaped) of a string column, as ``json.dumps`` writes them:
     printable ASCII without ``"`` or ``\\`` only quoted (vectorized), any other value escaped by
     ``json.dumps``, once per distinct value."""
-    d = pc.dictionary_encode(pc.fill_null(pc.cast(col, pa.string()), ""))
-    if isinstance(d, pa.ChunkedArray):
-        d = d.combine_chunks()
+    c = _text(col)
+    if _plain(c):
+        return pc.binary_join_element_wise('"', c, '"', "")
+    d = pc.dictionary_encode(c)
     vals = d.dictionary
     lits = pc.binary_join_element_wise('"', vals, '"', "")
     other = pc.invert(pc.match_substring_regex(vals, r"^[\x20\x21\x23-\x5b\x5d-\x7e]*$"))
@@ -1103,8 +1125,10 @@ def _lit(col) -> pa.Array:
 
 
 def _inner(col) -> pa.Array:
-    """The same without the quotes: text to join inside one literal."""
-    return pc.utf8_slice_codeunits(_lit(col), 1, -1)
+    """The same without the quotes: text to join inside one literal (the column itself when no
+    value needs escaping)."""
+    c = _text(col)
+    return c if _plain(c) else pc.utf8_slice_codeunits(_lit(c), 1, -1)
 
 
 def _num(a: np.ndarray) -> pa.Array:
@@ -1161,10 +1185,15 @@ class _Extras:
         cols = ("time", "t_grr_s", "kind", "name", "code_octal", "station", "pass_id")
         pf = self._read(path, cols)
         try:
+            # small batches: the first samples batch waits for the first events batch, which took
+            # 0.28 s at the samples' batch size (65,536 events of the 10 M-word bench) while every
+            # stream's first batch was read; the events are cut by time (until), so their batch
+            # size does not change a byte of the file (issue 17)
+            rows = min(self.ex.batch_rows, EVENT_BATCH_ROWS)
             if _Stream._sorted(pf, self.ex.batch_rows):
-                batches = pf.iter_batches(batch_size=self.ex.batch_rows, columns=list(cols))
+                batches = pf.iter_batches(batch_size=rows, columns=list(cols))
             else:  # not in time order (not a table the archive writes): a table of events fits in memory
-                batches = pf.read(columns=list(cols)).sort_by("time").to_batches(max_chunksize=self.ex.batch_rows)
+                batches = pf.read(columns=list(cols)).sort_by("time").to_batches(max_chunksize=rows)
             for b in batches:
                 yield self._event_messages(b)
         except pa.ArrowException as exc:
@@ -1176,8 +1205,15 @@ class _Extras:
         b = b.take(pa.array(keep))
         t = b.column("time").cast(pa.int64()).to_numpy(zero_copy_only=False)
         log = np.clip(t - self.ex.base_ns, 0, MAX_LOG_NS)
-        file = pa.array([self.ex.file_of.get(p, "") for p in b.column("pass_id").cast(pa.string()).to_pylist()]) \
-            if self.ex.file_of else pa.array([""] * len(b), pa.string())
+        if self.ex.file_of:  # each pass's recording file, looked up once a pass (a column of few values)
+            pid = pc.dictionary_encode(pc.cast(b.column("pass_id"), pa.string()))
+            pid = pid.combine_chunks() if isinstance(pid, pa.ChunkedArray) else pid
+            files = [self.ex.file_of.get(p, "") for p in pid.dictionary.to_pylist()]
+            if pid.null_count:
+                files.append(self.ex.file_of.get(None, ""))
+            file = pa.array(files).take(_filled(pid.indices, len(files) - 1))
+        else:
+            file = pa.array([""] * len(b), pa.string())
         kind = _inner(b.column("kind"))
         payload = _join(*_stamp(log), f',"level":{LOG_INFO},"message":"', _inner(b.column("name")), " (",
                         kind, ", code ", _inner(b.column("code_octal")), ") at GRR",
