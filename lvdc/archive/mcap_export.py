@@ -101,7 +101,11 @@ EARLY_TOLERANCE_NS = S_NS
 MAX_LOG_NS = (2**32 - 1) * S_NS + S_NS - 1
 SOURCES = ("realtime", "compressed")
 CHUNK_BYTES = 1 << 20  # mcap's default chunk size
-ZSTD_LEVEL = -4  # zstd "fast" level: 1.8x the speed of level 1 on these records, 23 % larger (bench/bench_mcap.py)
+# zstd "fast" level. -9 compresses the bench export's chunks in 0.82 of -4's time (about 0.2 s of
+# the 10 M-word export's 3 s of CPU) to 1.25x the chunk bytes, the file 1.20x (624 -> 749 MB): the
+# size issue 17's owner allowed for reaching the archive's time. -5 to -7 are slower than -4 on
+# these records, -8 saves 0.13 of the time for 1.15x, -10 gives 1.36x (one thread, min of 3-4 runs)
+ZSTD_LEVEL = -9
 _BATCH_ROWS = 1 << 16
 WORKERS = 2  # threads building and compressing batches (the machine's two cores)
 # the fixed fields, and the other names in a sample message's protobuf scope (the value oneof, the
