@@ -655,21 +655,28 @@ def _prep(t, name_idx, name_lut, src_idx, ctx_lut, q, v, r, r_valid, lo, hi, cha
           o_t, o_code, o_ctx, o_q, o_v, o_chan, o_tail, o_r, o_rnull, counts):
     """A read batch's good rows (a known quantity, a time in ``lo`` .. ``hi``) in one pass, into
     the ``o_*`` arrays: code, context (station and source), channel and tail (-1: not made yet)
-    looked up; ``counts`` gets the unknown names, the bad times of known ones, the tails missing.
-    Returns the rows kept."""
+    looked up; ``counts`` gets the unknown names, the bad times of known ones, the tails missing,
+    and whether a row was left out. Until one is, the rows' time, quality, value and receipt time
+    are not copied (``counts[3]`` 0: the batch's own arrays are the kept rows'; issue 17: most
+    batches keep every row, and the copies were a third of the pass). Returns the rows kept."""
     k = 0
     unknown = 0
     bad = 0
     miss = 0
+    packed = False
     n_lut = tail_lut.size
     for i in range(t.size):
         c = name_lut[name_idx[i]]
-        if c < 0:
-            unknown += 1
-            continue
         ti = t[i]
-        if ti < lo or ti > hi:
-            bad += 1
+        if c < 0 or ti < lo or ti > hi:
+            if c < 0:
+                unknown += 1
+            else:
+                bad += 1
+            if not packed:  # the first row left out: the rows before it, copied now (k == i)
+                packed = True
+                for j in range(k):
+                    o_t[j], o_q[j], o_v[j], o_r[j] = t[j], q[j], v[j], r[j]
             continue
         cx = ctx_lut[src_idx[i]]
         qq = np.int64(q[i])
@@ -677,10 +684,11 @@ def _prep(t, name_idx, name_lut, src_idx, ctx_lut, q, v, r, r_valid, lo, hi, cha
         tl = tail_lut[key] if key < n_lut else -1
         if tl < 0:
             miss += 1
-        o_t[k], o_code[k], o_ctx[k], o_q[k], o_v[k] = ti, c, cx, q[i], v[i]
-        o_chan[k], o_tail[k] = chan_of_name[c], tl
-        o_r[k], o_rnull[k] = r[i], not r_valid[i]
+        if packed:
+            o_t[k], o_q[k], o_v[k], o_r[k] = ti, q[i], v[i], r[i]
+        o_code[k], o_ctx[k], o_chan[k], o_tail[k], o_rnull[k] = c, cx, chan_of_name[c], tl, not r_valid[i]
         k += 1
+    counts[3] = packed
     counts[0], counts[1], counts[2] = unknown, bad, miss
     return k
 
@@ -819,17 +827,19 @@ class _Export:
         o = {"t": np.empty(n, np.int64), "code": np.empty(n, np.int64), "ctx": np.empty(n, np.int64),
              "q": np.empty(n, np.uint8), "v": np.empty(n, np.float64), "chan": np.empty(n, np.int64),
              "tail": np.empty(n, np.int64), "r": np.empty(n, np.int64), "r_null": np.empty(n, bool)}
-        counts = np.zeros(3, np.int64)
+        counts = np.zeros(4, np.int64)
         m = _prep(_ro(t), _ro(name_idx), _ro(name_lut), _ro(src_idx), _ro(ctx_lut), _ro(q), _ro(v), _ro(r),
                   _ro(r_valid), lo, hi, _ro(self.chan_of_name), _ro(tail_lut), nc, o["t"], o["code"], o["ctx"],
                   o["q"], o["v"], o["chan"], o["tail"], o["r"], o["r_null"], counts)
-        unknown, n_bad, miss = (int(c) for c in counts)
+        unknown, n_bad, miss = (int(c) for c in counts[:3])
         effects.append(("unknown", unknown))
         if n_bad:
             code = name_lut[name_idx]
             self._issues(b, st, t, (code >= 0) & ~((t >= lo) & (t <= hi)), lo, effects)
         if not m:
             return None
+        if not counts[3]:  # every row kept: their own arrays
+            o["t"], o["q"], o["v"], o["r"] = t, q, v, r
         out = {k: a[:m] for k, a in o.items()}
         if not st.has_receipt:
             del out["r"], out["r_null"]
