@@ -44,8 +44,10 @@ messages of its time merged in) are built in one compiled pass over plain arrays
 chunks, compressed and CRC'd on two worker threads. A reader thread reads and prepares each
 stream's batches ahead (their counts and issue rows applied in stream order), the main thread
 merges, an assembler thread adds the Log and LocationFix messages and the sequence numbers in
-batch order, a writer thread writes the chunks in order and a syncer thread fdatasyncs the file
-as it grows. The bytes do not depend on the threads' timing.
+batch order, a writer thread writes the chunks in order, past the page cache where the system
+allows (``O_DIRECT``: :class:`_DirectWriter`, an I/O thread writing one staging buffer while the
+other fills; elsewhere a syncer thread fdatasyncs the file as it grows). The bytes do not depend on
+the threads' timing, nor on how the file is written.
 """
 
 from __future__ import annotations
