@@ -1347,9 +1347,8 @@ class _Track:
             return self._fixes(x)
 
     def _fixes(self, x) -> list[tuple]:
-        comp = self.comp_of_code[x["code"]]  # 0, 1, 2 for XS, YS, ZS, -1 for another quantity
         state_bin = np.array([0 if self.last_bin is None else self.last_bin, self.last_bin is not None], np.int64)
-        idx, r = _track_scan(_ro(comp), _ro(x["t"]), _ro(x["v"]), self.val, self.t, state_bin, self.ex.grr_ns,
+        idx, r = _track_scan(_ro(x["code"]), _ro(self.comp_of_code), _ro(x["t"]), _ro(x["v"]), self.val, self.t, state_bin, self.ex.grr_ns,
                              FIX_PERIOD_NS, TRIPLE_SPAN_NS, MIN_POSITION_RADIUS_M ** 2)
         if state_bin[1]:
             self.last_bin = int(state_bin[0])
@@ -1370,9 +1369,9 @@ class _Track:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _track_scan(comp, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns, min_r2):
+def _track_scan(code, comp_of_code, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns, min_r2):
     """The rows of a batch that are ground-track fixes, in one pass: at each XS, YS or ZS row
-    (``comp`` 0, 1, 2) the latest of each component (``val``, ``tv``: carried across batches) is a
+    (``comp_of_code[code]`` 0, 1, 2; -1 for another quantity) the latest of each component (``val``, ``tv``: carried across batches) is a
     position if all three are finite, at least ``sqrt(min_r2)`` from the centre and taken within
     ``span_ns``; the first such row
     in each ``period_ns`` bin of mission time after the last fix's (``state_bin``: bin, have one) is
@@ -1382,7 +1381,7 @@ def _track_scan(comp, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns, min_
     pos = np.empty((n, 3))
     k = 0
     for i in range(n):
-        c = comp[i]
+        c = comp_of_code[code[i]]
         if c < 0:
             continue
         val[c] = v[i]
