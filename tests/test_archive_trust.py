@@ -161,6 +161,95 @@ def test_a_live_lock_refuses_and_a_stale_lock_is_taken_over(passes, tmp_path):
     assert (out / "manifest.json").is_file() and not lock.exists()
 
 
+def test_a_live_lock_is_never_taken_while_a_stale_view_of_it_is_cleared(tmp_path, monkeypatch):
+    """Three takers (session 5's finding): B holds the lock; A had read the lock when it was a dead
+    writer's, so it clears it as stale; C tries meanwhile. B's lock must survive and neither A nor C
+    may hold it while B does (two decodes writing one folder at once)."""
+    from lvdc.archive import build
+
+    out = tmp_path / "arch"
+    lock = tmp_path / f".arch{LOCK_SUFFIX}"
+    b = build._Target(out, [], overwrite=False)
+    b._lock()  # B: a live decode's lock
+    try:
+        dead = {"pid": _dead_pid(), "host": os.uname().nodename}
+        real_read, real_rename = build._read_json, os.rename
+        stale_view = [dead]  # A's first look at the lock: the dead writer's, before B took it over
+
+        def read_json(path):
+            return stale_view.pop() if stale_view and Path(path) == lock else real_read(path)
+
+        c_result = []
+
+        def rename(src, dst, *a, **k):
+            real_rename(src, dst, *a, **k)
+            if Path(src) == lock:  # C comes while A holds what it moved aside
+                c = build._Target(out, [], overwrite=False)
+                try:
+                    c._lock()
+                    c_result.append("took the lock")
+                    c._unlock()
+                except ArchiveError:
+                    c_result.append("refused")
+
+        monkeypatch.setattr(build, "_read_json", read_json)
+        monkeypatch.setattr(build.os, "rename", rename)
+        a = build._Target(out, [], overwrite=False)
+        with pytest.raises(ArchiveError, match="another decode is writing"):
+            a._lock()
+        monkeypatch.undo()
+        assert c_result in ([], ["refused"])
+        c = build._Target(out, [], overwrite=False)
+        with pytest.raises(ArchiveError, match="another decode is writing"):
+            c._lock()  # and later still: B holds it
+        assert lock.is_file() and json.loads(lock.read_text())["pid"] == os.getpid()
+    finally:
+        b._unlock()
+    assert not lock.exists()
+    a = build._Target(out, [], overwrite=False)
+    a._lock()  # released: the next decode takes it
+    a._unlock()
+
+
+def test_a_killed_decodes_lock_is_taken_and_a_lock_name_that_is_not_lvdcs_is_left_alone(tmp_path):
+    """The lock is a flock the kernel drops with its process: a decode killed with SIGKILL leaves
+    a lock the next one takes; a symbolic link or a user's own file in the lock's place is never
+    followed, truncated or removed."""
+    from lvdc.archive import build
+
+    out = tmp_path / "arch"
+    lock = tmp_path / f".arch{LOCK_SUFFIX}"
+    code = ("import sys, time; from lvdc.archive.build import _Target; t = _Target(sys.argv[1], [], False); "
+            "t._lock(); print('held', flush=True); time.sleep(60)")
+    child = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "held"
+        with pytest.raises(ArchiveError, match=f"process {child.pid} "):
+            build._Target(out, [], overwrite=False)._lock()
+    finally:
+        child.kill()
+        child.wait()
+        child.stdout.close()
+    assert json.loads(lock.read_text())["pid"] == child.pid  # left by the killed decode
+    t = build._Target(out, [], overwrite=False)
+    t._lock()
+    assert json.loads(lock.read_text())["pid"] == os.getpid()
+    t._unlock()
+    assert not lock.exists()
+
+    mine = tmp_path / "precious.txt"
+    mine.write_text("keep me")
+    lock.symlink_to(mine)
+    with pytest.raises(ArchiveError, match="cannot take the lock"):
+        build._Target(out, [], overwrite=False)._lock()
+    assert mine.read_text() == "keep me" and lock.is_symlink()
+    lock.unlink()
+    lock.write_text("notes of mine, not a lock")
+    with pytest.raises(ArchiveError, match="another decode is writing"):
+        build._Target(out, [], overwrite=False)._lock()
+    assert lock.read_text() == "notes of mine, not a lock"
+
+
 def test_concurrent_decodes_into_one_folder(passes, tmp_path):
     root, _ = passes
     out = tmp_path / "arch"

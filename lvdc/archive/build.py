@@ -10,7 +10,7 @@ and the MCAP file (``lvdc.archive.mcap_export``).
 The output folder is lvdc's only if lvdc made it: a folder that is not empty and carries no
 ``.lvdc-archive`` marker is refused, an archive is replaced only with ``overwrite``, and a folder
 that holds or is inside an input is refused, all before anything is written (DESIGN.md,
-invariant 6). One decode writes into a folder at a time (an O_EXCL lock file beside it). The
+invariant 6). One decode writes into a folder at a time (a lock file beside it, held with flock). The
 archive is assembled in a temporary folder lvdc names and marks with its process id, then moved
 into place, so an interrupted run leaves the old archive or none, and the next run removes the
 leftovers of writers that are gone.
@@ -18,11 +18,13 @@ leftovers of writers that are gone.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import secrets
 import shutil
 import socket
+import stat
 import time
 from functools import partial
 from pathlib import Path
@@ -76,6 +78,13 @@ def _read_json(path: Path):
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
+        return None
+
+
+def _read_json_bytes(text: bytes):
+    try:
+        return json.loads(text.decode("utf-8"))
+    except ValueError:
         return None
 
 
@@ -156,6 +165,7 @@ class _Target:
         self.inputs = [Path(os.path.realpath(p)) for p in inputs]
         self.staging: Path | None = None
         self.lock: Path | None = None
+        self._lock_fd: int | None = None  # the open lock file, its flock held while writing
         self.existed = False
         self.check()
 
@@ -219,41 +229,52 @@ class _Target:
         return self
 
     def _lock(self) -> None:
+        """Take the folder's lock ``.<name>.lvdc-lock``: a file beside the target, held with an
+        exclusive ``flock`` for the whole write and naming the holder (pid, host) for the message.
+        The kernel drops a dead process's ``flock``, so a stale lock is simply taken (no rename-aside
+        of a file another taker may have just made: session 5 found that three takers could leave
+        two decodes holding it). Beyond the ``flock``, a lock file that names a live process (an
+        lvdc from before this scheme, which holds no ``flock``, or a writer on another host) or
+        holds something that is not an lvdc lock is never taken or overwritten."""
         self.lock = self.out.parent / f".{self.out.name}{LOCK_SUFFIX}"
-        for _ in range(3):
+        flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+        for _ in range(5):
             try:
-                fd = os.open(self.lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            except FileExistsError:
-                holder = _read_json(self.lock)
-                if holder is None:  # being written, or left empty by a crash: stale after a minute
-                    try:
-                        fresh = time.time() - self.lock.stat().st_mtime < 60
-                    except FileNotFoundError:
-                        continue
-                    if fresh:
-                        break
-                elif _owner_alive(holder):
-                    break
-                # stale: move it aside under a name of our own (of two takers, one wins the rename),
-                # then check that what we moved is still the dead writer's lock
-                aside = self.lock.with_name(f"{self.lock.name}.{os.getpid()}.{secrets.token_hex(4)}.stale")
+                fd = os.open(self.lock, flags, 0o666)
+            except OSError as exc:
+                self.lock = None
+                raise ArchiveError(f"cannot take the lock for {self.given}: {exc} (expected a file lvdc writes, "
+                                   "or nothing)") from exc
+            try:
+                st = os.fstat(fd)
+                if not stat.S_ISREG(st.st_mode):
+                    raise ArchiveError(f"cannot take the lock for {self.given}: {self.lock} is not a regular file")
                 try:
-                    os.rename(self.lock, aside)
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    break  # a live decode holds it
+                try:
+                    now = os.stat(self.lock, follow_symlinks=False)
                 except FileNotFoundError:
+                    now = None
+                if now is None or (now.st_dev, now.st_ino) != (st.st_dev, st.st_ino):
+                    os.close(fd)  # its holder removed it as we opened it: take the new one
+                    fd = -1
                     continue
-                moved = _read_json(aside)
-                if moved is not None and _owner_alive(moved):  # another taker's fresh lock: put it back
-                    try:
-                        os.link(aside, self.lock)
-                    except OSError:
-                        pass
-                    aside.unlink(missing_ok=True)
-                    break
-                aside.unlink(missing_ok=True)
-                continue
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(json.dumps(_owner()))
-            return
+                text = os.read(fd, 4096)
+                holder = _read_json_bytes(text)
+                if text.strip() and (holder is None or _owner_alive(holder)):
+                    break  # a live writer that holds no flock, or not lvdc's: never overwrite it
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, json.dumps(_owner()).encode("utf-8"), 0)
+                self._lock_fd, fd = fd, -1
+                return
+            except ArchiveError:
+                self.lock = None
+                raise
+            finally:
+                if fd >= 0:
+                    os.close(fd)
         holder = _read_json(self.lock) or {}
         self.lock = None
         raise ArchiveError(f"another decode is writing to {self.given} (process {holder.get('pid', '?')} on "
@@ -261,9 +282,14 @@ class _Target:
                            f"finish; if no decode runs, remove {self.out.parent / f'.{self.out.name}{LOCK_SUFFIX}'}")
 
     def _unlock(self) -> None:
+        """Remove the lock while still holding its ``flock`` (a taker that opened it meanwhile sees
+        that the file it locked is no longer the lock, and opens the new one), then release."""
         if self.lock is not None:
             self.lock.unlink(missing_ok=True)
             self.lock = None
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     def commit(self) -> None:
         """Move the finished archive into place: a new folder by one rename; into an existing one,
