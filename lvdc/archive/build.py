@@ -38,6 +38,7 @@ from lvdc.archive.mcap_export import check_layout_path, write_mcap
 from lvdc.archive.parquet import (
     QuarantineWriter,
     SamplesWriter,
+    SmallPassesWriter,
     WideWriter,
     events_table,
     issues_table,
@@ -369,7 +370,9 @@ def _check_mcap_path(mcap_path, inputs: list, overwrite: bool) -> None:
 
 
 class _PassWriters:
-    """One pass's Parquet writers: the sink its batches go to (:class:`lvdc.decoders.pipeline.PassSink`)."""
+    """One pass's Parquet writers: the sink its batches go to (:class:`lvdc.decoders.pipeline.PassSink`).
+    Its wide tables of few rows are handed back, not written (:data:`lvdc.archive.parquet.SMALL_PASS_ROWS`):
+    :func:`_write` writes them per station once every pass is done."""
 
     def __init__(self, root: Path, target: PassTarget):
         self.root = root
@@ -378,7 +381,7 @@ class _PassWriters:
         self.samples = SamplesWriter(root, mission, info, d, station=station, pass_id=pass_id)
         self.duplicates = SamplesWriter(root, mission, info, d, station=station, pass_id=pass_id, duplicates=True)
         self.quarantine = QuarantineWriter(root, mission, station, pass_id, info.file, d)
-        self.wide = WideWriter(root, mission, info, d, station=station, pass_id=pass_id)
+        self.wide = WideWriter(root, mission, info, d, station=station, pass_id=pass_id, hand_over_small=True)
 
     def write(self, batch: SampleBatch, samples: SampleBatch) -> None:
         if batch.duplicate.any():
@@ -388,12 +391,13 @@ class _PassWriters:
             self.samples.write(samples)
             self.wide.add(samples)
 
-    def close(self) -> tuple[list[str], np.ndarray, dict]:
+    def close(self) -> tuple[list[str], np.ndarray, dict, dict]:
+        """``(files written, samples per id code, the pass's manifest counts, its small wide tables)``."""
         written = [self.samples.close(), self.duplicates.close(), self.quarantine.close()] + self.wide.close()
         files = [str(q.relative_to(self.root)) for q in written if q]
         # a pass's received words: its samples/ file and its duplicates/ file together
         return files, self.samples.counts, {"received_words": self.samples.rows + self.duplicates.rows,
-                                            "words_quarantined": self.quarantine.rows}
+                                            "words_quarantined": self.quarantine.rows}, self.wide.small
 
 
 def _build(session: DecodeSession, target: _Target, mcap_path, report) -> dict:
@@ -425,11 +429,21 @@ def _write(session: DecodeSession, root: Path, mcap_path, report) -> dict:
     files: list[str] = []
     counts = np.zeros(4096, np.int64)
     pass_extra = {}
-    for info in infos:
-        f, c, extra = r.sink_results[info.index]
+    small: dict[str, SmallPassesWriter] = {}  # station -> its small passes' wide tables
+    # in acquisition order (then pass id), whatever order the passes finished in
+    for info in sorted(infos, key=lambda i: (i.acquisition_ns, r.pass_id_of[i.index])):
+        f, c, extra, small_wide = r.sink_results[info.index]
         files += f
         counts += c
         pass_extra[info.index] = {**extra, "issues": r.pass_issue_counts[info.index]}
+        if small_wide:
+            st = r.station_of[info.index]
+            if st not in small:
+                small[st] = SmallPassesWriter(root, mission, st, d)
+            small[st].add(small_wide)
+        r.sink_results[info.index] = None  # the rows are the writer's now: freed as it writes them
+    for st in sorted(small):
+        files += [str(p.relative_to(root)) for p in small[st].close()]
     for ds in r.dump_samples:
         w = SamplesWriter(root, mission, ds.batch.info, d, stem="compressed")
         w.write(ds.batch, source="compressed", receipt_known=ds.receipt_known)

@@ -11,6 +11,7 @@ Layout (docs/archive.md)::
       duplicates/mission=M/station=S/<pass_id>.parquet  the pass's copies of words samples/ keeps from another pass
       quarantine/mission=M/station=S/<pass_id>.parquet  words that are not samples, with their bytes and reason
       groups/<group>/mission=M/station=S/<pass_id>.parquet  wide table per measurement group, each value at its time
+      groups/<group>/mission=M/station=S/@small_passes.parquet  the same for the station's passes of few rows
       events/mission=M/events.parquet                 discretes, interrupts, switch selector, commands, stations
       issues/mission=M/issues.parquet                 everything that could not be decoded or trusted
 
@@ -37,8 +38,8 @@ from lvdc.decoders.decode import QUALITY_FLAGS, SampleBatch
 from lvdc.telemetry.dictionary import Dictionary
 from lvdc.telemetry.recording import Issue
 
-__all__ = ["SAMPLE_SCHEMA", "RECEIVED_SCHEMA", "QUARANTINE_SCHEMA", "SamplesWriter", "WideWriter", "QuarantineWriter",
-           "write_table", "events_table", "issues_table"]
+__all__ = ["SAMPLE_SCHEMA", "QUARANTINE_SCHEMA", "SamplesWriter", "WideWriter", "WideRows", "SmallPassesWriter",
+           "SMALL_PASS_ROWS", "SMALL_PASSES_FILE", "QuarantineWriter", "write_table", "events_table", "issues_table"]
 
 _TS = pa.timestamp("ns", tz="UTC")
 _STR = pa.dictionary(pa.int32(), pa.string())
@@ -316,12 +317,12 @@ def _assign_rows(ids, cyc, group_of, col_base, col_of, stamp, g_row, g_cur, g_st
 
 
 @njit(cache=True, nogil=True)
-def _fill_rows(group_of, ids, rows, flat, val, t, tg, cyc, lo, hi, col_base, n_cols, cell0, byte0, row0,
-               v, tt, tgg, bits, count, first_cyc, first_t, first_tg, seen):  # pragma: no cover - compiled
-    """Scatter samples into their groups' rows ``lo[g] <= row < hi[g]``: value, time and mission
-    time grids (column ``c`` of group ``g`` at ``cell0[g] + c * (hi - lo)``), validity bitmaps (LSB
-    first, ``byte0[g] + c * ceil((hi - lo) / 8)``), per-column counts and each row's first sample.
-    Returns the mask of the samples in rows at or past ``hi``: the open rows, carried on."""
+def _fill_rows(group_of, ids, rows, flat, val, t, tg, cyc, lo, hi, col_base, n_cols, cell0, row0,
+               v, tt, tgg, valid, count, first_cyc, first_t, first_tg, seen):  # pragma: no cover - compiled
+    """Scatter samples into their groups' rows ``lo[g] <= row < hi[g]``: value, time, mission time
+    and validity grids (column ``c`` of group ``g`` at ``cell0[g] + c * (hi - lo)``), per-column
+    counts and each row's first sample. Returns the mask of the samples in rows at or past ``hi``:
+    the open rows, carried on."""
     n = ids.size
     later = np.zeros(n, np.bool_)
     for k in range(n):
@@ -340,8 +341,7 @@ def _fill_rows(group_of, ids, rows, flat, val, t, tg, cyc, lo, hi, col_base, n_c
         v[cell] = val[k]
         tt[cell] = t[k]
         tgg[cell] = tg[k]
-        b = byte0[g] + c * ((nr + 7) // 8) + (i >> 3)
-        bits[b] |= np.uint8(1 << (i & 7))
+        valid[cell] = True
         count[f] += 1
         j = row0[g] + i
         if not seen[j]:
@@ -350,6 +350,146 @@ def _fill_rows(group_of, ids, rows, flat, val, t, tg, cyc, lo, hi, col_base, n_c
             first_t[j] = t[k]
             first_tg[j] = tg[k]
     return later
+
+
+#: a group's wide table of a pass that ends with fewer rows than this is not a file of its own: its
+#: rows go to the station's ``SMALL_PASSES_FILE`` of the group, with every other such pass's
+#: (issue 17: a file per group and pass made 8 of a tiny pass's 9 files, and each of them cost
+#: 1.5-1.8 ms to write whatever its size). At this size a group's file is worth its overhead, and
+#: the rows a pass hands over stay small: 4,096 rows of the widest group (31 quantities) are 3 MB
+SMALL_PASS_ROWS = 4096
+
+#: the file of a station's small passes in each group's folder. It cannot be a pass's file: a
+#: pass id is a safe name (lvdc.telemetry.names), which starts with a letter or digit. Not a
+#: leading "_" or ".": pyarrow's datasets (and pandas' read_parquet of a folder) skip such files
+#: without a word, so a reader of ``groups/<group>/`` would silently miss every small pass
+SMALL_PASSES_FILE = "@small_passes.parquet"
+
+
+class WideRows:
+    """Rows of one group's wide table, as NumPy columns: ``pass_ids[pass_of[r]]`` is row ``r``'s
+    pass; ``v``, ``tt``, ``tgg`` (value, time in ns, mission time in s) and ``valid`` are
+    ``(quantities, rows)`` grids."""
+
+    __slots__ = ("pass_ids", "pass_of", "row", "cycle", "row_time", "row_t_grr_s", "v", "tt", "tgg", "valid")
+
+    def __init__(self, pass_ids, pass_of, row, cycle, row_time, row_t_grr_s, v, tt, tgg, valid):
+        self.pass_ids, self.pass_of = pass_ids, pass_of
+        self.row, self.cycle, self.row_time, self.row_t_grr_s = row, cycle, row_time, row_t_grr_s
+        self.v, self.tt, self.tgg, self.valid = v, tt, tgg, valid
+
+    def __len__(self) -> int:
+        return self.row.size
+
+    def __getstate__(self):  # slots: what a cluster's worker sends back (lvdc.decoders.engine)
+        return tuple(getattr(self, k) for k in self.__slots__)
+
+    def __setstate__(self, state) -> None:
+        for k, x in zip(self.__slots__, state):
+            setattr(self, k, x)
+
+    @staticmethod
+    def concat(parts: list["WideRows"], copy: bool = False) -> "WideRows":
+        """The rows of ``parts`` one after the other (their passes in that order); with ``copy``,
+        never views of the batch arrays they were cut from (which hold every group's rows)."""
+        if len(parts) == 1 and not copy:
+            return parts[0]
+        pass_ids: list[str] = []
+        pass_of = []
+        for p in parts:
+            pass_of.append(p.pass_of + len(pass_ids))
+            pass_ids += p.pass_ids
+        cat = np.concatenate
+        return WideRows(pass_ids, cat(pass_of), *(cat([getattr(p, k) for p in parts]) for k in
+                                                 ("row", "cycle", "row_time", "row_t_grr_s")),
+                        *(cat([getattr(p, k) for p in parts], axis=1) for k in ("v", "tt", "tgg", "valid")))
+
+    def table(self, schema: pa.Schema) -> pa.Table:
+        """The rows as a table of the group's ``schema`` (:meth:`WideWriter._group_schema`)."""
+        nr, n_q = len(self), self.v.shape[0]
+        bits = np.packbits(self.valid, axis=1, bitorder="little") if n_q else None  # Arrow's bitmaps: LSB first
+        nulls = (nr - np.count_nonzero(self.valid, axis=1)).tolist()
+        f64 = pa.float64()
+        pid = pa.DictionaryArray.from_arrays(pa.array(self.pass_of.astype(np.int32, copy=False)),
+                                             pa.array(self.pass_ids, pa.string()))
+        arrays = [pa.array(self.row), pid, pa.array(self.cycle), pa.array(self.row_time, _TS),
+                  pa.array(self.row_t_grr_s)]
+        for k in range(n_q):
+            # one validity bitmap per quantity, shared by its three columns (issue 17, per-pass overhead)
+            valid = None if nulls[k] == 0 else pa.py_buffer(bits[k])
+            arrays += [pa.Array.from_buffers(f64, nr, [valid, pa.py_buffer(self.v[k])], nulls[k]),
+                       pa.Array.from_buffers(_TS, nr, [valid, pa.py_buffer(self.tt[k])], nulls[k]),
+                       pa.Array.from_buffers(f64, nr, [valid, pa.py_buffer(self.tgg[k])], nulls[k])]
+        return pa.Table.from_arrays(arrays, schema=schema)
+
+
+class _GroupTables:
+    """What every wide table of a dictionary shares (groups, code tables, schemas): made once per
+    dictionary, not per pass (issue 17, per-pass overhead)."""
+
+    def __init__(self, d: Dictionary):
+        self.d = d
+        self.groups: dict[str, list] = {}
+        for m in d:
+            self.groups.setdefault(m.group, []).append(m)
+        self.group_names = list(self.groups)
+        # int8 group numbers: a stable argsort of them is a radix sort, one pass
+        self.group_of = np.full(4096, -1, np.int8)
+        self.col_of = np.full(4096, -1, np.int64)
+        for gi, g in enumerate(self.group_names):
+            for ci, m in enumerate(self.groups[g]):
+                self.group_of[m.id_code] = gi
+                self.col_of[m.id_code] = ci
+        for a in (self.group_of, self.col_of):
+            a.setflags(write=False)
+        self.btc = d["BTC"].id_code if "BTC" in d else -1
+        self.n_cols = np.array([len(self.groups[g]) for g in self.group_names], np.int64)
+        self.col_base = np.concatenate(([0], np.cumsum(self.n_cols)[:-1])).astype(np.int64)
+        self.schemas = [self._make_schema(g) for g in self.group_names]
+
+    def _make_schema(self, group: str) -> tuple[pa.Schema, str, dict]:
+        """The wide table's schema of ``group`` (no file metadata), its columns' units and
+        descriptions (JSON) and its columns' encodings."""
+        fields = [_field("row", pa.int64(), "", "row number within the pass; a row is a run of distinct "
+                         "quantities of the group (a new row where one repeats or a cycle begins)"),
+                  _field("pass_id", _STR, "", "station pass the row was taken from (a station's small passes "
+                         f"share one file, {SMALL_PASSES_FILE}: docs/archive.md)"),
+                  _field("cycle", pa.int64(), "", "telemetry cycle within the pass (from BTC words)"),
+                  _field("row_time", _TS, "ns UTC", "sample time of the row's first value (for ordering only: "
+                         "each value's own time is in its <name>_time column)"),
+                  _field("row_t_grr_s", pa.float64(), "s", "mission time of the row's first value")]
+        for m in self.groups[group]:
+            fields += [_field(m.name, pa.float64(), m.unit, m.description),
+                       _field(f"{m.name}_time", _TS, "ns UTC", f"sample time of {m.name} in this row"),
+                       _field(f"{m.name}_t_grr_s", pa.float64(), "s", f"mission time of {m.name} in this row")]
+        schema = pa.schema(fields)
+        # floats byte-stream-split, times and counters delta-coded: half the size of plain zstd
+        # for these columns, and faster to write (bench/bench_archive.py); the pass id a dictionary
+        enc = {f.name: "BYTE_STREAM_SPLIT" if pa.types.is_floating(f.type) else "DELTA_BINARY_PACKED"
+               for f in schema if f.name != "pass_id"}
+        return schema, json.dumps(_columns_meta(schema)), enc
+
+    def file_schema(self, gi: int, extra: dict) -> pa.Schema:
+        base, meta, _ = self.schemas[gi]
+        return base.with_metadata(_kv(self.d, meta, {"group": self.group_names[gi], **extra}))
+
+    def open(self, path: Path, gi: int, schema: pa.Schema, rows: int) -> tuple[_BufferedWriter, Path]:
+        """A writer of group ``gi``'s table on a temporary name for ``path`` (its first row group
+        ``rows`` rows: :func:`_compression`); ``(writer, temporary path)``."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = temporary_name(path)
+        w = _BufferedWriter(tmp, schema, **_compression(rows), column_encoding=self.schemas[gi][2],
+                            use_dictionary=["pass_id"],
+                            write_statistics=["row", "pass_id", "cycle", "row_time", "row_t_grr_s"])
+        return w, tmp
+
+
+def _group_tables(d: Dictionary) -> _GroupTables:
+    return _cached(("groups", d.sha256, d.name), lambda: _GroupTables(d))
+
+
+def _group_path(root: Path, group: str, mission: str, station: str, name: str) -> Path:
+    return root / "groups" / group / f"mission={mission}" / f"station={station}" / name
 
 
 class WideWriter:
@@ -362,33 +502,26 @@ class WideWriter:
     ``Q_time`` and ``Q_t_grr_s`` (that value's own sample time); a quantity not in a row is null in
     all three. ``row_time`` / ``row_t_grr_s`` are the time of the row's first value, for ordering
     and joining only: no value is stored at a time other than its own, and every real-time sample
-    of a known quantity is in its group's table exactly once.
+    of a known quantity is in its group's table exactly once. ``pass_id`` names the row's pass.
 
     Rows are buffered per group and written in row groups of at least :attr:`ROW_GROUP_ROWS`; the
-    open row of each group is carried to the next batch.
+    open row of each group is carried to the next batch. With ``hand_over_small``, a group that
+    ends the pass with fewer than :data:`SMALL_PASS_ROWS` rows gets no file: :meth:`close` leaves
+    its rows in :attr:`small` (group name -> :class:`WideRows`) for the station's
+    :class:`SmallPassesWriter`.
     """
 
     ROW_GROUP_ROWS = 1 << 17
 
     def __init__(self, root: Path, mission: str, info, dictionary: Dictionary, *, station: str | None = None,
-                 pass_id: str | None = None):
+                 pass_id: str | None = None, hand_over_small: bool = False):
         self.root, self.mission, self.info, self.d = root, mission, info, dictionary
         self.station = station or info.station
         self.pass_id = pass_id or info.pass_id
-        self.groups: dict[str, list] = {}
-        for m in dictionary:
-            self.groups.setdefault(m.group, []).append(m)
-        self.group_names = list(self.groups)
-        # int8 group numbers: a stable argsort of them is a radix sort, one pass
-        self.group_of = np.full(4096, -1, np.int8)
-        self.col_of = np.full(4096, -1, np.int64)
-        for gi, g in enumerate(self.group_names):
-            for ci, m in enumerate(self.groups[g]):
-                self.group_of[m.id_code] = gi
-                self.col_of[m.id_code] = ci
-        self.btc = dictionary["BTC"].id_code if "BTC" in dictionary else -1
-        self.n_cols = np.array([len(self.groups[g]) for g in self.group_names], np.int64)
-        self.col_base = np.concatenate(([0], np.cumsum(self.n_cols)[:-1])).astype(np.int64)
+        self.hand_over_small = hand_over_small
+        self.g = g = _group_tables(dictionary)
+        self.group_names, self.group_of, self.col_of, self.btc = g.group_names, g.group_of, g.col_of, g.btc
+        self.n_cols, self.col_base = g.n_cols, g.col_base
         n_groups = len(self.group_names)
         self._cycle = 0
         # the rows' state across batches (_assign_rows): each group's open row and its cycle, and
@@ -399,9 +532,10 @@ class WideWriter:
         self._g_started = np.zeros(n_groups, bool)
         self._emitted = np.zeros(n_groups, np.int64)
         self._carry: tuple | None = None  # (ids, rows, flat, val, t, tg, cyc) of the open rows' samples
-        self._writers: dict[int, tuple] = {}  # group index -> (ParquetWriter, schema, tmp, path)
-        self._schemas: dict[int, pa.Schema] = {}
-        self._pending: dict[int, list] = {}  # group index -> row batches not yet written
+        self._writers: dict[int, tuple] = {}  # group index -> (writer, tmp, path)
+        self._pending: dict[int, list[WideRows]] = {}  # group index -> rows not yet written
+        self._pending_rows = np.zeros(n_groups, np.int64)
+        self.small: dict[str, WideRows] = {}
 
     def add(self, s: SampleBatch) -> None:
         if not len(s):
@@ -419,7 +553,7 @@ class WideWriter:
         self._emit((ids, rows, flat, val, t, tg, cyc), final=False)
 
     def _emit(self, new: tuple, final: bool) -> None:
-        """Write the rows the samples so far complete (all of them if ``final``), every group at
+        """Take the rows the samples so far complete (all of them if ``final``), every group at
         once; the samples of the groups' open rows are carried to the next batch."""
         parts = new if self._carry is None else tuple(np.concatenate(p) for p in zip(self._carry, new))
         self._carry = None
@@ -431,111 +565,105 @@ class WideWriter:
             keep = flat >= 0
             self._carry = tuple(p[keep] for p in parts) if keep.any() else None
             return
-        n_bytes = (n_rows + 7) // 8
         cells = self.n_cols * n_rows
         cell0 = np.concatenate(([0], np.cumsum(cells)[:-1]))
-        byte0 = np.concatenate(([0], np.cumsum(self.n_cols * n_bytes)[:-1]))
         row0 = np.concatenate(([0], np.cumsum(n_rows)[:-1]))
         total, total_rows = int(cells.sum()), int(n_rows.sum())
         v, tgg = np.zeros(total), np.zeros(total)
         tt = np.zeros(total, np.int64)
-        bits = np.zeros(int((self.n_cols * n_bytes).sum()), np.uint8)
+        valid = np.zeros(total, bool)
         count = np.zeros(self._stamp.size, np.int64)
         first_cyc, first_t = np.zeros(total_rows, np.int64), np.zeros(total_rows, np.int64)
         first_tg, seen = np.zeros(total_rows), np.zeros(total_rows, bool)
         later = _fill_rows(self.group_of, ids, rows, flat, val, t, tg, cyc, lo, hi, self.col_base, self.n_cols,
-                           cell0, byte0, row0, v, tt, tgg, bits, count, first_cyc, first_t, first_tg, seen)
+                           cell0, row0, v, tt, tgg, valid, count, first_cyc, first_t, first_tg, seen)
         if later.any():
             self._carry = tuple(p[later] for p in parts)
         self._emitted = hi
-        f64 = pa.float64()
+        pids = [self.pass_id]
         for gi in np.flatnonzero(n_rows).tolist():
-            nr, r_lo, c0, b0, j0 = int(n_rows[gi]), int(lo[gi]), int(cell0[gi]), int(byte0[gi]), int(row0[gi])
-            nb = int(n_bytes[gi])
-            arrays = [pa.array(np.arange(r_lo, r_lo + nr, dtype=np.int64)), pa.array(first_cyc[j0:j0 + nr]),
-                      pa.array(first_t[j0:j0 + nr], _TS), pa.array(first_tg[j0:j0 + nr])]
-            # one validity bitmap per quantity, shared by its three columns (issue 17, per-pass overhead)
-            base = int(self.col_base[gi])
-            nulls = (nr - count[base:base + int(self.n_cols[gi])]).tolist()
-            for k in range(int(self.n_cols[gi])):
-                a, b = c0 + k * nr, c0 + (k + 1) * nr
-                valid = None if nulls[k] == 0 else pa.py_buffer(bits[b0 + k * nb:b0 + (k + 1) * nb])
-                arrays += [pa.Array.from_buffers(f64, nr, [valid, pa.py_buffer(v[a:b])], nulls[k]),
-                           pa.Array.from_buffers(_TS, nr, [valid, pa.py_buffer(tt[a:b])], nulls[k]),
-                           pa.Array.from_buffers(f64, nr, [valid, pa.py_buffer(tgg[a:b])], nulls[k])]
-            pend = self._pending.setdefault(gi, [])
-            pend.append(pa.Table.from_arrays(arrays, schema=self._schema(gi)))
-            if sum(x.num_rows for x in pend) >= self.ROW_GROUP_ROWS:  # row groups of >= 128 k rows
+            nr, r_lo, c0, j0, nq = int(n_rows[gi]), int(lo[gi]), int(cell0[gi]), int(row0[gi]), int(self.n_cols[gi])
+            grid = slice(c0, c0 + nq * nr)
+            rows_of = slice(j0, j0 + nr)
+            self._pending.setdefault(gi, []).append(WideRows(
+                pids, np.zeros(nr, np.int32), np.arange(r_lo, r_lo + nr, dtype=np.int64), first_cyc[rows_of],
+                first_t[rows_of], first_tg[rows_of], v[grid].reshape(nq, nr), tt[grid].reshape(nq, nr),
+                tgg[grid].reshape(nq, nr), valid[grid].reshape(nq, nr)))
+            self._pending_rows[gi] += nr
+            if self._pending_rows[gi] >= self.ROW_GROUP_ROWS:  # row groups of >= 128 k rows
                 self._flush(gi)
 
     def _flush(self, gi: int) -> None:
         pend = self._pending.pop(gi, [])
-        if pend:
-            table = pa.concat_tables(pend)
-            self._writer(gi, table.num_rows)[0].write_table(table)
-
-    def _schema(self, gi: int) -> pa.Schema:
-        if gi not in self._schemas:
-            base, meta, _ = self._group_schema(gi)
-            self._schemas[gi] = base.with_metadata(_kv(self.d, meta, {"group": self.group_names[gi],
-                                                                      "pass": self.pass_id}))
-        return self._schemas[gi]
-
-    def _writer(self, gi: int, rows: int):
-        """The group's file, opened at its first row group (``rows`` rows: :func:`_compression`)."""
+        self._pending_rows[gi] = 0
+        if not pend:
+            return
         if gi not in self._writers:
-            schema, enc = self._schema(gi), self._group_schema(gi)[2]
-            path = (self.root / "groups" / self.group_names[gi] / f"mission={self.mission}"
-                    / f"station={self.station}" / f"{self.pass_id}.parquet")
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = temporary_name(path)
-            w = _BufferedWriter(tmp, schema, **_compression(rows), column_encoding=enc, use_dictionary=False,
-                                write_statistics=["row", "cycle", "row_time", "row_t_grr_s"])
-            self._writers[gi] = (w, schema, tmp, path)
-        return self._writers[gi]
-
-    def _group_schema(self, gi: int) -> tuple[pa.Schema, str, dict]:
-        """The wide table's schema of group ``gi`` (no file metadata), its columns' units and
-        descriptions (JSON) and its columns' encodings; made once per dictionary and group."""
-        return _cached(("group", self.d.sha256, self.d.name, self.group_names[gi]), lambda: self._make_schema(gi))
-
-    def _make_schema(self, gi: int) -> tuple[pa.Schema, str, dict]:
-        ms = self.groups[self.group_names[gi]]
-        fields = [_field("row", pa.int64(), "", "row number within the pass; a row is a run of distinct "
-                         "quantities of the group (a new row where one repeats or a cycle begins)"),
-                  _field("cycle", pa.int64(), "", "telemetry cycle within the pass (from BTC words)"),
-                  _field("row_time", _TS, "ns UTC", "sample time of the row's first value (for ordering only: "
-                         "each value's own time is in its <name>_time column)"),
-                  _field("row_t_grr_s", pa.float64(), "s", "mission time of the row's first value")]
-        for m in ms:
-            fields += [_field(m.name, pa.float64(), m.unit, m.description),
-                       _field(f"{m.name}_time", _TS, "ns UTC", f"sample time of {m.name} in this row"),
-                       _field(f"{m.name}_t_grr_s", pa.float64(), "s", f"mission time of {m.name} in this row")]
-        schema = pa.schema(fields)
-        # floats byte-stream-split, times and counters delta-coded: half the size of plain zstd
-        # for these columns, and faster to write (bench/bench_archive.py)
-        enc = {f.name: "BYTE_STREAM_SPLIT" if pa.types.is_floating(f.type) else "DELTA_BINARY_PACKED" for f in schema}
-        return schema, json.dumps(_columns_meta(schema)), enc
+            path = _group_path(self.root, self.group_names[gi], self.mission, self.station, f"{self.pass_id}.parquet")
+            schema = self.g.file_schema(gi, {"pass": self.pass_id, "station": self.station})
+            w, tmp = self.g.open(path, gi, schema, sum(len(p) for p in pend))
+            self._writers[gi] = (w, tmp, path, schema)
+        w, _, _, schema = self._writers[gi]
+        # a table per batch, concatenated by Arrow without a copy
+        w.write_table(pa.concat_tables([p.table(schema) for p in pend]) if len(pend) > 1 else pend[0].table(schema))
 
     def close(self) -> list[Path]:
+        """Finish the pass: the paths of the files written (and :attr:`small`, see the class)."""
         empty = (np.empty(0, np.uint16), *(np.empty(0, np.int64),) * 2, np.empty(0), np.empty(0, np.int64),
                  np.empty(0), np.empty(0, np.int64))
         self._emit(empty, final=True)
         out = []
         for gi in sorted(set(self._writers) | set(self._pending)):  # a file opens at its first flush
+            if self.hand_over_small and gi not in self._writers and self._pending_rows[gi] < SMALL_PASS_ROWS:
+                self.small[self.group_names[gi]] = WideRows.concat(self._pending.pop(gi), copy=True)
+                continue
             self._flush(gi)
-            w, _, tmp, path = self._writers[gi]
+            w, tmp, path, _ = self._writers[gi]
             w.close()
             out.append(commit_file(tmp, path))
         return out
 
     def abort(self) -> None:
-        for w, _, tmp, _ in self._writers.values():
+        for w, tmp, _, _ in self._writers.values():
             try:
                 w.close()
             except (OSError, pa.ArrowException):
                 pass
             tmp.unlink(missing_ok=True)
+
+
+class SmallPassesWriter:
+    """The wide tables of a station's small passes (:data:`SMALL_PASS_ROWS`), one file per group:
+    ``groups/<group>/mission=M/station=S/@small_passes.parquet``. Passes are added in the order
+    their rows are to be written (acquisition order: the build sorts them, so the file does not
+    depend on the worker count or the order passes finish); a pass's rows stay in row order."""
+
+    def __init__(self, root: Path, mission: str, station: str, dictionary: Dictionary):
+        self.root, self.mission, self.station = root, mission, station
+        self.g = _group_tables(dictionary)
+        self._parts: dict[str, list[WideRows]] = {}
+
+    def add(self, small: dict[str, WideRows]) -> None:
+        """One pass's small groups (:attr:`WideWriter.small`)."""
+        for group, rows in small.items():
+            self._parts.setdefault(group, []).append(rows)
+
+    def close(self) -> list[Path]:
+        out = []
+        for gi, group in enumerate(self.g.group_names):
+            parts = self._parts.pop(group, None)
+            if not parts:
+                continue
+            rows = WideRows.concat(parts)
+            path = _group_path(self.root, group, self.mission, self.station, SMALL_PASSES_FILE)
+            schema = self.g.file_schema(gi, {"station": self.station, "passes": rows.pass_ids})
+            w, tmp = self.g.open(path, gi, schema, min(len(rows), WideWriter.ROW_GROUP_ROWS))
+            try:
+                w.write_table(rows.table(schema), row_group_size=WideWriter.ROW_GROUP_ROWS)
+            finally:
+                w.close()
+            out.append(commit_file(tmp, path))
+        return out
 
 
 _QUARANTINE_COLUMNS = json.dumps(_columns_meta(QUARANTINE_SCHEMA))
