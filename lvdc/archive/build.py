@@ -379,12 +379,17 @@ class _PassWriters:
         info, d, mission, station, pass_id = target.info, target.dictionary, target.mission, target.station, \
             target.pass_id
         self.samples = SamplesWriter(root, mission, info, d, station=station, pass_id=pass_id)
-        self.duplicates = SamplesWriter(root, mission, info, d, station=station, pass_id=pass_id, duplicates=True)
+        # made at the pass's first losing copy: most passes have none (issue 17, per-pass overhead)
+        self.duplicates: SamplesWriter | None = None
+        self._make_duplicates = partial(SamplesWriter, root, mission, info, d, station=station, pass_id=pass_id,
+                                        duplicates=True)
         self.quarantine = QuarantineWriter(root, mission, station, pass_id, info.file, d)
         self.wide = WideWriter(root, mission, info, d, station=station, pass_id=pass_id, hand_over_small=True)
 
     def write(self, batch: SampleBatch, samples: SampleBatch) -> None:
         if batch.duplicate.any():
+            if self.duplicates is None:
+                self.duplicates = self._make_duplicates()
             self.duplicates.write(batch.losers())
         self.quarantine.write(batch.quarantine)
         if len(samples):
@@ -393,10 +398,11 @@ class _PassWriters:
 
     def close(self) -> tuple[list[str], np.ndarray, dict, dict]:
         """``(files written, samples per id code, the pass's manifest counts, its small wide tables)``."""
-        written = [self.samples.close(), self.duplicates.close(), self.quarantine.close()] + self.wide.close()
+        dup = self.duplicates
+        written = [self.samples.close(), dup and dup.close(), self.quarantine.close()] + self.wide.close()
         files = [str(q.relative_to(self.root)) for q in written if q]
         # a pass's received words: its samples/ file and its duplicates/ file together
-        return files, self.samples.counts, {"received_words": self.samples.rows + self.duplicates.rows,
+        return files, self.samples.counts, {"received_words": self.samples.rows + (dup.rows if dup else 0),
                                             "words_quarantined": self.quarantine.rows}, self.wide.small
 
 

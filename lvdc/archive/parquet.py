@@ -388,21 +388,28 @@ class WideRows:
         for k, x in zip(self.__slots__, state):
             setattr(self, k, x)
 
+    def copy(self) -> "WideRows":
+        """The same rows in arrays of their own (not views of the batch grids they were cut from,
+        which hold every group's rows)."""
+        return WideRows(self.pass_ids, *(getattr(self, k).copy() for k in self.__slots__[1:]))
+
     @staticmethod
-    def concat(parts: list["WideRows"], copy: bool = False) -> "WideRows":
-        """The rows of ``parts`` one after the other (their passes in that order); with ``copy``,
-        never views of the batch arrays they were cut from (which hold every group's rows)."""
-        if len(parts) == 1 and not copy:
+    def concat(parts: list["WideRows"]) -> "WideRows":
+        """The rows of ``parts`` one after the other (a pass's parts in row order; passes in the
+        order given). Parts of one pass share its ``pass_ids`` list (:meth:`WideWriter._emit`)."""
+        if len(parts) == 1:
             return parts[0]
         pass_ids: list[str] = []
         pass_of = []
+        last = None
         for p in parts:
-            pass_of.append(p.pass_of + len(pass_ids))
-            pass_ids += p.pass_ids
+            if p.pass_ids is not last:  # a new pass (or passes): its ids after those so far
+                base, last = len(pass_ids), p.pass_ids
+                pass_ids += p.pass_ids
+            pass_of.append(p.pass_of + base if base else p.pass_of)
         cat = np.concatenate
-        return WideRows(pass_ids, cat(pass_of), *(cat([getattr(p, k) for p in parts]) for k in
-                                                 ("row", "cycle", "row_time", "row_t_grr_s")),
-                        *(cat([getattr(p, k) for p in parts], axis=1) for k in ("v", "tt", "tgg", "valid")))
+        cols = [[getattr(p, k) for p in parts] for k in WideRows.__slots__[2:]]
+        return WideRows(pass_ids, cat(pass_of), *(cat(c) for c in cols[:4]), *(cat(c, axis=1) for c in cols[4:]))
 
     def table(self, schema: pa.Schema) -> pa.Table:
         """The rows as a table of the group's ``schema`` (:meth:`WideWriter._group_schema`)."""
@@ -473,7 +480,7 @@ class _GroupTables:
         base, meta, _ = self.schemas[gi]
         return base.with_metadata(_kv(self.d, meta, {"group": self.group_names[gi], **extra}))
 
-    def open(self, path: Path, gi: int, schema: pa.Schema, rows: int) -> tuple[_BufferedWriter, Path]:
+    def open(self, path: Path, gi: int, schema: pa.Schema, rows: int | None) -> tuple[_BufferedWriter, Path]:
         """A writer of group ``gi``'s table on a temporary name for ``path`` (its first row group
         ``rows`` rows: :func:`_compression`); ``(writer, temporary path)``."""
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -507,8 +514,8 @@ class WideWriter:
     Rows are buffered per group and written in row groups of at least :attr:`ROW_GROUP_ROWS`; the
     open row of each group is carried to the next batch. With ``hand_over_small``, a group that
     ends the pass with fewer than :data:`SMALL_PASS_ROWS` rows gets no file: :meth:`close` leaves
-    its rows in :attr:`small` (group name -> :class:`WideRows`) for the station's
-    :class:`SmallPassesWriter`.
+    its rows in :attr:`small` (group name -> list of :class:`WideRows`, in row order) for the
+    station's :class:`SmallPassesWriter`.
     """
 
     ROW_GROUP_ROWS = 1 << 17
@@ -535,7 +542,8 @@ class WideWriter:
         self._writers: dict[int, tuple] = {}  # group index -> (writer, tmp, path)
         self._pending: dict[int, list[WideRows]] = {}  # group index -> rows not yet written
         self._pending_rows = np.zeros(n_groups, np.int64)
-        self.small: dict[str, WideRows] = {}
+        self._pids = [self.pass_id]  # every part's pass_ids: one list, so WideRows.concat knows the pass
+        self.small: dict[str, list[WideRows]] = {}
 
     def add(self, s: SampleBatch) -> None:
         if not len(s):
@@ -580,7 +588,7 @@ class WideWriter:
         if later.any():
             self._carry = tuple(p[later] for p in parts)
         self._emitted = hi
-        pids = [self.pass_id]
+        pids = self._pids
         for gi in np.flatnonzero(n_rows).tolist():
             nr, r_lo, c0, j0, nq = int(n_rows[gi]), int(lo[gi]), int(cell0[gi]), int(row0[gi]), int(self.n_cols[gi])
             grid = slice(c0, c0 + nq * nr)
@@ -613,9 +621,16 @@ class WideWriter:
                  np.empty(0), np.empty(0, np.int64))
         self._emit(empty, final=True)
         out = []
-        for gi in sorted(set(self._writers) | set(self._pending)):  # a file opens at its first flush
-            if self.hand_over_small and gi not in self._writers and self._pending_rows[gi] < SMALL_PASS_ROWS:
-                self.small[self.group_names[gi]] = WideRows.concat(self._pending.pop(gi), copy=True)
+        groups = sorted(set(self._writers) | set(self._pending))  # a file opens at its first flush
+        small = {gi for gi in groups if self.hand_over_small and gi not in self._writers
+                 and self._pending_rows[gi] < SMALL_PASS_ROWS}
+        # the rows handed over are views of the batches' grids; copied only if those hold a large
+        # group's rows too (a tiny pass's are all small: no copy, issue 17)
+        copy = len(small) < len(groups)
+        for gi in groups:
+            if gi in small:
+                parts = self._pending.pop(gi)
+                self.small[self.group_names[gi]] = [p.copy() for p in parts] if copy else parts
                 continue
             self._flush(gi)
             w, tmp, path, _ = self._writers[gi]
@@ -643,10 +658,10 @@ class SmallPassesWriter:
         self.g = _group_tables(dictionary)
         self._parts: dict[str, list[WideRows]] = {}
 
-    def add(self, small: dict[str, WideRows]) -> None:
+    def add(self, small: dict[str, list[WideRows]]) -> None:
         """One pass's small groups (:attr:`WideWriter.small`)."""
         for group, rows in small.items():
-            self._parts.setdefault(group, []).append(rows)
+            self._parts.setdefault(group, []).extend(rows)
 
     def close(self) -> list[Path]:
         out = []
@@ -657,7 +672,9 @@ class SmallPassesWriter:
             rows = WideRows.concat(parts)
             path = _group_path(self.root, group, self.mission, self.station, SMALL_PASSES_FILE)
             schema = self.g.file_schema(gi, {"station": self.station, "passes": rows.pass_ids})
-            w, tmp = self.g.open(path, gi, schema, min(len(rows), WideWriter.ROW_GROUP_ROWS))
+            # compressed whatever its size: SMALL_FILE_ROWS is for a pass's own file, and this
+            # one holds many passes (LZ4: the demo's is a third the size)
+            w, tmp = self.g.open(path, gi, schema, None)
             try:
                 w.write_table(rows.table(schema), row_group_size=WideWriter.ROW_GROUP_ROWS)
             finally:
