@@ -294,6 +294,7 @@ def _group_values(archive: Path) -> pd.DataFrame:
             continue
         for f in gdir.rglob("*.parquet"):
             t = pq.read_table(f)
+            pid = t.column("pass_id").cast(pa.string()).to_numpy(zero_copy_only=False)
             for m in D:
                 if m.group != g or m.name not in t.column_names:
                     continue
@@ -304,7 +305,8 @@ def _group_values(archive: Path) -> pd.DataFrame:
                 rows.append(pd.DataFrame({"name": m.name, "value": vals[ok],
                                           "t_ns": tt.cast(pa.int64()).to_numpy(zero_copy_only=False)[ok],
                                           "t_grr_s": t.column(f"{m.name}_t_grr_s").to_numpy(zero_copy_only=False)[ok],
-                                          "pass_id": f.stem}))
+                                          # a station's small passes share a file: the column says
+                                          "pass_id": pid[ok]}))
     return pd.concat(rows, ignore_index=True)
 
 
@@ -321,6 +323,9 @@ def test_every_realtime_sample_is_in_its_group_table_at_its_own_time(passes, tmp
     b = g[key].sort_values(key).reset_index(drop=True)
     assert len(a) == len(b)  # every real-time sample, once
     pd.testing.assert_frame_equal(a, b, check_dtype=False)
+    key = ["name", "t_ns", "pass_id"]  # and in the wide table of the pass it was taken from
+    s3 = s2.assign(pass_id=s.pass_id.astype(str).to_numpy()).sort_values(key).reset_index(drop=True)
+    pd.testing.assert_frame_equal(s3[key], g[key].sort_values(key).reset_index(drop=True), check_dtype=False)
     nav = pq.read_table(next((out / "groups" / "navigation").rglob("*.parquet")))
     assert {"row", "cycle", "row_time", "row_t_grr_s", "XS", "XS_time", "XS_t_grr_s"} <= set(nav.column_names)
     # within a row each quantity appears once, and the row starts at its earliest value
