@@ -673,7 +673,7 @@ class SmallPassesWriter:
             path = _group_path(self.root, group, self.mission, self.station, SMALL_PASSES_FILE)
             schema = self.g.file_schema(gi, {"station": self.station, "passes": rows.pass_ids})
             # compressed whatever its size: SMALL_FILE_ROWS is for a pass's own file, and this
-            # one holds many passes (LZ4: the demo's is a third the size)
+            # one holds many passes (LZ4: the demo's are 18 % smaller than uncompressed, 2.36 against 2.87 MB)
             w, tmp = self.g.open(path, gi, schema, None)
             try:
                 w.write_table(rows.table(schema), row_group_size=WideWriter.ROW_GROUP_ROWS)
