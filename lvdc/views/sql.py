@@ -310,7 +310,8 @@ class ArchiveSql:
                         after[c] = [f"g.{_ident(c)} * {float(d['factor_conv'])!r} AS {_ident(extra)}"]
             self._con.execute(f"CREATE VIEW {_ident(view)} AS SELECT {self._select(cols, 'g', after)} "
                               f"FROM {_ident('_raw_group_' + group)} g")
-            self.views[view] = f"wide table of the {group} group: each quantity, its time (UTC) and t_grr_s"
+            self.views[view] = (f"wide table of the {group} group: each quantity, its time (UTC) and t_grr_s; "
+                                 "pass_id names each row's pass")
 
     def _dictionary_entries(self) -> list[dict]:
         """``_dictionary.json`` with each unit's conventional unit, factor and explanation (from
