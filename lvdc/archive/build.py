@@ -24,6 +24,7 @@ import secrets
 import shutil
 import socket
 import time
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from pathlib import Path
 from typing import Callable, Iterable
@@ -448,8 +449,10 @@ def _write(session: DecodeSession, root: Path, mcap_path, report) -> dict:
                 small[st] = SmallPassesWriter(root, mission, st, d)
             small[st].add(small_wide)
         r.sink_results[info.index] = None  # the rows are the writer's now: freed as it writes them
-    for st in sorted(small):
-        files += [str(p.relative_to(root)) for p in small[st].close()]
+    # the stations' files are independent: written side by side (Arrow encodes without the GIL)
+    with ThreadPoolExecutor(max(1, min(session.workers, len(small)))) as pool:
+        for written in pool.map(SmallPassesWriter.close, [small[st] for st in sorted(small)]):
+            files += [str(p.relative_to(root)) for p in written]
     for ds in r.dump_samples:
         w = SamplesWriter(root, mission, ds.batch.info, d, stem="compressed")
         w.write(ds.batch, source="compressed", receipt_known=ds.receipt_known)

@@ -381,13 +381,6 @@ class WideRows:
     def __len__(self) -> int:
         return self.row.size
 
-    def __getstate__(self):  # slots: what a cluster's worker sends back (lvdc.decoders.engine)
-        return tuple(getattr(self, k) for k in self.__slots__)
-
-    def __setstate__(self, state) -> None:
-        for k, x in zip(self.__slots__, state):
-            setattr(self, k, x)
-
     def copy(self) -> "WideRows":
         """The same rows in arrays of their own (not views of the batch grids they were cut from,
         which hold every group's rows)."""
@@ -400,16 +393,17 @@ class WideRows:
         if len(parts) == 1:
             return parts[0]
         pass_ids: list[str] = []
-        pass_of = []
+        base = []
         last = None
         for p in parts:
             if p.pass_ids is not last:  # a new pass (or passes): its ids after those so far
-                base, last = len(pass_ids), p.pass_ids
+                n, last = len(pass_ids), p.pass_ids
                 pass_ids += p.pass_ids
-            pass_of.append(p.pass_of + base if base else p.pass_of)
+            base.append(n)
         cat = np.concatenate
-        cols = [[getattr(p, k) for p in parts] for k in WideRows.__slots__[2:]]
-        return WideRows(pass_ids, cat(pass_of), *(cat(c) for c in cols[:4]), *(cat(c, axis=1) for c in cols[4:]))
+        cols = [[getattr(p, k) for p in parts] for k in WideRows.__slots__[1:]]
+        pass_of = cat(cols[0]) + np.repeat(np.array(base, np.int32), [a.size for a in cols[0]])
+        return WideRows(pass_ids, pass_of, *(cat(c) for c in cols[1:5]), *(cat(c, axis=1) for c in cols[5:]))
 
     def table(self, schema: pa.Schema) -> pa.Table:
         """The rows as a table of the group's ``schema`` (:meth:`WideWriter._group_schema`)."""
