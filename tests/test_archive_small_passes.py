@@ -142,16 +142,21 @@ def test_the_archive_does_not_depend_on_the_worker_count(tmp_path):
     assert all(t.column("row_time")[a].value <= t.column("row_time")[b].value for a, b in zip(starts, starts[1:]))
 
 
-@settings(max_examples=40, deadline=None)
-@given(sizes=st.lists(st.integers(0, 12), min_size=1, max_size=5), cut=st.integers(1, 40), data=st.data())
-def test_every_sample_once_whatever_the_pass_sizes_around_the_threshold(tmp_path_factory, sizes, cut, data):
+@settings(max_examples=60, deadline=None)
+@given(sizes=st.lists(st.integers(0, 12), min_size=1, max_size=5), cut=st.integers(1, 40), data=st.data(),
+       spill=st.sampled_from([0, 1 << 30]), row_group_rows=st.sampled_from([4, 1 << 17]))
+def test_every_sample_once_whatever_the_pass_sizes_around_the_threshold(tmp_path_factory, sizes, cut, data, spill,
+                                                                          row_group_rows):
     """Passes of 0-12 cycles against a threshold of 6 rows (patched: the rule, not the number),
     each fed in batches of ``cut`` samples: a group of a pass with 6 rows or more has a file of
-    its own, the others are in the station's file, and the union is every pass's rows, once."""
+    its own, the others are in the station's file, and the union is every pass's rows, once;
+    the same when every pass spills its rows to a temporary file (``SPILL_BYTES`` 0) and when
+    the station's file is written in row groups of 4 rows."""
     root = tmp_path_factory.mktemp("small")
     small = SmallPassesWriter(root, "SA-203", "BDA", D)
     ref, own = {}, {}
-    with mock.patch.object(parquet, "SMALL_PASS_ROWS", 6):
+    with mock.patch.object(parquet, "SMALL_PASS_ROWS", 6), mock.patch.object(parquet, "SPILL_BYTES", spill), \
+            mock.patch.object(SmallPassesWriter, "ROW_GROUP_ROWS", row_group_rows):
         for k, cycles in enumerate(sizes):
             pid = f"BDA-{k:02d}"
             # each cycle: BTC, then any of the other names, repeats included (a repeat starts a row)
@@ -165,6 +170,7 @@ def test_every_sample_once_whatever_the_pass_sizes_around_the_threshold(tmp_path
             small.add(w.small)
             ref[pid] = _reference_rows(names)
         small_files = small.close()
+    assert not [p for p in root.rglob("*") if p.name.startswith(".")]  # the spilled rows' files are gone
     for pid, groups in ref.items():
         assert own[pid] == {g for g, rows in groups.items() if len(rows) >= 6}
     assert {p.parent.parent.parent.name for p in small_files} == {

@@ -365,6 +365,12 @@ SMALL_PASS_ROWS = 4096
 #: without a word, so a reader of ``groups/<group>/`` would silently miss every small pass
 SMALL_PASSES_FILE = "@small_passes.parquet"
 
+#: a pass whose small groups' rows take more than this many bytes puts them in a temporary file of
+#: the archive's staging folder until the station's file is written, so that what a build holds in
+#: memory for its small passes is at most this much a pass (64 kB: a tiny pass of the bench holds
+#: 19 kB; a pass just under SMALL_PASS_ROWS in every group, 13 MB, is spilled)
+SPILL_BYTES = 1 << 16
+
 
 class WideRows:
     """Rows of one group's wide table, as NumPy columns: ``pass_ids[pass_of[r]]`` is row ``r``'s
@@ -380,6 +386,10 @@ class WideRows:
 
     def __len__(self) -> int:
         return self.row.size
+
+    @property
+    def nbytes(self) -> int:
+        return sum(getattr(self, k).nbytes for k in self.__slots__[1:])
 
     def copy(self) -> "WideRows":
         """The same rows in arrays of their own (not views of the batch grids they were cut from,
@@ -422,6 +432,40 @@ class WideRows:
                        pa.Array.from_buffers(_TS, nr, [valid, pa.py_buffer(self.tt[k])], nulls[k]),
                        pa.Array.from_buffers(f64, nr, [valid, pa.py_buffer(self.tgg[k])], nulls[k])]
         return pa.Table.from_arrays(arrays, schema=schema)
+
+
+class _SpilledRows:
+    """A :class:`WideRows` written to a temporary file (:data:`SPILL_BYTES`): its pass ids, and
+    where its arrays are (NumPy's own format, no pickle; :meth:`load` reads them back)."""
+
+    __slots__ = ("pass_ids", "path", "offset", "rows")
+
+    def __init__(self, pass_ids: list[str], path: Path, offset: int, rows: int):
+        self.pass_ids, self.path, self.offset, self.rows = pass_ids, path, offset, rows
+
+    def __len__(self) -> int:
+        return self.rows
+
+    def load(self) -> WideRows:
+        with open(self.path, "rb") as f:
+            f.seek(self.offset)
+            return WideRows(self.pass_ids, *(np.lib.format.read_array(f, allow_pickle=False)
+                                             for _ in WideRows.__slots__[1:]))
+
+
+def _spill(small: dict[str, list[WideRows]], near: Path) -> dict[str, list[_SpilledRows]]:
+    """Write every part of ``small`` to one temporary file beside ``near`` (lvdc._files.temporary_name,
+    hidden; the staging folder it is in goes away whole if the build fails)."""
+    near.parent.mkdir(parents=True, exist_ok=True)
+    path = temporary_name(near)
+    out: dict[str, list[_SpilledRows]] = {}
+    with open(path, "xb") as f:
+        for group, parts in small.items():
+            for p in parts:
+                out.setdefault(group, []).append(_SpilledRows(p.pass_ids, path, f.tell(), len(p)))
+                for k in WideRows.__slots__[1:]:
+                    np.lib.format.write_array(f, np.ascontiguousarray(getattr(p, k)), allow_pickle=False)
+    return out
 
 
 class _GroupTables:
@@ -623,13 +667,16 @@ class WideWriter:
         copy = len(small) < len(groups)
         for gi in groups:
             if gi in small:
-                parts = self._pending.pop(gi)
-                self.small[self.group_names[gi]] = [p.copy() for p in parts] if copy else parts
+                self.small[self.group_names[gi]] = self._pending.pop(gi)
                 continue
             self._flush(gi)
             w, tmp, path, _ = self._writers[gi]
             w.close()
             out.append(commit_file(tmp, path))
+        if sum(p.nbytes for parts in self.small.values() for p in parts) > SPILL_BYTES:
+            self.small = _spill(self.small, self.root / "groups" / f"{self.pass_id}.small")
+        elif copy:
+            self.small = {g: [p.copy() for p in parts] for g, parts in self.small.items()}
         return out
 
     def abort(self) -> None:
@@ -647,34 +694,57 @@ class SmallPassesWriter:
     their rows are to be written (acquisition order: the build sorts them, so the file does not
     depend on the worker count or the order passes finish); a pass's rows stay in row order."""
 
+    ROW_GROUP_ROWS = WideWriter.ROW_GROUP_ROWS
+
     def __init__(self, root: Path, mission: str, station: str, dictionary: Dictionary):
         self.root, self.mission, self.station = root, mission, station
         self.g = _group_tables(dictionary)
         self._parts: dict[str, list[WideRows]] = {}
 
-    def add(self, small: dict[str, list[WideRows]]) -> None:
+    def add(self, small: dict[str, list]) -> None:
         """One pass's small groups (:attr:`WideWriter.small`)."""
         for group, rows in small.items():
             self._parts.setdefault(group, []).extend(rows)
 
     def close(self) -> list[Path]:
+        """Write the files; a group's rows are read back (if spilled) and written a row group of
+        :attr:`ROW_GROUP_ROWS` at a time, so memory stays bounded."""
         out = []
+        spilled = {p.path for parts in self._parts.values() for p in parts if isinstance(p, _SpilledRows)}
         for gi, group in enumerate(self.g.group_names):
             parts = self._parts.pop(group, None)
-            if not parts:
-                continue
-            rows = WideRows.concat(parts)
-            path = _group_path(self.root, group, self.mission, self.station, SMALL_PASSES_FILE)
-            schema = self.g.file_schema(gi, {"station": self.station, "passes": rows.pass_ids})
-            # compressed whatever its size: SMALL_FILE_ROWS is for a pass's own file, and this
-            # one holds many passes (LZ4: the demo's are 18 % smaller than uncompressed, 2.36 against 2.87 MB)
-            w, tmp = self.g.open(path, gi, schema, None)
-            try:
-                w.write_table(rows.table(schema), row_group_size=WideWriter.ROW_GROUP_ROWS)
-            finally:
-                w.close()
-            out.append(commit_file(tmp, path))
+            if parts:
+                out.append(self._write_group(gi, group, parts))
+        for path in sorted(spilled):
+            path.unlink()
         return out
+
+    def _write_group(self, gi: int, group: str, parts: list) -> Path:
+        pass_ids: list[str] = []
+        last = None
+        for p in parts:
+            if p.pass_ids is not last:
+                last = p.pass_ids
+                pass_ids += last
+        path = _group_path(self.root, group, self.mission, self.station, SMALL_PASSES_FILE)
+        schema = self.g.file_schema(gi, {"station": self.station, "passes": pass_ids})
+        # compressed whatever its size: SMALL_FILE_ROWS is for a pass's own file, and this
+        # one holds many passes (LZ4: the demo's are 18 % smaller than uncompressed, 2.36 against 2.87 MB)
+        w, tmp = self.g.open(path, gi, schema, None)
+        try:
+            todo, n = [], 0
+            for k, p in enumerate(parts):
+                todo.append(p.load() if isinstance(p, _SpilledRows) else p)
+                n += len(p)
+                parts[k] = None  # freed as written
+                if n >= self.ROW_GROUP_ROWS or k == len(parts) - 1:
+                    rows = WideRows.concat(todo)
+                    # each table's pass_id dictionary holds its own passes (a dictionary a row group)
+                    w.write_table(rows.table(schema), row_group_size=self.ROW_GROUP_ROWS)
+                    todo, n = [], 0
+        finally:
+            w.close()
+        return commit_file(tmp, path)
 
 
 _QUARANTINE_COLUMNS = json.dumps(_columns_meta(QUARANTINE_SCHEMA))
