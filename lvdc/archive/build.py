@@ -26,6 +26,7 @@ import shutil
 import socket
 import stat
 import time
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from pathlib import Path
 from typing import Callable, Iterable
@@ -40,6 +41,7 @@ from lvdc.archive.mcap_export import check_layout_path, write_mcap
 from lvdc.archive.parquet import (
     QuarantineWriter,
     SamplesWriter,
+    SmallPassesWriter,
     WideWriter,
     events_table,
     issues_table,
@@ -395,31 +397,40 @@ def _check_mcap_path(mcap_path, inputs: list, overwrite: bool) -> None:
 
 
 class _PassWriters:
-    """One pass's Parquet writers: the sink its batches go to (:class:`lvdc.decoders.pipeline.PassSink`)."""
+    """One pass's Parquet writers: the sink its batches go to (:class:`lvdc.decoders.pipeline.PassSink`).
+    Its wide tables of few rows are handed back, not written (:data:`lvdc.archive.parquet.SMALL_PASS_ROWS`):
+    :func:`_write` writes them per station once every pass is done."""
 
     def __init__(self, root: Path, target: PassTarget):
         self.root = root
         info, d, mission, station, pass_id = target.info, target.dictionary, target.mission, target.station, \
             target.pass_id
         self.samples = SamplesWriter(root, mission, info, d, station=station, pass_id=pass_id)
-        self.duplicates = SamplesWriter(root, mission, info, d, station=station, pass_id=pass_id, duplicates=True)
+        # made at the pass's first losing copy: most passes have none (issue 17, per-pass overhead)
+        self.duplicates: SamplesWriter | None = None
+        self._make_duplicates = partial(SamplesWriter, root, mission, info, d, station=station, pass_id=pass_id,
+                                        duplicates=True)
         self.quarantine = QuarantineWriter(root, mission, station, pass_id, info.file, d)
-        self.wide = WideWriter(root, mission, info, d, station=station, pass_id=pass_id)
+        self.wide = WideWriter(root, mission, info, d, station=station, pass_id=pass_id, hand_over_small=True)
 
     def write(self, batch: SampleBatch, samples: SampleBatch) -> None:
         if batch.duplicate.any():
+            if self.duplicates is None:
+                self.duplicates = self._make_duplicates()
             self.duplicates.write(batch.losers())
         self.quarantine.write(batch.quarantine)
         if len(samples):
             self.samples.write(samples)
             self.wide.add(samples)
 
-    def close(self) -> tuple[list[str], np.ndarray, dict]:
-        written = [self.samples.close(), self.duplicates.close(), self.quarantine.close()] + self.wide.close()
+    def close(self) -> tuple[list[str], np.ndarray, dict, dict]:
+        """``(files written, samples per id code, the pass's manifest counts, its small wide tables)``."""
+        dup = self.duplicates
+        written = [self.samples.close(), dup and dup.close(), self.quarantine.close()] + self.wide.close()
         files = [str(q.relative_to(self.root)) for q in written if q]
         # a pass's received words: its samples/ file and its duplicates/ file together
-        return files, self.samples.counts, {"received_words": self.samples.rows + self.duplicates.rows,
-                                            "words_quarantined": self.quarantine.rows}
+        return files, self.samples.counts, {"received_words": self.samples.rows + (dup.rows if dup else 0),
+                                            "words_quarantined": self.quarantine.rows}, self.wide.small
 
 
 def _build(session: DecodeSession, target: _Target, mcap_path, report) -> dict:
@@ -451,11 +462,23 @@ def _write(session: DecodeSession, root: Path, mcap_path, report) -> dict:
     files: list[str] = []
     counts = np.zeros(4096, np.int64)
     pass_extra = {}
-    for info in infos:
-        f, c, extra = r.sink_results[info.index]
+    small: dict[str, SmallPassesWriter] = {}  # station -> its small passes' wide tables
+    # in acquisition order (then pass id), whatever order the passes finished in
+    for info in sorted(infos, key=lambda i: (i.acquisition_ns, r.pass_id_of[i.index])):
+        f, c, extra, small_wide = r.sink_results[info.index]
         files += f
         counts += c
         pass_extra[info.index] = {**extra, "issues": r.pass_issue_counts[info.index]}
+        if small_wide:
+            st = r.station_of[info.index]
+            if st not in small:
+                small[st] = SmallPassesWriter(root, mission, st, d)
+            small[st].add(small_wide)
+        r.sink_results[info.index] = None  # the rows are the writer's now: freed as it writes them
+    # the stations' files are independent: written side by side (Arrow encodes without the GIL)
+    with ThreadPoolExecutor(max(1, min(session.workers, len(small)))) as pool:
+        for written in pool.map(SmallPassesWriter.close, [small[st] for st in sorted(small)]):
+            files += [str(p.relative_to(root)) for p in written]
     for ds in r.dump_samples:
         w = SamplesWriter(root, mission, ds.batch.info, d, stem="compressed")
         w.write(ds.batch, source="compressed", receipt_known=ds.receipt_known)
