@@ -1533,8 +1533,9 @@ class _File:
     def __init__(self, f, syncer=None):
         self.f, self.pos = f, 0
         # the file's data goes to disk during the export, on a thread of its own (``syncer``), so
-        # the fsync at its end (atomic_file) has only the last part left: 0.22 s of 600 MB at 10 M
-        # words with both cores idle (issue 17)
+        # the fsync at its end (atomic_file) has only the last part left (0.22 s of 600 MB at 10 M
+        # words with both cores idle, issue 17): written past the page cache, that thread does the
+        # writes themselves; else it fdatasyncs every SYNC_AHEAD_BYTES of buffered writes
         self._syncer, self._synced, self._sync_busy = syncer, 0, None
         self.out = _DirectWriter(f, syncer)
         if self.out.direct:  # its data reaches the disk as it is written: nothing to sync ahead
