@@ -295,6 +295,35 @@ def _hx(cm, key, d, ctx):
     return _N_CTX + ((key % 65521) * 65537 + d * 7919) % _HASH_SIZE
 
 
+# The encoder keeps the hashed contexts of modes 2 and 3 at row _N_CTX + (h * _HASH_INV) %
+# _HASH_SIZE instead of _N_CTX + h (h = _hx's hash): a bijection of the table (_HASH_SIZE is prime),
+# so every context learns exactly as before and the bytes are the same, but the decisions of one
+# symbol, whose hashes are 7919 apart, land on consecutive rows: (A + 7919 d) * 7919^-1 = A' + d.
+# Issue 17: a mode 2/3 trial touched a random cache line of the 8 MB table for every decision
+# (130-220 ns a sample against 75-90 for mode 1).
+_HASH_INV = pow(7919, -1, _HASH_SIZE)
+
+
+@njit(cache=True, inline="always")
+def _hx_base(cm, key):
+    """The row offset of a symbol's hashed contexts in the encoder's layout (see ``_HASH_INV``)."""
+    if cm < 2:
+        return 0
+    return ((key % 65521) * 65537 % _HASH_SIZE) * _HASH_INV % _HASH_SIZE
+
+
+@njit(cache=True, inline="always")
+def _hxp(cm, hb, d, ctx):
+    """:func:`_hx` in the encoder's layout: the row of decision ``d`` (< ``_HASH_SIZE``) of the
+    symbol whose :func:`_hx_base` is ``hb``."""
+    if cm < 2:
+        return ctx
+    r = hb + d
+    if r >= _HASH_SIZE:
+        r -= _HASH_SIZE
+    return _N_CTX + r
+
+
 @njit(cache=True, inline="always")
 def _dec_symbol(st, buf, P, sh, cm, q1, q2, rep, hist, key):
     a1 = abs(q1)
@@ -500,6 +529,8 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     rec[0] = x[0]
     cs = np.empty(n, dtype=np.int64)
     cs[0] = rec[0]
+    key_mask = (1 << (11 * cm)) - 1
+    hb = _hx_base(cm, 0)
     s0, s1, s2, s3, s4 = _ramp_start(x[0], order)
     lsh = _log2_exact(look)
     q1 = 0
@@ -522,7 +553,7 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
         # mantissa bits. Written out here, not in a helper: in numba every call of a helper that
         # takes arrays pays a reference-count pair, inlined or not (issue 17: 20-50 % of a trial).
         zc, rc, sc = _contexts(cm, q1, q2, hist)
-        dc[0] = _hx(cm, key, 0, zc)
+        dc[0] = _hxp(cm, hb, 0, zc)
         m = 1
         if q == 0:
             db[0] = 0
@@ -531,14 +562,14 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
             done = False
             if rep != 0:
                 # "q == rep" and "q == -rep" first: a repeated step costs a fraction of a bit
-                dc[1] = _hx(cm, key, 1, rc)
+                dc[1] = _hxp(cm, hb, 1, rc)
                 m = 2
                 if q == rep:
                     db[1] = 1
                     done = True
                 else:
                     db[1] = 0
-                    dc[2] = _hx(cm, key, 2, rc + 1)
+                    dc[2] = _hxp(cm, hb, 2, rc + 1)
                     m = 3
                     if q == -rep:
                         db[2] = 1
@@ -547,7 +578,7 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
                         db[2] = 0
             if not done:
                 # the sign, the unary class c of |q|, its c mantissa bits (a bit tree for the top bits)
-                dc[m] = _hx(cm, key, 3, sc)
+                dc[m] = _hxp(cm, hb, 3, sc)
                 db[m] = 1 if q < 0 else 0
                 m += 1
                 mag = abs(q)
@@ -557,13 +588,13 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
                 uc = _CTX_UNARY + min(abs(q1), 2) * _N_UNARY
                 for j in range(c + 1):
                     u = min(j, _N_UNARY - 1)
-                    dc[m] = _hx(cm, key, _CTX_UNARY + u, uc + u)
+                    dc[m] = _hxp(cm, hb, _CTX_UNARY + u, uc + u)
                     db[m] = 1 if j < c else 0
                     m += 1
                 mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
                 for j in range(c):
                     slot = (mag >> (c - j)) if j < _TREE_BITS else (1 << _TREE_BITS) + j
-                    dc[m] = _hx(cm, key, mc + slot, mc + slot)
+                    dc[m] = _hxp(cm, hb, mc + slot, mc + slot)
                     db[m] = (mag >> (c - 1 - j)) & 1
                     m += 1
         for j in range(m):
@@ -615,7 +646,15 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
                 order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)],
                 cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
             )
-        q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
+        # _next_context, the key's modulo a mask (key * 2048 + qc >= 0: the same value, no division)
+        if q != 0 and use_rep:
+            rep = q
+        hist = _next_hist(hist, q)
+        if cm >= 2:
+            key = (key * 2048 + min(max(q, -1023), 1023) + 1023) & key_mask
+            hb = _hx_base(cm, key)
+        q2 = q1
+        q1 = q
         if pos >= limit:
             return pos
     st[0] = low
