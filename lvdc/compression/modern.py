@@ -80,6 +80,12 @@ PREDICTORS: tuple[tuple[int, int], ...] = (
     (3, 1), (3, 4), (3, 16), (3, 64), (3, 256), (3, 1024),
     (4, 16), (4, 64), (4, 256), (4, 1024),
 )
+# (3, 1) predicts exactly as (1, 1) does: a ramp with a look-back of one tick re-anchors at every
+# correction with the slope of the last step, which is (1, 1)'s slope, and between corrections both
+# extrapolate the same line (rec[i] = p when q = 0); the integer roundings agree, (2 d s + 1) >> 1
+# = d s. The estimate-ranked search estimates and codes it once, as (1, 1) (issue 17).
+_SLOPE_1 = PREDICTORS.index((1, 1))
+_RAMP_1 = PREDICTORS.index((3, 1))
 #: On long blocks, predictors coded over the whole block: the best ones on three probe stretches
 #: of ``_PROBE_SAMPLES`` samples each.
 N_FULL_TRIALS = 4
@@ -967,6 +973,55 @@ def _expand_aperture(changes: np.ndarray, n: int) -> np.ndarray:
     return np.repeat(changes[:, 1], counts).astype(np.int64)
 
 
+@njit(cache=True)
+def _common_steps(x, m):
+    """The ``m`` most common non-zero steps ``|x[i+1] - x[i]|``, the most common first, ties to the
+    smaller step (as ``np.unique`` then a stable sort by count would give them), in one compiled
+    pass (issue 17: the NumPy version's temporaries cost ~3 % of a short block's search)."""
+    n = x.shape[0]
+    d = np.empty(max(n - 1, 0), dtype=np.int64)
+    cnt = 0
+    dmax = 0
+    for i in range(n - 1):
+        v = abs(x[i + 1] - x[i])
+        if v > 0:
+            d[cnt] = v
+            cnt += 1
+            dmax = max(dmax, v)
+    if dmax < 4 * cnt + 1024:  # a table of counts by step, no sort
+        counts = np.zeros(dmax + 1, dtype=np.int64)
+        for i in range(cnt):
+            counts[d[i]] += 1
+        vals = np.arange(dmax + 1)
+    else:
+        ds = np.sort(d[:cnt])
+        vals = np.empty(cnt, dtype=np.int64)
+        counts = np.zeros(cnt, dtype=np.int64)
+        u = -1
+        for i in range(cnt):
+            if u < 0 or ds[i] != vals[u]:
+                u += 1
+                vals[u] = ds[i]
+            counts[u] += 1
+        vals = vals[: u + 1]
+        counts = counts[: u + 1]
+    top = np.empty(m, dtype=np.int64)
+    found = 0
+    for j in range(m):
+        best = 0
+        at = -1
+        for i in range(counts.shape[0]):
+            if counts[i] > best:  # strictly: the first (smallest) step of the largest count
+                best = counts[i]
+                at = i
+        if at < 0:
+            break
+        top[found] = vals[at]
+        found += 1
+        counts[at] = 0
+    return top[:found]
+
+
 def _effective_apertures(x: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
     """Apertures to try: the given one, and smaller ones whose step 2K'+1 divides a common step.
 
@@ -979,19 +1034,9 @@ def _effective_apertures(x: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
     out = [k]
     if k.size < 2 or k.max() == 0:
         return out
-    d = np.abs(np.diff(x))
-    d = d[d > 0]
-    if d.size == 0:
-        return out
-    if d.max() < 4 * d.size + 1024:  # the distinct steps and their counts, ascending (as np.unique), without a sort
-        counts = np.bincount(d)
-        vals = np.flatnonzero(counts)
-        counts = counts[vals]
-    else:
-        vals, counts = np.unique(d, return_counts=True)
     kmax = int(k.max())
     seen = set()
-    for g in vals[np.argsort(-counts, kind="stable")[:3]]:
+    for g in _common_steps(x, 3):
         for kk in range(min(kmax - 1, _MAX_ALIGNED_APERTURE_LSB), 0, -1):
             if int(g) % (2 * kk + 1) == 0:
                 if kk not in seen and len(seen) < 2:
@@ -1079,6 +1124,9 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     kk = np.stack(variants)
     kks = np.stack([_stretches(v, _PROBE_SAMPLES) for v in variants]) if probed else kk
     preds = [int(pi) for pi in predictors]
+    if _SLOPE_1 in preds and _RAMP_1 in preds:
+        # the ramp (3, 1) is the slope (1, 1) under another name, and the earlier index wins ties
+        preds.remove(_RAMP_1)
     # (first, shaped, aperture variant, predictor): every predictor at the given aperture; the
     # reduced apertures try only its best few by each estimate (the aperture changes the cost,
     # rarely the predictor's rank: issue 17, every fixture block's best pair is among them)
