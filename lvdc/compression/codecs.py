@@ -147,7 +147,13 @@ def as_samples(samples_lsb) -> np.ndarray:
             )
     elif x.dtype.kind not in "iub":
         raise CompressionError(f"samples must be integers in LSB, found dtype {x.dtype}")
-    if x.size and np.max(np.abs(x.astype(np.float64))) > MAX_ABS_SAMPLE_LSB:
+    # integers: the extremes, not a float copy (issue 17: two temporaries per block cost a short
+    # block's dpcm search ~1 % on fresh pages); the float copy only to name the bad sample
+    if x.size and (
+        max(abs(int(x.max())), abs(int(x.min()))) > MAX_ABS_SAMPLE_LSB
+        if x.dtype.kind in "iub"
+        else np.max(np.abs(x.astype(np.float64))) > MAX_ABS_SAMPLE_LSB
+    ):
         bad = int(np.argmax(np.abs(x.astype(np.float64))))
         raise CompressionError(
             f"|sample| must be <= {MAX_ABS_SAMPLE_LSB} LSB; sample {bad} is {x[bad]}"

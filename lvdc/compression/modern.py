@@ -1225,6 +1225,7 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     # (CHIZ@8000: the first estimate put the best predictor 13th); the probes of a sparse channel
     # may hold no change at all, so the shaped estimate's best few are re-estimated whole
     to_code = [(ai, pi) for est, ai, pi in finalists if est <= (1 + _NEAR_TIE) * finalists[0][0]]
+    screened = set(to_code)  # may be dropped on the short probe; the shaped estimate's pick below not
     by_shaped = _by_shaped(ranked)
     if by_shaped[0][1] * x.shape[0] / xs.shape[0] < 8 * SMALL_PAYLOAD_BYTES:
         whole = min((s, ai, pi) for _, s, ai, pi in enc.estimates(x, kk, _distinct(by_shaped, N_SHAPED_PROBES)))
@@ -1233,7 +1234,17 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     coded: list[tuple[int, int, int, int, np.ndarray]] = []  # (bytes, alt probe, predictor, coder, apertures)
     kept = np.empty(0, dtype=np.uint8)
     xl = _stretches(x, _CODER_PROBE_SAMPLES)
+    short_probe = {(ai, pi): nb for nb, ai, pi in coded_probes}
+    leader = None
     for ai, pi in to_code:
+        if leader is not None and (ai, pi) in screened and leader in short_probe and (
+            short_probe[ai, pi] > (1 + _CODER_SCREEN_MARGIN) * short_probe[leader]
+        ):
+            # clearly behind the leader on the short probe already coded (THETX@8000, ERRY@8000:
+            # +20 %): the longer coder probe would drop it too (issue 17: 0.6 n of codings saved);
+            # not the shaped estimate's pick of a small payload, whose probes may hold no change
+            # (CHIZ@8000)
+            continue
         order, look = PREDICTORS[pi]
         kl = _stretches(variants[ai], _CODER_PROBE_SAMPLES)
         probe = {_BASE_CODER: enc.code(xl, kl, order, look, _BASE_CODER)}
@@ -1246,6 +1257,7 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
         if not coded or nb < coded[0][0]:
             kept = enc.out[:nb].copy()
             coded.insert(0, (nb, probe[base], pi, base, variants[ai]))
+            leader = (ai, pi)
     nb, probe_base, pi, base, k_used = coded[0]
     order, look = PREDICTORS[pi]
     kl = _stretches(k_used, _CODER_PROBE_SAMPLES)
