@@ -117,7 +117,7 @@ N_SHAPED_PROBES = 4
 N_REESTIMATED = 4
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
 #: each estimate only.
-N_PER_APERTURE = 4
+N_PER_APERTURE = 3
 N_SHAPED = 2
 N_SHAPED_SMALL = 4
 SMALL_PAYLOAD_BYTES = 1000
@@ -673,6 +673,7 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     return st[4]
 
 
+_HIST_NEXT = np.arange(3 * _N_HIST, dtype=np.int64) % _N_HIST  # hist * 3 + sign -> the next hist, no modulo
 _EST_CLIP = 1023  # the estimate counts |q| <= 1023 exactly; larger q cost their Exp-Golomb length
 # workspace of _estimate_into (int64, zero between calls): the first-order counts (3 x 2047), the
 # magnitude counts of the coder-shaped estimate (3 x 1024), its zero-flag and sign counts (81 x 2 each)
@@ -748,27 +749,33 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
     qhi = 0
     for i in range(1, n):
         p = _predict(
-            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[s0],
-            s0, s1, s2, s3, s4, i, order, look, lsh,
+            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)] if order == 2 else 0,
+            rec[s0], s0, s1, s2, s3, s4, i, order, look, lsh,
         )
         s = 2 * k[i] + 1
         d = x[i] - p + k[i]
         q = 0 if 0 <= d < s else d // s  # most q are 0: no division for them
         rec[i] = p + q * s
-        cs[i] = cs[i - 1] + rec[i]
+        if order == 4:  # only the window fit reads the running sums
+            cs[i] = cs[i - 1] + rec[i]
         if order >= 3 and (q != 0 or i - s0 >= _WINDOW_REBASE):
             h = min(look // 2, (i + 1) // 2)
-            s0, s1, s2, s3, s4 = _after_scalars(
-                order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)],
-                cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
-            )
+            if order == 4:
+                s0, s1, s2, s3, s4 = _after_scalars(
+                    order, look, i, q, s0, s1, s2, s3, s4, rec[i], 0,
+                    cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
+                )
+            else:
+                s0, s1, s2, s3, s4 = _after_scalars(
+                    order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)], 0, 0, 0,
+                )
         qc = min(max(q, -_EST_CLIP), _EST_CLIP)
         ws[ctx * w + qc + _EST_CLIP] += 1
         qlo = min(qlo, qc)
         qhi = max(qhi, qc)
         if q == 0:
             ws[_EST_ZERO + 2 * hist] += 1
-            hist = (hist * 3) % _N_HIST
+            hist = _HIST_NEXT[hist * 3]
             ctx = 0
         else:
             extra_q = 0.0
@@ -780,11 +787,11 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
             ws[_EST_MAG + min(a1, 2) * (_EST_CLIP + 1) + mag] += 1
             if q > 0:
                 ws[_EST_SIGN + 2 * hist] += 1
-                hist = (hist * 3 + 1) % _N_HIST
+                hist = _HIST_NEXT[hist * 3 + 1]
                 ctx = 1
             else:
                 ws[_EST_SIGN + 2 * hist + 1] += 1
-                hist = (hist * 3 + 2) % _N_HIST
+                hist = _HIST_NEXT[hist * 3 + 2]
                 ctx = 2
         a1 = abs(q)
     learn = 0.5 * np.log2(n)
