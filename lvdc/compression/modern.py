@@ -1270,11 +1270,17 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     kl = _stretches(k_used, _CODER_PROBE_SAMPLES)
     # an alternative coder is coded whole only if its probe beats the base coder's; three-value
     # histories (mode 3) are probed only where two-value ones (mode 2) beat it, as on short blocks
-    probe = {c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS[:2]}
-    if min(probe.values()) < probe_base:
+    # Mode 2 is first screened on the short probe (the estimate's stretches, a third of the longer
+    # one), within _CODER_SCREEN_MARGIN of the base coder there as on shorter blocks: on a channel
+    # where it loses by far (THETX, ERRY @8000) that saves its two longer probes (issue 17)
+    ks = _stretches(k_used, _PROBE_SAMPLES)
+    cap = (1 + _CODER_SCREEN_MARGIN) * enc.code(xs, ks, order, look, base)
+    screened = [c for c in _ALT_CODERS[:2] if enc.code(xs, ks, order, look, c, int(cap) + 1) < cap]
+    probe = {c: enc.code(xl, kl, order, look, c, probe_base) for c in screened}
+    if probe and min(probe.values()) < probe_base:
         probe.update({c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS[2:]})
-    alt = min(probe, key=lambda c: (probe[c], _ALT_CODERS.index(c)))
-    if probe[alt] < probe_base:
+    alt = min(probe, key=lambda c: (probe[c], _ALT_CODERS.index(c))) if probe else base
+    if probe and probe[alt] < probe_base:
         nb_alt = enc.code(x, k_used, order, look, alt, nb)
         if nb_alt < nb:
             return nb_alt, pi, alt, k_used
