@@ -18,6 +18,7 @@ from lvdc.compression.modern import (
     RATES,
     DpcmCompressed,
     _aperture_changes,
+    _effective_apertures,
     _Trials,
     dpcm_encode,
     dpcm_reconstruct,
@@ -294,10 +295,11 @@ def test_the_estimates_follow_their_definition_on_a_lossless_hold(seed, n, sprea
     x = np.cumsum(np.random.default_rng(seed).integers(-spread, spread + 1, n)).astype(np.int64)
     q = np.diff(x)
     ws = new_estimate_workspace()
-    out = np.empty((1, 2))
+    out = np.empty((1, 3))
     _estimate_all(x, np.zeros((1, n), dtype=np.int64), np.zeros(1, dtype=np.int64),
-                  np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), ws, out)
+                  np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), ws, out, 0, 0, 0, np.zeros((0, 2)))
     assert not ws.any()  # left zeroed for the next call
+    assert out[0, 2] == 0  # nothing dropped without bounds
     learn = 0.5 * np.log2(n)
     sign = np.sign(q)
     prev = np.concatenate([[0], sign[:-1]])  # context: the sign of the previous q
@@ -323,3 +325,85 @@ def test_the_estimates_follow_their_definition_on_a_lossless_hold(seed, n, sprea
         shaped += _entropy_bits(counts) + float(np.sum(np.minimum(learn, eg)))
     assert out[0, 0] == pytest.approx(first, rel=1e-9, abs=1e-9)
     assert out[0, 1] == pytest.approx(shaped, rel=1e-9, abs=1e-9)
+
+
+# ---- issue 17 (branch dpcm3): exact shortcuts of the search ------------------------------------
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(x=lattice_signals(), k=st.sampled_from([0, 1, 4, 30]), coder=st.integers(0, N_CODERS - 1))
+def test_the_one_tick_ramp_codes_as_the_one_tick_slope(x, k, coder):
+    # the search estimates and codes (3, 1) once, as (1, 1) (modern._RAMP_1): the same bytes for
+    # every coder, so it can never win where (1, 1) is a candidate
+    kk = np.full(x.size, k, dtype=np.int64)
+    enc = _Trials(x.size)
+    nb = enc.code(x, kk, 1, 1, coder)
+    slope = enc.out[:nb].copy()
+    nb_ramp = enc.code(x, kk, 3, 1, coder)
+    assert nb_ramp == nb and np.array_equal(enc.out[:nb_ramp], slope)
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=st.lists(st.integers(-(2**20), 2**20), max_size=300), scale=st.sampled_from([1, 7, 520, 100_003]))
+def test_common_steps_are_the_most_common_steps(x, scale):
+    from lvdc.compression.modern import _common_steps
+
+    a = np.asarray(x, dtype=np.int64) // 1000 * scale  # repeated steps, small and large (both counting paths)
+    d = np.abs(np.diff(a))
+    d = d[d > 0]
+    vals, counts = np.unique(d, return_counts=True)
+    expected = vals[np.argsort(-counts, kind="stable")[:3]]  # the most common first, ties the smaller
+    assert np.array_equal(_common_steps(a, 3), expected)
+
+
+def _fixture_and_random_probe_signals():
+    rng = np.random.default_rng(17)
+    t = np.arange(3000)
+    return [
+        _FIXTURE_2000["XDS"], _FIXTURE_2000["CHIY"][:6000], _FIXTURE_2000["THETX"][:6000], _FIXTURE_8000["ZDS"],
+        np.round(0.4 * t**2 / 2 + rng.normal(0, 1, t.size)).astype(np.int64),
+        np.cumsum(rng.choice([-520, 0, 0, 520], 4000)).astype(np.int64),
+    ]
+
+
+@pytest.mark.parametrize("reads", [(1, 1, 0), (3, 4, 0), (4, 4, 2), (8, 4, 0)])
+@pytest.mark.parametrize("index", range(6))
+def test_dropped_candidates_are_never_among_those_the_search_reads(reads, index):
+    # issue 17: a candidate is dropped part-way once lower bounds of its estimates pass the best
+    # few's; the rest must be exactly the full estimates, and every dropped one outside the best
+    # m_first distinct first estimates (and its variant's best m_variant) and the best m_shaped
+    # distinct shaped ones, so that the search chooses the same
+    x = _fixture_and_random_probe_signals()[index]
+    variants = _effective_apertures(x, np.full(x.size, 4, dtype=np.int64))
+    kk = np.stack(variants)
+    cands = [(ai, pi) for ai in range(len(variants)) for pi in range(len(PREDICTORS))]
+    enc = _Trials(x.size)
+    full = {(a, p): (f, s) for f, s, a, p in enc.estimates(x, kk, cands)}
+    kept = {(a, p): (f, s) for f, s, a, p in enc.estimates(x, kk, cands, reads)}
+    assert not enc._ws.est.any()  # the counts are left zeroed, dropped or not
+    assert all(full[c] == v for c, v in kept.items())
+    m_first, m_shaped, m_variant = reads
+    firsts = sorted({f for f, _ in full.values()})
+    shapeds = sorted({s for _, s in full.values()})
+    for c in set(full) - set(kept):
+        f, s = full[c]
+        assert f > firsts[m_first - 1] and s > shapeds[m_shaped - 1]
+        if m_variant:
+            own = sorted({full[o][0] for o in full if o[0] == c[0]})
+            assert f > own[m_variant - 1]
+    if index < 4:
+        assert len(kept) < len(full)  # and it drops some: a far loser's bounds pass early
+
+
+def test_dropping_with_a_prior_counts_the_earlier_candidates():
+    # the reduced apertures' call passes the given aperture's estimates as a prior: the bounds
+    # then come from the union, and a candidate outside its best few is dropped from the start
+    x = _FIXTURE_2000["XDS"]
+    k = np.full((1, x.size), 4, dtype=np.int64)
+    enc = _Trials(x.size)
+    given = enc.estimates(x, k, [(0, pi) for pi in range(len(PREDICTORS))])
+    best = sorted(given)[:4]
+    worst = max(given)  # (first, shaped, 0, predictor) of the worst predictor
+    again = enc.estimates(x, k, [(0, worst[3])], (1, 1, 0), best)
+    assert again == []
+    assert enc.estimates(x, k, [(0, best[0][3])], (1, 1, 0), best[1:]) == [best[0]]

@@ -86,6 +86,16 @@ PREDICTORS: tuple[tuple[int, int], ...] = (
 # = d s. The estimate-ranked search estimates and codes it once, as (1, 1) (issue 17).
 _SLOPE_1 = PREDICTORS.index((1, 1))
 _RAMP_1 = PREDICTORS.index((3, 1))
+#: The order in which a block's candidates are estimated: those that won fixture blocks first (hold
+#: on the attitude and APS channels, the parabolas on the navigation words, the window fit on the
+#: gimbal angles), so the bounds that drop the others part-way (:func:`_estimate_all`) are tight
+#: early; the order changes no estimate and no choice.
+_ESTIMATE_ORDER = tuple(PREDICTORS.index(p) for p in (
+    (0, 0), (2, 16), (1, 1), (4, 16), (2, 8), (4, 64), (1, 2), (2, 4), (2, 32), (1, 4), (3, 16),
+    (3, 4), (1, 8), (2, 2), (1, 16), (2, 64), (1, 32), (3, 64), (1, 64), (3, 1), (4, 256),
+    (3, 256), (3, 1024), (4, 1024),
+))
+_ESTIMATE_RANK = {pi: r for r, pi in enumerate(_ESTIMATE_ORDER)}
 #: On long blocks, predictors coded over the whole block: the best ones on three probe stretches
 #: of ``_PROBE_SAMPLES`` samples each.
 N_FULL_TRIALS = 4
@@ -673,6 +683,7 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     return st[4]
 
 
+_CHECK_SAMPLES = 128  # how often a candidate's running estimates meet the bounds (_estimate_into)
 _HIST_NEXT = np.arange(3 * _N_HIST, dtype=np.int64) % _N_HIST  # hist * 3 + sign -> the next hist, no modulo
 _EST_CLIP = 1023  # the estimate counts |q| <= 1023 exactly; larger q cost their Exp-Golomb length
 # workspace of _estimate_into (int64, zero between calls): the first-order counts (3 x 2047), the
@@ -700,21 +711,126 @@ def _binary_bits(c0, c1):
 
 
 @njit(cache=True)
-def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out):
-    """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
-    ``(cand_order[j], cand_look[j])``) into ``out[j]``: one compiled call per block (issue 17: the
-    search's Python loop over some 50 candidates dominated blocks of a few thousand samples)."""
-    n = x.shape[0]
-    rec = np.empty(max(n, 1), dtype=np.int64)
-    cs = np.empty(max(n, 1), dtype=np.int64)
-    for j in range(cand_ai.shape[0]):
-        f, s = _estimate_into(x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs)
-        out[j, 0] = f
-        out[j, 1] = s
+def _mth_smallest(vals, count, m):
+    """The ``m``-th smallest distinct value of ``vals[:count]`` (inf when there are fewer)."""
+    if m <= 0 or count == 0:
+        return np.inf
+    v = np.sort(vals[:count])
+    seen = 0
+    for i in range(count):
+        if i == 0 or v[i] != v[i - 1]:
+            seen += 1
+            if seen == m:
+                return v[i]
+    return np.inf
 
 
 @njit(cache=True)
-def _estimate_into(x, k, order, look, ws, rec, cs):
+def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior):
+    """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
+    ``(cand_order[j], cand_look[j])``) into ``out[j, :2]``: one compiled call per block (issue 17: the
+    search's Python loop over some 50 candidates dominated blocks of a few thousand samples).
+
+    A candidate is *dropped* (``out[j, 2] = 1``, its estimates those of the prefix it reached)
+    once it cannot be among the best ``m_first`` distinct first estimates, nor the best
+    ``m_variant`` of its aperture variant (0: no such rule), nor the best ``m_shaped`` distinct
+    shaped estimates: its running estimates, lower bounds of its final ones
+    (:func:`_first_sum`), exceed the ``m``-th best final estimates of the candidates already
+    done (and of ``prior``, an (m, 2) array of an earlier call's, for the first two rules). The
+    search reads only those best few, so dropping changes nothing it chooses; ``m_first = 0``
+    drops nothing. Candidates likely to be good should come first (they set the bounds)."""
+    n = x.shape[0]
+    rec = np.empty(max(n, 1), dtype=np.int64)
+    cs = np.empty(max(n, 1), dtype=np.int64)
+    nc = cand_ai.shape[0]
+    np_ = prior.shape[0]
+    fv = np.empty(nc + np_)
+    sv = np.empty(nc + np_)
+    fv[:np_] = prior[:, 0]
+    sv[:np_] = prior[:, 1]
+    done = np_
+    vf = np.empty(nc)
+    for j in range(nc):
+        t_first = np.inf
+        t_shaped = np.inf
+        if m_first > 0:
+            t_first = _mth_smallest(fv, done, m_first)
+            t_shaped = _mth_smallest(sv, done, m_shaped)
+            if m_variant > 0:
+                cnt = 0
+                for i in range(j):
+                    if cand_ai[i] == cand_ai[j] and out[i, 2] == 0:
+                        vf[cnt] = out[i, 0]
+                        cnt += 1
+                t_first = max(t_first, _mth_smallest(vf, cnt, m_variant))
+        f, s, dropped = _estimate_into(x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs, t_first, t_shaped)
+        out[j, 0] = f
+        out[j, 1] = s
+        out[j, 2] = 1.0 if dropped else 0.0
+        if not dropped:
+            fv[done] = f
+            sv[done] = s
+            done += 1
+
+
+@njit(cache=True)
+def _first_sum(ws, qlo, qhi, learn, extra, clear):
+    """The first estimate (see :func:`_estimate_into`) from the counts in ``ws`` of the q seen so
+    far (``qlo <= q <= qhi``; ``learn`` = log2(n)/2 of the whole block), the counts zeroed when
+    ``clear``. Each term only grows as q are counted (a context's ``N H`` = ``N log N - sum c log
+    c`` grows by one count, since ``x log x`` is convex; the learning terms grow with the values
+    seen), so on the q of a prefix this is a lower bound of the block's estimate (issue 17)."""
+    w = _EST_W
+    first = extra
+    for c in range(3):
+        tot = 0
+        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
+            tot += ws[c * w + j]
+        if tot == 0:
+            continue
+        lt = np.log2(tot)
+        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
+            v = ws[c * w + j]
+            if v > 0:
+                first += v * (lt - np.log2(v)) + learn
+                if clear:
+                    ws[c * w + j] = 0
+    return first
+
+
+@njit(cache=True)
+def _shaped_sum(ws, qlo, qhi, learn, extra, clear):
+    """The shaped estimate, as :func:`_first_sum` the first (a lower bound on a prefix too: a
+    binary context's cost grows with each count, from 0 while it is certain)."""
+    shaped = extra
+    for h in range(_N_HIST):
+        shaped += _binary_bits(ws[_EST_ZERO + 2 * h], ws[_EST_ZERO + 2 * h + 1])
+        shaped += _binary_bits(ws[_EST_SIGN + 2 * h], ws[_EST_SIGN + 2 * h + 1])
+        if clear:
+            ws[_EST_ZERO + 2 * h] = 0
+            ws[_EST_ZERO + 2 * h + 1] = 0
+            ws[_EST_SIGN + 2 * h] = 0
+            ws[_EST_SIGN + 2 * h + 1] = 0
+    mmax = max(-qlo, qhi)
+    for c in range(3):
+        base = _EST_MAG + c * (_EST_CLIP + 1)
+        tot = 0
+        for j in range(1, mmax + 1):
+            tot += ws[base + j]
+        if tot == 0:
+            continue
+        lt = np.log2(tot)
+        for j in range(1, mmax + 1):
+            v = ws[base + j]
+            if v > 0:
+                shaped += v * (lt - np.log2(v)) + min(learn, 2.0 * np.floor(np.log2(j)) + 1.0)
+                if clear:
+                    ws[base + j] = 0
+    return shaped
+
+
+@njit(cache=True)
+def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped):
     """Two cheap estimates, in bits, of coding x with one predictor (issue 17); nothing is coded.
 
     The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q), in
@@ -731,11 +847,14 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
       misses on small payloads (ZDS@8000: ``first`` ranked the best predictor 10th; this, 3rd),
       while ``first`` ranks the dense channels better where the value-history coders win (ERRP).
 
-    Returns ``(first, shaped)``. The search codes the best few by each.
+    Returns ``(first, shaped, dropped)``: at 1/16, 1/8, 1/4 and 1/2 of the block the estimates so far
+    (lower bounds of the final ones) are compared with ``t_first`` and ``t_shaped``; once both
+    exceed them the loop stops there and returns them with ``dropped`` true. The search codes
+    the best few by each estimate.
     """
     n = x.shape[0]
     if n < 2:
-        return 0.0, 0.0
+        return 0.0, 0.0, False
     w = _EST_W
     rec[0] = x[0]
     cs[0] = x[0]
@@ -747,7 +866,29 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
     extra = 0.0
     qlo = 0
     qhi = 0
+    # Every _CHECK_SAMPLES q, two lower bounds of the final estimates, kept as q are counted, are
+    # held against t_first and t_shaped: ``extra`` plus ``learn`` for each (context, value) seen
+    # (a part of the first estimate), and ``extra`` plus the new-magnitude charges (a part of the
+    # shaped one); every other term is >= 0. Both above: the candidate is dropped (issue 17).
+    check = _CHECK_SAMPLES if (t_first < np.inf and t_shaped < np.inf) else n
+    full = (n // 4) // _CHECK_SAMPLES * _CHECK_SAMPLES  # a checkpoint near 1/4 of the block
+    learn = 0.5 * np.log2(n)
+    seen_first = 0.0
+    seen_shaped = 0.0
     for i in range(1, n):
+        if i == check:
+            # (the margin covers the float rounding of the final sums)
+            over_f = extra + seen_first > t_first * (1 + 1e-9) + 1e-6
+            over_s = extra + seen_shaped > t_shaped * (1 + 1e-9) + 1e-6
+            if (i == full or i == 2 * full) and not (over_f and over_s) and 8 * (qhi - qlo + 1) <= i:
+                # at 1/4 and 1/2 of the block, the whole running estimates (lower bounds too, see
+                # _first_sum), where their sums cost little against the samples done
+                over_f = over_f or _first_sum(ws, qlo, qhi, learn, extra, False) > t_first * (1 + 1e-9) + 1e-6
+                over_s = over_s or (over_f and _shaped_sum(ws, qlo, qhi, learn, extra, False) > t_shaped * (1 + 1e-9) + 1e-6)
+            if over_f and over_s:
+                pf = _first_sum(ws, qlo, qhi, learn, extra, True)
+                return pf, _shaped_sum(ws, qlo, qhi, learn, extra, True), True
+            check += _CHECK_SAMPLES
         p = _predict(
             rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)] if order == 2 else 0,
             rec[s0], s0, s1, s2, s3, s4, i, order, look, lsh,
@@ -770,7 +911,11 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
                     order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)], 0, 0, 0,
                 )
         qc = min(max(q, -_EST_CLIP), _EST_CLIP)
-        ws[ctx * w + qc + _EST_CLIP] += 1
+        b = ctx * w + qc + _EST_CLIP
+        v = ws[b]
+        ws[b] = v + 1
+        if v == 0:
+            seen_first += learn
         qlo = min(qlo, qc)
         qhi = max(qhi, qc)
         if q == 0:
@@ -784,7 +929,11 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
             extra += extra_q
             ws[_EST_ZERO + 2 * hist + 1] += 1
             mag = abs(qc)
-            ws[_EST_MAG + min(a1, 2) * (_EST_CLIP + 1) + mag] += 1
+            b = _EST_MAG + min(a1, 2) * (_EST_CLIP + 1) + mag
+            v = ws[b]
+            ws[b] = v + 1
+            if v == 0:
+                seen_shaped += min(learn, 2.0 * np.floor(np.log2(mag)) + 1.0)
             if q > 0:
                 ws[_EST_SIGN + 2 * hist] += 1
                 hist = _HIST_NEXT[hist * 3 + 1]
@@ -794,43 +943,8 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
                 hist = _HIST_NEXT[hist * 3 + 2]
                 ctx = 2
         a1 = abs(q)
-    learn = 0.5 * np.log2(n)
-    first = extra
-    for c in range(3):
-        tot = 0
-        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
-            tot += ws[c * w + j]
-        if tot == 0:
-            continue
-        lt = np.log2(tot)
-        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
-            v = ws[c * w + j]
-            if v > 0:
-                first += v * (lt - np.log2(v)) + learn
-                ws[c * w + j] = 0
-    shaped = extra
-    for h in range(_N_HIST):
-        shaped += _binary_bits(ws[_EST_ZERO + 2 * h], ws[_EST_ZERO + 2 * h + 1])
-        shaped += _binary_bits(ws[_EST_SIGN + 2 * h], ws[_EST_SIGN + 2 * h + 1])
-        ws[_EST_ZERO + 2 * h] = 0
-        ws[_EST_ZERO + 2 * h + 1] = 0
-        ws[_EST_SIGN + 2 * h] = 0
-        ws[_EST_SIGN + 2 * h + 1] = 0
-    mmax = max(-qlo, qhi)
-    for c in range(3):
-        base = _EST_MAG + c * (_EST_CLIP + 1)
-        tot = 0
-        for j in range(1, mmax + 1):
-            tot += ws[base + j]
-        if tot == 0:
-            continue
-        lt = np.log2(tot)
-        for j in range(1, mmax + 1):
-            v = ws[base + j]
-            if v > 0:
-                shaped += v * (lt - np.log2(v)) + min(learn, 2.0 * np.floor(np.log2(j)) + 1.0)
-                ws[base + j] = 0
-    return first, shaped
+    first = _first_sum(ws, qlo, qhi, learn, extra, True)
+    return first, _shaped_sum(ws, qlo, qhi, learn, extra, True), False
 
 
 @njit(cache=True)
@@ -954,16 +1068,24 @@ class _Trials:
         self._ws.gen += 1
         return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen, limit))
 
-    def estimates(self, x: np.ndarray, kk: np.ndarray, cands) -> list[tuple[float, float, int, int]]:
+    def estimates(self, x: np.ndarray, kk: np.ndarray, cands, reads=(0, 0, 0), prior=()) -> list[tuple[float, float, int, int]]:
         """``(first, shaped, variant, predictor)`` of every ``(variant, predictor)`` in ``cands``,
-        the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`)."""
+        the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`).
+
+        ``reads = (m_first, m_shaped, m_variant)``: only the candidates that can be among the best
+        ``m_first`` distinct first estimates (with ``prior``, earlier ``(first, shaped, ...)``
+        results, counted), the best ``m_variant`` of their variant or the best ``m_shaped``
+        distinct shaped estimates are returned; the others are dropped part-way (issue 17).
+        The candidates are estimated in :data:`_ESTIMATE_ORDER`, likely winners first."""
         if not cands:
             return []
+        cands = sorted(cands, key=lambda c: (_ESTIMATE_RANK[c[1]], c[0]))
         ai = np.array([a for a, _ in cands], dtype=np.int64)
         pred = np.array([PREDICTORS[p] for _, p in cands], dtype=np.int64)
-        out = np.empty((len(cands), 2), dtype=np.float64)
-        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out)
-        return [(float(f), float(s), a, p) for (f, s), (a, p) in zip(out.tolist(), cands)]
+        out = np.empty((len(cands), 3), dtype=np.float64)
+        pr = np.array([r[:2] for r in prior], dtype=np.float64).reshape(-1, 2)
+        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr)
+        return [(float(f), float(s), a, p) for (f, s, dropped), (a, p) in zip(out.tolist(), cands) if not dropped]
 
 
 def _aperture_changes(k: np.ndarray) -> np.ndarray:
@@ -1137,10 +1259,22 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     # (first, shaped, aperture variant, predictor): every predictor at the given aperture; the
     # reduced apertures try only its best few by each estimate (the aperture changes the cost,
     # rarely the predictor's rank: issue 17, every fixture block's best pair is among them)
-    ranked = enc.estimates(xs, kks, [(0, pi) for pi in preds])
+    # Only the best few by each estimate are read below, so the others are dropped part-way, as
+    # soon as their running estimates (lower bounds) pass the best few's (exact: the same choices;
+    # issue 17): ``reads`` is how many each step reads. The reduced apertures' candidates count
+    # the given aperture's as well; the last step before coding reads only the finalists.
+    if long_block:
+        reads = (N_PROBES_CODED, max(N_SHAPED_PROBES, N_PER_APERTURE), 0)
+    elif probed:
+        reads = (max(N_REESTIMATED, N_PER_APERTURE), max(N_SHAPED_PROBES, N_PER_APERTURE), N_PER_VARIANT)
+    else:
+        reads = (N_PER_APERTURE, max(N_PER_APERTURE, N_SHAPED_SMALL), 0)
+    final_reads = (1, N_SHAPED_SMALL, 0)
+    ranked = enc.estimates(xs, kks, [(0, pi) for pi in preds], reads)
     if len(variants) > 1:
         top = {r[3] for r in _by_first(ranked)[:N_PER_APERTURE]} | {r[3] for r in _by_shaped(ranked)[:N_PER_APERTURE]}
-        ranked += enc.estimates(xs, kks, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top])
+        ranked += enc.estimates(xs, kks, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top],
+                                final_reads if not probed else reads, ranked)
     if probed and not long_block:
         # the probes' best few by the first estimate (each variant's best two among them) and the
         # best few by the shaped one, re-estimated on the whole block
@@ -1149,7 +1283,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         for ai in range(len(variants)):
             keep += [p for p in _distinct([r for r in first if r[2] == ai], N_PER_VARIANT) if p not in keep]
         keep += [p for p in _distinct(_by_shaped(ranked), N_SHAPED_PROBES) if p not in keep]
-        ranked = enc.estimates(x, kk, keep)
+        ranked = enc.estimates(x, kk, keep, final_reads)
     if long_block:
         return _code_long(x, variants, kk, ranked, xs, enc)
     # Coded with the base coder: the best by the first estimate and the best few by the shaped one
@@ -1190,8 +1324,13 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
             # modes' cost by up to ~15 %: they learn slowly; ERRP@2000 wins 10 % with mode 3
             # whole at 1.04 on the probes, while THETX's 1.25-1.27 lose whole too)
             cap = (1 + _CODER_SCREEN_MARGIN) * enc.code(xs, kks[ai], order, look, _BASE_CODER)
-            passed = {c for c in (_BASE_CODER | 1, *_ALT_CODERS[:2])
+            # mode 2 with the repeat flags is screened only where the flags or mode 2 alone pass
+            # (on every fixture block it passes only there; issue 17: a probe coding saved on the
+            # dense channels, where all three fail)
+            passed = {c for c in (_BASE_CODER | 1, _ALT_CODERS[0])
                       if enc.code(xs, kks[ai], order, look, c, int(cap) + 1) < cap}
+            if passed and enc.code(xs, kks[ai], order, look, _ALT_CODERS[1], int(cap) + 1) < cap:
+                passed.add(_ALT_CODERS[1])
         for coder in (_BASE_CODER | 1, *_ALT_CODERS):
             if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2]:
                 break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
