@@ -127,7 +127,7 @@ N_SHAPED_PROBES = 4
 N_REESTIMATED = 4
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
 #: each estimate only.
-N_PER_APERTURE = 3
+N_PER_APERTURE = 4
 N_SHAPED = 2
 N_SHAPED_SMALL = 4
 SMALL_PAYLOAD_BYTES = 1000
