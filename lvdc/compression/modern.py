@@ -1352,10 +1352,19 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     # the estimate misranks the window-fit ramps on short probes: the best few by estimate are
     # re-ranked by coding the probes
     by_first = [(ai, pi) for _, _, ai, pi in _by_first(ranked)]
-    coded_probes = sorted(
-        (enc.code(xs, _stretches(variants[ai], _PROBE_SAMPLES), *PREDICTORS[pi], 0), ai, pi)
-        for ai, pi in by_first[:N_PROBES_CODED]
-    )
+    # Only the N_FINALISTS best distinct probe costs are read below, so each probe is coded with
+    # the limit of the second best distinct cost so far, plus one: a trial that reaches it is
+    # strictly behind two others and can be stopped (exact; issue 17: the losers' probes were
+    # coded to their end)
+    coded_probes = []
+    best_two: list[int] = []
+    for ai, pi in by_first[:N_PROBES_CODED]:
+        limit = best_two[N_FINALISTS - 1] + 1 if len(best_two) >= N_FINALISTS else _NO_LIMIT
+        nb = enc.code(xs, _stretches(variants[ai], _PROBE_SAMPLES), *PREDICTORS[pi], 0, limit)
+        coded_probes.append((nb, ai, pi))
+        if nb < limit and nb not in best_two:
+            best_two = sorted(best_two + [nb])[:N_FINALISTS]
+    coded_probes.sort()
     finalists: list[tuple[float, int, int]] = []
     seen: set[float] = set()
     per_variant = [0] * len(variants)
