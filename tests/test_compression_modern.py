@@ -290,14 +290,15 @@ def _entropy_bits(counts: np.ndarray) -> float:
 def test_the_estimates_follow_their_definition_on_a_lossless_hold(seed, n, spread):
     # order 0 at K = 0: q is exactly the first difference, so both estimates can be counted
     # independently here (modern._estimate_into's docstring defines them)
-    from lvdc.compression.modern import _estimate_all, new_estimate_workspace
+    from lvdc.compression.modern import _estimate_all, new_estimate_workspace, x_log2_x
 
     x = np.cumsum(np.random.default_rng(seed).integers(-spread, spread + 1, n)).astype(np.int64)
     q = np.diff(x)
     ws = new_estimate_workspace()
     out = np.empty((1, 3))
     _estimate_all(x, np.zeros((1, n), dtype=np.int64), np.zeros(1, dtype=np.int64),
-                  np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), ws, out, 0, 0, 0, np.zeros((0, 2)))
+                  np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), ws, out, 0, 0, 0, np.zeros((0, 2)),
+                  x_log2_x(n + 1))
     assert not ws.any()  # left zeroed for the next call
     assert out[0, 2] == 0  # nothing dropped without bounds
     learn = 0.5 * np.log2(n)

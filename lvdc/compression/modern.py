@@ -695,6 +695,13 @@ _EST_SIGN = _EST_ZERO + 2 * _N_HIST
 _EST_WORDS = _EST_SIGN + 2 * _N_HIST
 
 
+def x_log2_x(m: int) -> np.ndarray:
+    """``c log2 c`` for ``c = 0 .. m - 1`` (0 at 0): the table :func:`_estimate_into` keeps its
+    running estimates with."""
+    c = np.arange(m, dtype=np.float64)
+    return c * np.log2(np.maximum(c, 1.0))
+
+
 def new_estimate_workspace() -> np.ndarray:
     """The zeroed counts :func:`_estimate_into` works in (it leaves them zeroed again)."""
     return np.zeros(_EST_WORDS, dtype=np.int64)
@@ -726,7 +733,7 @@ def _mth_smallest(vals, count, m):
 
 
 @njit(cache=True)
-def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior):
+def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior, xlx):
     """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
     ``(cand_order[j], cand_look[j])``) into ``out[j, :2]``: one compiled call per block (issue 17: the
     search's Python loop over some 50 candidates dominated blocks of a few thousand samples).
@@ -738,7 +745,8 @@ def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_sha
     (:func:`_first_sum`), exceed the ``m``-th best final estimates of the candidates already
     done (and of ``prior``, an (m, 2) array of an earlier call's, for the first two rules). The
     search reads only those best few, so dropping changes nothing it chooses; ``m_first = 0``
-    drops nothing. Candidates likely to be good should come first (they set the bounds)."""
+    drops nothing. Candidates likely to be good should come first (they set the bounds).
+    ``xlx[c] = c log2 c`` for ``c <= n`` (:func:`x_log2_x`)."""
     n = x.shape[0]
     rec = np.empty(max(n, 1), dtype=np.int64)
     cs = np.empty(max(n, 1), dtype=np.int64)
@@ -763,7 +771,9 @@ def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_sha
                         vf[cnt] = out[i, 0]
                         cnt += 1
                 t_first = max(t_first, _mth_smallest(vf, cnt, m_variant))
-        f, s, dropped = _estimate_into(x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs, t_first, t_shaped)
+        f, s, dropped = _estimate_into(
+            x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs, t_first, t_shaped, xlx
+        )
         out[j, 0] = f
         out[j, 1] = s
         out[j, 2] = 1.0 if dropped else 0.0
@@ -830,7 +840,7 @@ def _shaped_sum(ws, qlo, qhi, learn, extra, clear):
 
 
 @njit(cache=True)
-def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped):
+def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped, xlx):
     """Two cheap estimates, in bits, of coding x with one predictor (issue 17); nothing is coded.
 
     The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q), in
@@ -866,26 +876,26 @@ def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped):
     extra = 0.0
     qlo = 0
     qhi = 0
-    # Every _CHECK_SAMPLES q, two lower bounds of the final estimates, kept as q are counted, are
-    # held against t_first and t_shaped: ``extra`` plus ``learn`` for each (context, value) seen
-    # (a part of the first estimate), and ``extra`` plus the new-magnitude charges (a part of the
-    # shaped one); every other term is >= 0. Both above: the candidate is dropped (issue 17).
-    check = _CHECK_SAMPLES if (t_first < np.inf and t_shaped < np.inf) else n
-    full = (n // 4) // _CHECK_SAMPLES * _CHECK_SAMPLES  # a checkpoint near 1/4 of the block
+    # Every _CHECK_SAMPLES q, lower bounds of the final estimates (see _first_sum) are held
+    # against t_first and t_shaped; both above: the candidate is dropped (issue 17). They are kept
+    # as q are counted, from ``xlx[c] = c log2 c`` (a context's N H = xlx[N] - the sum of xlx[c]
+    # over its values): the first estimate of the q so far, and the shaped one's magnitude part
+    # (its binary contexts, >= 0, left out: keeping them cost more than they dropped).
+    track = t_first < np.inf and t_shaped < np.inf
+    check = _CHECK_SAMPLES if track else n
     learn = 0.5 * np.log2(n)
-    seen_first = 0.0
-    seen_shaped = 0.0
+    seen_first = 0.0  # learn for each (context, value) seen
+    seen_shaped = 0.0  # the new-magnitude charges
+    s_first = 0.0  # sum of xlx[count] over the first estimate's (context, value) counts
+    s_mag = 0.0  # the same over the shaped estimate's magnitude counts
+    n_ctx = np.zeros(3, dtype=np.int64)  # q counted per context of the first estimate
+    n_mag = np.zeros(3, dtype=np.int64)  # magnitudes counted per context of the shaped one
     for i in range(1, n):
         if i == check:
             # (the margin covers the float rounding of the final sums)
-            over_f = extra + seen_first > t_first * (1 + 1e-9) + 1e-6
-            over_s = extra + seen_shaped > t_shaped * (1 + 1e-9) + 1e-6
-            if (i == full or i == 2 * full) and not (over_f and over_s) and 8 * (qhi - qlo + 1) <= i:
-                # at 1/4 and 1/2 of the block, the whole running estimates (lower bounds too, see
-                # _first_sum), where their sums cost little against the samples done
-                over_f = over_f or _first_sum(ws, qlo, qhi, learn, extra, False) > t_first * (1 + 1e-9) + 1e-6
-                over_s = over_s or (over_f and _shaped_sum(ws, qlo, qhi, learn, extra, False) > t_shaped * (1 + 1e-9) + 1e-6)
-            if over_f and over_s:
+            lb_first = extra + seen_first + xlx[n_ctx[0]] + xlx[n_ctx[1]] + xlx[n_ctx[2]] - s_first
+            lb_shaped = extra + seen_shaped + xlx[n_mag[0]] + xlx[n_mag[1]] + xlx[n_mag[2]] - s_mag
+            if lb_first > t_first * (1 + 1e-9) + 1e-6 and lb_shaped > t_shaped * (1 + 1e-9) + 1e-6:
                 pf = _first_sum(ws, qlo, qhi, learn, extra, True)
                 return pf, _shaped_sum(ws, qlo, qhi, learn, extra, True), True
             check += _CHECK_SAMPLES
@@ -918,6 +928,9 @@ def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped):
             seen_first += learn
         qlo = min(qlo, qc)
         qhi = max(qhi, qc)
+        if track:
+            s_first += xlx[v + 1] - xlx[v]
+            n_ctx[ctx] += 1
         if q == 0:
             ws[_EST_ZERO + 2 * hist] += 1
             hist = _HIST_NEXT[hist * 3]
@@ -934,6 +947,9 @@ def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped):
             ws[b] = v + 1
             if v == 0:
                 seen_shaped += min(learn, 2.0 * np.floor(np.log2(mag)) + 1.0)
+            if track:
+                s_mag += xlx[v + 1] - xlx[v]
+                n_mag[min(a1, 2)] += 1
             if q > 0:
                 ws[_EST_SIGN + 2 * hist] += 1
                 hist = _HIST_NEXT[hist * 3 + 1]
@@ -1040,6 +1056,7 @@ class _Workspaces(threading.local):
     def __init__(self) -> None:
         self.P: np.ndarray | None = None
         self.est = new_estimate_workspace()
+        self.xlx = x_log2_x(1 << 16)
         self.gen = 0
 
 
@@ -1084,7 +1101,9 @@ class _Trials:
         pred = np.array([PREDICTORS[p] for _, p in cands], dtype=np.int64)
         out = np.empty((len(cands), 3), dtype=np.float64)
         pr = np.array([r[:2] for r in prior], dtype=np.float64).reshape(-1, 2)
-        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr)
+        if self._ws.xlx.shape[0] <= x.shape[0]:
+            self._ws.xlx = x_log2_x(2 * x.shape[0])
+        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr, self._ws.xlx)
         return [(float(f), float(s), a, p) for (f, s, dropped), (a, p) in zip(out.tolist(), cands) if not dropped]
 
 
