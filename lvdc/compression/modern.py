@@ -1110,6 +1110,8 @@ class _Trials:
 def _aperture_changes(k: np.ndarray) -> np.ndarray:
     if k.size == 0:
         return np.zeros((0, 2), dtype=np.int64)
+    if k.min() == k.max():  # a constant aperture, the usual block: one pair, no diff of the block
+        return np.array([[0, k[0]]], dtype=np.int64)
     at = np.flatnonzero(np.diff(k, prepend=k[0] - 1) != 0)
     return np.stack([at, k[at]], axis=1).astype(np.int64)
 
