@@ -44,8 +44,10 @@ messages of its time merged in) are built in one compiled pass over plain arrays
 chunks, compressed and CRC'd on two worker threads. A reader thread reads and prepares each
 stream's batches ahead (their counts and issue rows applied in stream order), the main thread
 merges, an assembler thread adds the Log and LocationFix messages and the sequence numbers in
-batch order, a writer thread writes the chunks in order and a syncer thread fdatasyncs the file
-as it grows. The bytes do not depend on the threads' timing.
+batch order, a writer thread writes the chunks in order, past the page cache where the system
+allows (``O_DIRECT``: :class:`_DirectWriter`, an I/O thread writing one staging buffer while the
+other fills; elsewhere a syncer thread fdatasyncs the file as it grows). The bytes do not depend on
+the threads' timing, nor on how the file is written.
 """
 
 from __future__ import annotations
@@ -60,6 +62,11 @@ import zlib
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not on Windows (no O_DIRECT either)
+    fcntl = None
 
 import numpy as np
 import pyarrow as pa
@@ -77,6 +84,7 @@ from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata
                           Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC
 from numba import njit
+from numba.cpython.unsafe.numbers import leading_zeros
 
 from lvdc import __version__
 from lvdc._files import atomic_file, atomic_write_text
@@ -95,7 +103,11 @@ EARLY_TOLERANCE_NS = S_NS
 MAX_LOG_NS = (2**32 - 1) * S_NS + S_NS - 1
 SOURCES = ("realtime", "compressed")
 CHUNK_BYTES = 1 << 20  # mcap's default chunk size
-ZSTD_LEVEL = -4  # zstd "fast" level: 1.8x the speed of level 1 on these records, 23 % larger (bench/bench_mcap.py)
+# zstd "fast" level. -9 compresses the bench export's chunks in 0.82 of -4's time (about 0.2 s of
+# the 10 M-word export's 3 s of CPU) to 1.25x the chunk bytes, the file 1.20x (624 -> 749 MB): the
+# size issue 17's owner allowed for reaching the archive's time. -5 to -7 are slower than -4 on
+# these records, -8 saves 0.13 of the time for 1.15x, -10 gives 1.36x (one thread, min of 3-4 runs)
+ZSTD_LEVEL = -9
 _BATCH_ROWS = 1 << 16
 WORKERS = 2  # threads building and compressing batches (the machine's two cores)
 # the fixed fields, and the other names in a sample message's protobuf scope (the value oneof, the
@@ -136,12 +148,13 @@ def field_names(mnemonics) -> dict[str, str]:
 # Positions are uint64 throughout: numba checks a signed index for wraparound on every byte, which
 # keeps LLVM from vectorizing the copies (the kernel ran 4x slower with int64 positions, measured in
 # session 4). Mixing uint64 with an int64 gives a float in numba, hence the typed constants.
-_U0, _U1, _U2, _U7, _U8, _U9 = (np.uint64(k) for k in (0, 1, 2, 7, 8, 9))
+_U0, _U1, _U2, _U7, _U8, _U9, _U16 = (np.uint64(k) for k in (0, 1, 2, 7, 8, 9, 16))
 _U_S = np.uint64(S_NS)
 _U_7F, _U_80 = np.uint64(0x7F), np.uint64(0x80)
 # protobuf wire keys (field number << 3 | wire type; 0 varint, 1 64-bit, 2 length-delimited) of
 # the sample message's fixed fields (the numbers in _FIELD_NO) and of Timestamp's seconds, nanos
 _K_TS, _K_TIME, _K_RECV, _K_TGRR, _K_SEC, _K_NSEC = 0x0A, 0x10, 0x18, 0x21, 0x08, 0x10
+_OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)  # 0x07
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -162,6 +175,24 @@ def _copy(out, p, src, a, b):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _copy_words(out, p, src, a, b):
+    """``_copy`` eight bytes at a time: a tail is 5 to 60 bytes, and the byte loop's exit came at a
+    different count for each (issue 17). Reads up to 7 bytes past ``b`` (``src`` is padded) and
+    writes as many past the copy's end (written over next)."""
+    for j in range(_U0, b - a + _U7, _U8):
+        _put_le(out, p + j, _get_le8(src, a + j), 8)
+    return p + (b - a)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _get_le8(src, p):
+    u = _U0
+    for i in range(8):
+        u |= np.uint64(src[p + np.uint64(i)]) << np.uint64(8 * i)
+    return u
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _put_le(out, p, v, nbytes):
     u = np.uint64(v)
     for i in range(nbytes):
@@ -171,7 +202,38 @@ def _put_le(out, p, v, nbytes):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _put_varint(out, p, u):
-    """Base-128 varint of the unsigned ``u`` (protobuf encoding guide, "Base 128 Varints")."""
+    """Base-128 varint of the unsigned ``u`` (protobuf encoding guide, "Base 128 Varints"), with
+    the same bytes as the byte loop :func:`_put_varint_ref` but without its loop: the length from
+    the highest bit set, the first 8 bytes (7 bits each, the continuation bits as one mask) stored
+    as one word, bytes 9 and 10 of a large value after it. The byte loop's exit was taken at a
+    different byte for each random nanosecond count, a branch miss a varint (issue 17). Writes
+    up to 8 bytes past the varint's end: the caller's buffer has room, and what follows is
+    written over them."""
+    if u < _U_80:
+        out[p] = np.uint8(u)
+        return p + _U1
+    nbytes = (np.uint64(70) - np.uint64(leading_zeros(u))) // _U7  # ceil(bits / 7), 2 .. 10
+    w = ((u & _U_7F) | ((u << _U1) & np.uint64(0x7F00)) | ((u << _U2) & np.uint64(0x7F0000))
+         | ((u << np.uint64(3)) & np.uint64(0x7F000000)) | ((u << np.uint64(4)) & np.uint64(0x7F00000000))
+         | ((u << np.uint64(5)) & np.uint64(0x7F0000000000)) | ((u << np.uint64(6)) & np.uint64(0x7F000000000000))
+         | ((u << _U7) & np.uint64(0x7F00000000000000)))
+    if nbytes <= _U8:  # the continuation bit on every byte but the last
+        w |= np.uint64(0x8080808080808080) & ((_U1 << (_U8 * (nbytes - _U1))) - _U1)
+        _put_le(out, p, w, 8)
+        return p + nbytes
+    _put_le(out, p, w | np.uint64(0x8080808080808080), 8)
+    hi = u >> np.uint64(56)
+    if nbytes == _U9:
+        out[p + _U8] = np.uint8(hi)
+    else:
+        out[p + _U8] = np.uint8((hi & _U_7F) | _U_80)
+        out[p + _U9] = np.uint8(hi >> _U7)
+    return p + nbytes
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _put_varint_ref(out, p, u):
+    """The byte loop :func:`_put_varint` stands for (its tests compare the two)."""
     while u >= _U_80:
         out[p] = np.uint8((u & _U_7F) | _U_80)
         u >>= _U7
@@ -273,7 +335,7 @@ def _build(t, recv, has_r, chan, tail, val_bits, et, echan, epos, xpay, xoff, se
             _put_le(out, q + _U1, f64_bits[0], 8)
             q += _U9
         kk = tail[i]
-        q = _copy(out, q, frag, foff[kk], foff[kk + 1])
+        q = _copy_words(out, q, frag, foff[kk], foff[kk + 1])
         _put_le(out, q, val_bits[i], 8)  # a oneof member: written even when 0 (NaN and inf kept)
         q += _U8
         _put_le(out, p + _U1, q - p - _U9, 8)  # record length: everything after opcode and length
@@ -283,24 +345,45 @@ def _build(t, recv, has_r, chan, tail, val_bits, et, echan, epos, xpay, xoff, se
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _chunk_index(chan, log, rec_off, a, e, n_chan):
-    """The message index of records a..e (one chunk): (log_time, offset in the chunk) pairs grouped
-    by channel in channel order, time order kept (a counting sort), and the count per channel."""
+def _message_indexes(chan, log, rec_off, a, e, n_chan):
+    """The MessageIndex records of records a..e (one chunk), ready to write: one record a channel
+    that has messages there, in channel order (MCAP spec: opcode 0x07, length, channel id, the
+    entries' byte length, then (log_time, offset in the chunk) pairs, u64 each, in time order).
+    Built here in one pass over the records (issue 17: the per-channel ``struct.pack`` and the
+    joins of the entries' bytes were a tenth of the writer's and workers' time). Returns the bytes,
+    the channels and each channel's record's offset in the bytes."""
     counts = np.zeros(n_chan, np.int64)
     for i in range(a, e):
         counts[chan[i]] += 1
-    start = np.zeros(n_chan, np.int64)
-    for c in range(1, n_chan):
-        start[c] = start[c - 1] + counts[c - 1]
-    entries = np.empty((e - a, 2), np.uint64)
+    n_rec = 0
+    for c in range(n_chan):
+        if counts[c]:
+            n_rec += 1
+    out = np.empty(15 * n_rec + 16 * (e - a), np.uint8)
+    chans = np.empty(n_rec, np.int64)
+    rel = np.empty(n_rec, np.int64)
+    nxt = np.zeros(n_chan, np.uint64)  # where each channel's next entry goes (uint64: see above)
+    pos = _U0
+    k = 0
+    for c in range(n_chan):
+        m = np.uint64(counts[c])
+        if m:
+            chans[k], rel[k] = c, pos
+            out[pos] = _OP_MESSAGE_INDEX
+            _put_le(out, pos + _U1, np.uint64(6) + _U16 * m, 8)  # channel id 2 + byte length 4 + entries
+            _put_le(out, pos + _U9, c, 2)
+            _put_le(out, pos + np.uint64(11), _U16 * m, 4)
+            nxt[c] = pos + np.uint64(15)
+            pos += np.uint64(15) + _U16 * m
+            k += 1
     base = rec_off[a]
     for i in range(a, e):
         c = chan[i]
-        j = start[c]
-        entries[j, 0] = np.uint64(log[i])
-        entries[j, 1] = rec_off[i] - base
-        start[c] = j + 1
-    return entries, counts
+        q = nxt[c]
+        _put_le(out, q, log[i], 8)
+        _put_le(out, q + _U8, rec_off[i] - base, 8)
+        nxt[c] = q + _U16
+    return out, chans, rel
 
 
 # --- the protobuf schema: a FileDescriptorSet, itself protobuf, encoded here -----------------------
@@ -574,21 +657,28 @@ def _prep(t, name_idx, name_lut, src_idx, ctx_lut, q, v, r, r_valid, lo, hi, cha
           o_t, o_code, o_ctx, o_q, o_v, o_chan, o_tail, o_r, o_rnull, counts):
     """A read batch's good rows (a known quantity, a time in ``lo`` .. ``hi``) in one pass, into
     the ``o_*`` arrays: code, context (station and source), channel and tail (-1: not made yet)
-    looked up; ``counts`` gets the unknown names, the bad times of known ones, the tails missing.
-    Returns the rows kept."""
+    looked up; ``counts`` gets the unknown names, the bad times of known ones, the tails missing,
+    and whether a row was left out. Until one is, the rows' time, quality, value and receipt time
+    are not copied (``counts[3]`` 0: the batch's own arrays are the kept rows'; issue 17: most
+    batches keep every row, and the copies were a third of the pass). Returns the rows kept."""
     k = 0
     unknown = 0
     bad = 0
     miss = 0
+    packed = False
     n_lut = tail_lut.size
     for i in range(t.size):
         c = name_lut[name_idx[i]]
-        if c < 0:
-            unknown += 1
-            continue
         ti = t[i]
-        if ti < lo or ti > hi:
-            bad += 1
+        if c < 0 or ti < lo or ti > hi:
+            if c < 0:
+                unknown += 1
+            else:
+                bad += 1
+            if not packed:  # the first row left out: the rows before it, copied now (k == i)
+                packed = True
+                for j in range(k):
+                    o_t[j], o_q[j], o_v[j], o_r[j] = t[j], q[j], v[j], r[j]
             continue
         cx = ctx_lut[src_idx[i]]
         qq = np.int64(q[i])
@@ -596,10 +686,11 @@ def _prep(t, name_idx, name_lut, src_idx, ctx_lut, q, v, r, r_valid, lo, hi, cha
         tl = tail_lut[key] if key < n_lut else -1
         if tl < 0:
             miss += 1
-        o_t[k], o_code[k], o_ctx[k], o_q[k], o_v[k] = ti, c, cx, q[i], v[i]
-        o_chan[k], o_tail[k] = chan_of_name[c], tl
-        o_r[k], o_rnull[k] = r[i], not r_valid[i]
+        if packed:
+            o_t[k], o_q[k], o_v[k], o_r[k] = ti, q[i], v[i], r[i]
+        o_code[k], o_ctx[k], o_chan[k], o_tail[k], o_rnull[k] = c, cx, chan_of_name[c], tl, not r_valid[i]
         k += 1
+    counts[3] = packed
     counts[0], counts[1], counts[2] = unknown, bad, miss
     return k
 
@@ -655,7 +746,7 @@ class _Export:
             lens = np.array([len(f) for f in self._frags], np.uint64)
             foff = np.zeros(lens.size + 1, np.uint64)
             np.cumsum(lens, out=foff[1:])
-            self._pool = (np.frombuffer(b"".join(self._frags), np.uint8), foff, int(lens.max(initial=0)))
+            self._pool = (np.frombuffer(b"".join(self._frags) + bytes(8), np.uint8), foff, int(lens.max(initial=0)))
         return self._pool
 
     def ctx(self, station: str, source: str) -> int:
@@ -738,17 +829,19 @@ class _Export:
         o = {"t": np.empty(n, np.int64), "code": np.empty(n, np.int64), "ctx": np.empty(n, np.int64),
              "q": np.empty(n, np.uint8), "v": np.empty(n, np.float64), "chan": np.empty(n, np.int64),
              "tail": np.empty(n, np.int64), "r": np.empty(n, np.int64), "r_null": np.empty(n, bool)}
-        counts = np.zeros(3, np.int64)
+        counts = np.zeros(4, np.int64)
         m = _prep(_ro(t), _ro(name_idx), _ro(name_lut), _ro(src_idx), _ro(ctx_lut), _ro(q), _ro(v), _ro(r),
                   _ro(r_valid), lo, hi, _ro(self.chan_of_name), _ro(tail_lut), nc, o["t"], o["code"], o["ctx"],
                   o["q"], o["v"], o["chan"], o["tail"], o["r"], o["r_null"], counts)
-        unknown, n_bad, miss = (int(c) for c in counts)
+        unknown, n_bad, miss = (int(c) for c in counts[:3])
         effects.append(("unknown", unknown))
         if n_bad:
             code = name_lut[name_idx]
             self._issues(b, st, t, (code >= 0) & ~((t >= lo) & (t <= hi)), lo, effects)
         if not m:
             return None
+        if not counts[3]:  # every row kept: their own arrays
+            o["t"], o["q"], o["v"], o["r"] = t, q, v, r
         out = {k: a[:m] for k, a in o.items()}
         if not st.has_receipt:
             del out["r"], out["r_null"]
@@ -951,12 +1044,7 @@ def _encode(job: dict) -> list[tuple]:
             e = min(max(e, a + 1), n)
             lo, hi = int(rec_off[a]), int(rec_off[e])
             data = mv[lo:hi]
-            entries, counts = _chunk_index(chan, log, rec_off, a, e, job["n_chan"])
-            index, k = [], 0
-            for c in np.flatnonzero(counts).tolist():
-                m = int(counts[c])
-                index.append((c, entries[k:k + m].tobytes()))
-                k += m
+            index = _message_indexes(chan, log, rec_off, a, e, job["n_chan"])
             chunks.append((cctx.compress(data), int(log[a]), int(log[e - 1]), crc32(data), hi - lo, index))
             a = e
         return chunks
@@ -1009,18 +1097,40 @@ EXTRA_TOPICS = {"/lvdc/log/events": "foxglove.Log", "/lvdc/log/issues": "foxglov
 # one fix per second of mission time at most (the first complete position in it): the Map panel
 # needs no more, and a 25 Hz track would outnumber the navigation samples it comes from
 FIX_PERIOD_NS = S_NS
+EVENT_BATCH_ROWS = 8192  # events made into Log messages at a time
 # XS, YS and ZS are sent one word apart; a position whose components are further apart than this
 # (a gap, another pass) is not one position
 TRIPLE_SPAN_NS = 2 * S_NS
+
+
+def _plain(col) -> bool:
+    """Whether every value of a string array (no nulls) is printable ASCII without ``"`` or ``\\``,
+    the text ``json.dumps`` leaves as it is: one pass over the array's bytes (issue 17: a pattern
+    match a value was most of the events' cost, with a different code in each event)."""
+    if len(col) == 0:
+        return True
+    off = np.frombuffer(col.buffers()[1], np.int32, count=len(col) + 1, offset=col.offset * 4)
+    data = col.buffers()[2]
+    if data is None or off[-1] == off[0]:
+        return True
+    b = np.frombuffer(data, np.uint8)[off[0]:off[-1]]
+    return bool(np.all((b >= 0x20) & (b <= 0x7E) & (b != 0x22) & (b != 0x5C)))
+
+
+def _text(col) -> pa.Array:
+    """A column as strings, null as "" (the text the messages give for none)."""
+    c = pc.fill_null(pc.cast(col, pa.string()), "")
+    return c.combine_chunks() if isinstance(c, pa.ChunkedArray) else c
 
 
 def _lit(col) -> pa.Array:
     """JSON string literals (quoted, escaped) of a string column, as ``json.dumps`` writes them:
     printable ASCII without ``"`` or ``\\`` only quoted (vectorized), any other value escaped by
     ``json.dumps``, once per distinct value."""
-    d = pc.dictionary_encode(pc.fill_null(pc.cast(col, pa.string()), ""))
-    if isinstance(d, pa.ChunkedArray):
-        d = d.combine_chunks()
+    c = _text(col)
+    if _plain(c):
+        return pc.binary_join_element_wise('"', c, '"', "")
+    d = pc.dictionary_encode(c)
     vals = d.dictionary
     lits = pc.binary_join_element_wise('"', vals, '"', "")
     other = pc.invert(pc.match_substring_regex(vals, r"^[\x20\x21\x23-\x5b\x5d-\x7e]*$"))
@@ -1031,8 +1141,10 @@ def _lit(col) -> pa.Array:
 
 
 def _inner(col) -> pa.Array:
-    """The same without the quotes: text to join inside one literal."""
-    return pc.utf8_slice_codeunits(_lit(col), 1, -1)
+    """The same without the quotes: text to join inside one literal (the column itself when no
+    value needs escaping)."""
+    c = _text(col)
+    return c if _plain(c) else pc.utf8_slice_codeunits(_lit(c), 1, -1)
 
 
 def _num(a: np.ndarray) -> pa.Array:
@@ -1089,10 +1201,15 @@ class _Extras:
         cols = ("time", "t_grr_s", "kind", "name", "code_octal", "station", "pass_id")
         pf = self._read(path, cols)
         try:
+            # small batches: the first samples batch waits for the first events batch, which took
+            # 0.28 s at the samples' batch size (65,536 events of the 10 M-word bench) while every
+            # stream's first batch was read; the events are cut by time (until), so their batch
+            # size does not change a byte of the file (issue 17)
+            rows = min(self.ex.batch_rows, EVENT_BATCH_ROWS)
             if _Stream._sorted(pf, self.ex.batch_rows):
-                batches = pf.iter_batches(batch_size=self.ex.batch_rows, columns=list(cols))
+                batches = pf.iter_batches(batch_size=rows, columns=list(cols))
             else:  # not in time order (not a table the archive writes): a table of events fits in memory
-                batches = pf.read(columns=list(cols)).sort_by("time").to_batches(max_chunksize=self.ex.batch_rows)
+                batches = pf.read(columns=list(cols)).sort_by("time").to_batches(max_chunksize=rows)
             for b in batches:
                 yield self._event_messages(b)
         except pa.ArrowException as exc:
@@ -1104,8 +1221,15 @@ class _Extras:
         b = b.take(pa.array(keep))
         t = b.column("time").cast(pa.int64()).to_numpy(zero_copy_only=False)
         log = np.clip(t - self.ex.base_ns, 0, MAX_LOG_NS)
-        file = pa.array([self.ex.file_of.get(p, "") for p in b.column("pass_id").cast(pa.string()).to_pylist()]) \
-            if self.ex.file_of else pa.array([""] * len(b), pa.string())
+        if self.ex.file_of:  # each pass's recording file, looked up once a pass (a column of few values)
+            pid = pc.dictionary_encode(pc.cast(b.column("pass_id"), pa.string()))
+            pid = pid.combine_chunks() if isinstance(pid, pa.ChunkedArray) else pid
+            files = [self.ex.file_of.get(p, "") for p in pid.dictionary.to_pylist()]
+            if pid.null_count:
+                files.append(self.ex.file_of.get(None, ""))
+            file = pa.array(files).take(_filled(pid.indices, len(files) - 1))
+        else:
+            file = pa.array([""] * len(b), pa.string())
         kind = _inner(b.column("kind"))
         payload = _join(*_stamp(log), f',"level":{LOG_INFO},"message":"', _inner(b.column("name")), " (",
                         kind, ", code ", _inner(b.column("code_octal")), ") at GRR",
@@ -1223,9 +1347,8 @@ class _Track:
             return self._fixes(x)
 
     def _fixes(self, x) -> list[tuple]:
-        comp = self.comp_of_code[x["code"]]  # 0, 1, 2 for XS, YS, ZS, -1 for another quantity
         state_bin = np.array([0 if self.last_bin is None else self.last_bin, self.last_bin is not None], np.int64)
-        idx, r = _track_scan(_ro(comp), _ro(x["t"]), _ro(x["v"]), self.val, self.t, state_bin, self.ex.grr_ns,
+        idx, r = _track_scan(_ro(x["code"]), _ro(self.comp_of_code), _ro(x["t"]), _ro(x["v"]), self.val, self.t, state_bin, self.ex.grr_ns,
                              FIX_PERIOD_NS, TRIPLE_SPAN_NS, MIN_POSITION_RADIUS_M ** 2)
         if state_bin[1]:
             self.last_bin = int(state_bin[0])
@@ -1246,9 +1369,9 @@ class _Track:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _track_scan(comp, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns, min_r2):
+def _track_scan(code, comp_of_code, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns, min_r2):
     """The rows of a batch that are ground-track fixes, in one pass: at each XS, YS or ZS row
-    (``comp`` 0, 1, 2) the latest of each component (``val``, ``tv``: carried across batches) is a
+    (``comp_of_code[code]`` 0, 1, 2; -1 for another quantity) the latest of each component (``val``, ``tv``: carried across batches) is a
     position if all three are finite, at least ``sqrt(min_r2)`` from the centre and taken within
     ``span_ns``; the first such row
     in each ``period_ns`` bin of mission time after the last fix's (``state_bin``: bin, have one) is
@@ -1258,7 +1381,7 @@ def _track_scan(comp, t, v, val, tv, state_bin, grr_ns, period_ns, span_ns, min_
     pos = np.empty((n, 3))
     k = 0
     for i in range(n):
-        c = comp[i]
+        c = comp_of_code[code[i]]
         if c < 0:
             continue
         val[c] = v[i]
@@ -1298,15 +1421,125 @@ def _combine(parts: list[tuple]):
 SYNC_AHEAD_BYTES = 64 << 20  # written this much more since the last: the syncer thread fdatasyncs
 
 
+DIRECT_ALIGN = 4096  # O_DIRECT's alignment of buffer, length and offset (the largest logical block size in use)
+DIRECT_BUFFER_BYTES = 8 << 20  # staged and written in pieces of this size
+
+
+class _DirectWriter:
+    """Writes a new file past the page cache (Linux ``O_DIRECT``) through an aligned staging buffer.
+
+    Issue 17: copying the export's 600 MB into the page cache was the process's largest kernel
+    cost (perf: ``copy_folio_from_iter_atomic``, 15 % of a 10 M-word export's samples), and it grew
+    with the page cache the machine held (``dd`` of 629 MB on the development machine: 0.07-0.10 s
+    of system time with ``oflag=direct``, 0.16 s buffered when quiet, 4.8 s once memory was
+    short); the fsync at the end then has no data left to write either. The staging copy is a
+    user-space ``memcpy`` (about 0.06 s for the same bytes). Where the flag is not there or not
+    taken (tmpfs, another system, a first write refused) it writes through ``f`` as any file,
+    and the last part (not a whole block) always does, so the bytes are the same either way."""
+
+    def __init__(self, f, io=None):
+        self.f, self.fd, self.io = f, f.fileno(), io
+        # two staging buffers when an ``io`` thread writes them: one fills while the other is written
+        self.bufs = []
+        for _ in range(2 if io is not None else 1):
+            raw = np.empty(DIRECT_BUFFER_BYTES + DIRECT_ALIGN, np.uint8)
+            a = -raw.ctypes.data % DIRECT_ALIGN
+            self.bufs.append(raw[a:a + DIRECT_BUFFER_BYTES])
+        self.buf, self.n, self.busy, self._rest = self.bufs[0], 0, None, None
+        self.direct = f.tell() == 0 and self._set_direct(True)
+
+    def _set_direct(self, on: bool) -> bool:
+        flag = getattr(os, "O_DIRECT", 0)
+        if not flag or fcntl is None:
+            return False
+        try:
+            fl = fcntl.fcntl(self.fd, fcntl.F_GETFL)
+            fcntl.fcntl(self.fd, fcntl.F_SETFL, fl | flag if on else fl & ~flag)
+            return on
+        except OSError:
+            return False
+
+    def write(self, data) -> None:
+        if not self.direct:
+            self.f.write(data)
+            return
+        src = np.frombuffer(data, np.uint8) if not isinstance(data, np.ndarray) else data.reshape(-1).view(np.uint8)
+        k = 0
+        while k < src.size:
+            m = min(src.size - k, self.buf.size - self.n)
+            self.buf[self.n:self.n + m] = src[k:k + m]
+            self.n += m
+            k += m
+            if self.n == self.buf.size:
+                self._write_buffer()
+                if not self.direct:  # refused: the staged bytes went through f, and so does the rest
+                    self.f.write(src[k:])
+                    return
+
+    def _wait(self) -> None:
+        if self.busy is not None:
+            busy, self.busy = self.busy, None
+            if not busy.result():
+                self._refused()
+
+    def _write_buffer(self) -> None:
+        """The full staging buffer to the file: on the ``io`` thread (the other buffer fills
+        meanwhile), or here."""
+        self._wait()
+        if not self.direct:
+            self.f.write(memoryview(self.buf)[:self.n])
+        elif self.io is None:
+            ok, self.n = self._write_all(self.buf, self.n), 0
+            if not ok:
+                self._refused()
+        else:
+            self.busy = self.io.submit(self._write_all, self.buf, self.n)
+            self.buf = self.bufs[1] if self.buf is self.bufs[0] else self.bufs[0]
+        self.n = 0
+
+    def _write_all(self, buf, n) -> bool:
+        view, done = memoryview(buf)[:n], 0
+        try:
+            while done < n:
+                done += os.write(self.fd, view[done:])
+        except OSError:
+            if done % DIRECT_ALIGN:  # pragma: no cover - a short write, then a refusal: not seen
+                raise
+            self._rest = view[done:]  # refused (a file system that takes the flag, not the writes)
+            return False
+        return True
+
+    def _refused(self) -> None:
+        """Buffered from here on, starting with what the refused write held."""
+        self.direct = self._set_direct(False)
+        rest, self._rest = self._rest, None
+        pending = memoryview(self.buf)[:self.n]  # staged after it (the other buffer)
+        self.f.write(rest)
+        self.f.write(pending)
+        self.n = 0
+
+    def close(self) -> None:
+        """The staged rest (buffered: not a whole block); then ``f`` is a plain file again."""
+        self._wait()
+        if self.direct:
+            self.direct = self._set_direct(False)
+            self.f.write(memoryview(self.buf)[:self.n])
+            self.n = 0
+
+
 class _File:
     """The MCAP records around the message chunks (mcap's own record classes), with its indexes."""
 
     def __init__(self, f, syncer=None):
         self.f, self.pos = f, 0
         # the file's data goes to disk during the export, on a thread of its own (``syncer``), so
-        # the fsync at its end (atomic_file) has only the last part left: 0.22 s of 600 MB at 10 M
-        # words with both cores idle (issue 17)
+        # the fsync at its end (atomic_file) has only the last part left (0.22 s of 600 MB at 10 M
+        # words with both cores idle, issue 17): written past the page cache, that thread does the
+        # writes themselves; else it fdatasyncs every SYNC_AHEAD_BYTES of buffered writes
         self._syncer, self._synced, self._sync_busy = syncer, 0, None
+        self.out = _DirectWriter(f, syncer)
+        if self.out.direct:  # its data reaches the disk as it is written: nothing to sync ahead
+            self._syncer = None
         self.rb = RecordBuilder()
         self.chunk_indexes: list[ChunkIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
@@ -1318,7 +1551,7 @@ class _File:
         self.write(self.rb.end())
 
     def write(self, data) -> None:
-        self.f.write(data)
+        self.out.write(data)
         self.pos += len(data)  # counted: BufferedWriter.tell() was 10 % of the main thread's time
 
     def tell(self) -> int:
@@ -1338,18 +1571,13 @@ class _File:
             self.write(struct.pack("<BQQQQII4sQ", Opcode.CHUNK, body, start, end, size, crc, 4, b"zstd", len(data)))
             self.write(data)
             chunk_len = 9 + body
-            idx_start = pos = self.tell()
-            offsets = {}
-            parts = []
-            for ch, entries in index:
-                rec = struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + len(entries), ch, len(entries))
-                offsets[ch] = pos
-                parts += [rec, entries]
-                pos += len(rec) + len(entries)
-            self.write(b"".join(parts))
+            idx_start = self.tell()
+            records, chans, rel = index
+            offsets = dict(zip(chans.tolist(), (rel + idx_start).tolist()))
+            self.write(records)
             self.chunk_indexes.append(ChunkIndex(
                 message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
-                chunk_length=chunk_len, message_index_offsets=offsets, message_index_length=pos - idx_start,
+                chunk_length=chunk_len, message_index_offsets=offsets, message_index_length=records.size,
                 compression="zstd", compressed_size=len(data), uncompressed_size=size))
         if self._syncer is not None and self.pos - self._synced >= SYNC_AHEAD_BYTES and (
                 self._sync_busy is None or self._sync_busy.done()):
@@ -1390,6 +1618,7 @@ class _File:
         Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc).write(self.rb)
         self.flush()
         self.write(MCAP0_MAGIC)
+        self.out.close()
 
 
 # the Plot panels of the layout written beside the MCAP: (title, quantities); a quantity the
