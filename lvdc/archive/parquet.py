@@ -613,12 +613,40 @@ def _string_column(parts: list[np.ndarray]) -> tuple[np.ndarray, list[str]]:
     return (np.concatenate(idx) if idx else np.empty(0, np.int32)), list(values)
 
 
+@njit(cache=True, nogil=True)
+def _octal_fill(codes, offsets, data):  # pragma: no cover - compiled
+    """Each code's octal digits right-aligned in its bytes ``offsets[i]:offsets[i + 1]``, zeros
+    before them, a minus sign first for a negative code (``str.zfill``'s layout)."""
+    for i in range(codes.size):
+        c = codes[i]
+        a, b = offsets[i], offsets[i + 1]
+        if c < 0:
+            data[a] = 45  # "-"
+            a += 1
+            c = -c
+        for k in range(b - 1, a - 1, -1):
+            data[k] = 48 + (c & 7)
+            c >>= 3
+
+
 def _octal9(codes: np.ndarray) -> pa.Array:
-    """Codes as 9-digit octal strings (a 26-bit data field is at most 9 octal digits)."""
-    if codes.size and (codes.min() < 0 or codes.max() >= 8**9):
+    """Codes as 9-digit octal strings (a 26-bit data field is at most 9 octal digits); a negative
+    code (a time base's signed value) as ``str.zfill`` writes it: a minus sign, then zeros to 9
+    characters.
+
+    Written as bytes and offsets by one compiled pass, not a Python string per row: the signed values
+    of a 50 M-word archive's time-base events went through ``np.char`` one by one, 0.43 s of the
+    0.56 s its events table took, on one core after the passes (issue 17). Codes of more than 9
+    digits take ``np.char``."""
+    codes = np.ascontiguousarray(codes, np.int64)
+    n = codes.size
+    if n and (codes.min() <= -(8**9) or codes.max() >= 8**9):
         return pa.array(np.char.zfill(np.char.mod("%o", codes), 9), pa.string())
-    digits = ((codes[:, None] >> (3 * np.arange(8, -1, -1))) & 7).astype(np.uint8) + ord("0")
-    return pa.array(np.ascontiguousarray(digits).view("S9").ravel(), pa.binary()).cast(pa.string())
+    offsets = np.zeros(n + 1, np.int32)
+    np.cumsum(np.where(codes <= -(8**8), 10, 9), out=offsets[1:])  # "-" and 9 digits: 10 bytes
+    data = np.empty(int(offsets[-1]), np.uint8)
+    _octal_fill(codes, offsets, data)
+    return pa.StringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data))
 
 
 def events_table(chunks: list[dict]) -> pa.Table:

@@ -567,7 +567,7 @@ def _samples_of(info: PassInfo, b: WordBatch, grr_ns: int, drop: np.ndarray, kep
     if b.all_samples:
         # the clean case (every word of the batch a sample): no selection needed
         idx = None
-        q = np.where(b.valid, 0, Q_INVALID).astype(np.uint8)
+        q = np.where(b.valid, np.uint8(0), np.uint8(Q_INVALID))
     else:
         cls = b.word_class
         idx = np.flatnonzero(cls == WORD_SAMPLE)
@@ -575,19 +575,20 @@ def _samples_of(info: PassInfo, b: WordBatch, grr_ns: int, drop: np.ndarray, kep
         for r, n in b.quarantine.counts().items():
             info.quarantined_by_reason[r] += n
             info.quarantined += n
-        q = np.zeros(idx.size, np.uint8)
-        q[~b.valid[idx]] |= Q_INVALID
+        q = np.where(b.valid[idx], np.uint8(0), np.uint8(Q_INVALID))
 
     def pick(a: np.ndarray) -> np.ndarray:
         return a if idx is None else a[idx]
 
-    off = pick(b.byte_offset)
+    # frame, byte offset and the time on the reference clock, each written once (issue 17)
+    frame, off, corrected = b.frame_columns(idx, info.clock_offset_ns)
     dup = np.isin(off, drop) if drop.size else np.zeros(off.size, bool)
     if kept.size:
         q[np.isin(off, kept)] |= Q_ALSO_RECEIVED
     if info.station_grr_ns is None:
         q |= Q_CLOCK_ASSUMED
-    corrected = pick(b.t_ns) - info.clock_offset_ns
+    t_grr_s = np.subtract(corrected, grr_ns)
+    t_grr_s = np.divide(t_grr_s, 1e9, out=t_grr_s.view(np.float64))  # in place: the int64 difference, then s
     n_dup = int(np.count_nonzero(dup))
     info.duplicates_dropped += n_dup
     info.words += off.size - n_dup
@@ -598,7 +599,7 @@ def _samples_of(info: PassInfo, b: WordBatch, grr_ns: int, drop: np.ndarray, kep
                         qa.word, qa.reason)
     # a real-time word is sent as the LVDC takes it: its sample time is its receipt time (trust.md §3)
     return SampleBatch(
-        info=info, time_ns=corrected, t_grr_s=(corrected - grr_ns) / 1e9, id_code=pick(b.id_code),
-        data_bits=pick(b.data_bits), value=pick(b.value), quality=q, frame=pick(b.frame), byte_offset=off,
+        info=info, time_ns=corrected, t_grr_s=t_grr_s, id_code=pick(b.id_code),
+        data_bits=pick(b.data_bits), value=pick(b.value), quality=q, frame=frame, byte_offset=off,
         receipt_ns=corrected, duplicate=dup, quarantine=qa, issues=b.issues,
     )

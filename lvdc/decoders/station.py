@@ -164,9 +164,9 @@ class WordBatch:
                         return a[sel]
                 reason = pick(c)
                 untimed = reason == WORD_UNTIMED
-                t = np.full(reason.size, -1, np.int64) if untimed.all() else np.where(untimed, -1, pick(self.t_ns))
-                self._cache["q"] = Quarantine(pick(self.byte_offset), pick(self.frame), pick(self.slot), t,
-                                              pick(self.word), _REASONS[reason])
+                frame, off, t_ns = self.frame_columns(None if sel.size == c.size else sel)
+                t = np.full(reason.size, -1, np.int64) if untimed.all() else np.where(untimed, -1, t_ns)
+                self._cache["q"] = Quarantine(off, frame, pick(self.slot), t, pick(self.word), _REASONS[reason])
         return self._cache["q"]
 
     def __len__(self) -> int:
@@ -194,17 +194,47 @@ class WordBatch:
     @property
     def frame(self) -> np.ndarray:
         """Frame counter of each word (as read; untrusted where the frame's CRC failed)."""
-        return self.frames.counter[self._frame_row()]
+        return self.frame_columns(None)[0]
 
     @property
     def byte_offset(self) -> np.ndarray:
         """File offset of each word's 5 bytes (int64)."""
-        return self.frames.offset[self._frame_row()] + 16 + 5 * self.slot.astype(np.int64)
+        return self.frame_columns(None)[1]
 
     @property
     def t_ns(self) -> np.ndarray:
         """Ground time of each word, ns UTC: frame time tag + slot x word period (int64)."""
-        return self.frames.time_ns[self._frame_row()] + self.slot.astype(np.int64) * self._period
+        return self.frame_columns(None)[2]
+
+    def frame_columns(self, sel: np.ndarray | None, shift_ns: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(frame, byte_offset, t_ns - shift_ns)`` of the words ``sel`` (indices into this batch's
+        words; None: every word), int64 each: each column written once from the per-frame arrays.
+
+        The emit pass's temporaries (issue 17): the properties gathered a row and a slot index per
+        word, then the frame's value per word, then added (1-2.5 s of a 50 M-word archive under
+        cProfile). Where every slot is kept and all words are asked for, each column is a
+        broadcast of the frames' values against the slots' (no index at all); otherwise the words'
+        positions in the frame grid give their rows and slots, computed for ``sel`` only.
+        """
+        f = self.frames
+        slots = self._slots
+        # byte offset of a slot within its frame: sync (4), counter (4), time tag (8), 5 bytes a slot
+        in_frame = 16 + 5 * np.arange(slots, dtype=np.int64)
+        after = np.arange(slots, dtype=np.int64) * self._period
+        if self._index is None and sel is None:
+            n = len(f)
+            frame = np.repeat(f.counter, slots)
+            off = np.add(f.offset[:, None], in_frame[None, :]).reshape(n * slots)
+            t = f.time_ns - shift_ns if shift_ns else f.time_ns
+            return frame, off, np.add(t[:, None], after[None, :]).reshape(n * slots)
+        pos = (self._index if sel is None else self._index[sel]) if self._index is not None else sel
+        row = pos // slots
+        slot = pos - row * slots
+        t = f.time_ns[row]
+        if shift_ns:
+            t -= shift_ns
+        t += after[slot]
+        return f.counter[row], f.offset[row] + in_frame[slot], t
 
     @property
     def frame_status(self) -> np.ndarray:
