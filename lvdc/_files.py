@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Iterator
@@ -31,7 +32,7 @@ from typing import IO, Iterator
 from lvdc.errors import ArchiveError
 
 __all__ = ["TEMPORARY_SUFFIX", "temporary_name", "open_temporary", "commit_file", "atomic_file", "atomic_path",
-           "atomic_write_bytes", "atomic_write_text", "sync_at_end"]
+           "atomic_write_bytes", "atomic_write_text", "sync_at_end", "start_sync"]
 
 #: How every temporary file lvdc writes ends: ``.<name>.<pid>.<random>.lvdc-tmp``.
 TEMPORARY_SUFFIX = ".lvdc-tmp"
@@ -120,6 +121,26 @@ def sync_at_end(folder: str | Path) -> Iterator[None]:
         for dirpath, _, names in os.walk(root):
             for name in names:
                 _fsync(Path(dirpath) / name)
+
+
+def start_sync(folder: str | Path) -> threading.Thread:
+    """Begin flushing the file system that holds ``folder`` on a thread of its own and return it
+    (join it when convenient): what is written so far goes to the disk while the caller works on,
+    and the one sync of :func:`sync_at_end` then has only what came after. It adds no guarantee
+    (that is :func:`sync_at_end`'s); an error is ignored, like the flush it anticipates. The
+    archive starts it when the passes' files are written (issue 17: the final sync was 0.13-0.28 s
+    with both cores idle, on a 50 M-word archive)."""
+    root = Path(os.path.abspath(folder))
+
+    def flush() -> None:
+        try:
+            _syncfs(root)
+        except OSError:
+            pass
+
+    t = threading.Thread(target=flush, name="lvdc-sync", daemon=True)
+    t.start()
+    return t
 
 
 def _remove(tmp: Path) -> None:

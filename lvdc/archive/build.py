@@ -32,7 +32,7 @@ import numpy as np
 import pyarrow as pa
 
 from lvdc import __version__
-from lvdc._files import TEMPORARY_SUFFIX, atomic_write_text, sync_at_end
+from lvdc._files import TEMPORARY_SUFFIX, atomic_write_text, start_sync, sync_at_end
 from lvdc._heap import keep_freed_memory
 from lvdc.archive.mcap_export import check_layout_path, write_mcap
 from lvdc.archive.parquet import (
@@ -421,6 +421,9 @@ def _write(session: DecodeSession, root: Path, mcap_path, report) -> dict:
     everything else it decoded; returns the manifest."""
     # a partial of a top-level class, not a lambda: a cluster's worker makes the sink (lvdc.decoders.engine)
     r: Decoding = session.run(partial(_PassWriters, root))
+    # the passes' files are written: they go to the disk while the rest is built (issue 17; on an
+    # error the thread ends by itself: the flush is harmless, the staging folder is removed anyway)
+    flushing = start_sync(root)
     d, mission, grr_ns, infos = r.dictionary, r.mission, r.grr_ns, r.passes
     files: list[str] = []
     counts = np.zeros(4096, np.int64)
@@ -477,6 +480,7 @@ def _write(session: DecodeSession, root: Path, mcap_path, report) -> dict:
                 manifest["status"] = "anomalies"
         manifest["mcap"] = summary
         atomic_write_text(root / "manifest.json", json.dumps(manifest, indent=2, default=str) + "\n")
+    flushing.join()
     return manifest
 
 
