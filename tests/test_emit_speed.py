@@ -155,3 +155,43 @@ def test_emitted_times_offsets_and_frames_equal_the_formulas(tmp_path_factory, o
         np.testing.assert_array_equal(b.t_grr_s, (want_ns - grr_ns) / 1e9)
         n += len(b)
     assert n == info.words + info.duplicates_dropped
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.sampled_from([0, 1, 2, 100, (1 << 16) - 1, 1 << 16, 70_000]), seed=st.integers(0, 2**32 - 1),
+       inversions=st.integers(0, 3))
+def test_samples_code_columns_and_order_equal_numpys(n, seed, inversions):
+    """The samples writer's one-walk code columns and counts (lvdc.archive.parquet._dense_codes)
+    against the gather and bincount they replace, either side of the compiled path's threshold;
+    the order test against the comparison of neighbours."""
+    from lvdc.archive.parquet import _dense_codes, _in_order, _sample_tables
+    from lvdc.telemetry.dictionary import default_dictionary
+
+    rng = np.random.default_rng(seed)
+    _, dense, *_ = _sample_tables(default_dictionary())
+    ids = rng.integers(0, 4096, n).astype(np.uint16)
+    counts = rng.integers(0, 10, 4096)
+    want_counts = counts + np.bincount(ids, minlength=4096)
+    got = _dense_codes(ids, dense, counts)
+    assert got.dtype == np.int32
+    np.testing.assert_array_equal(got, dense[ids])
+    np.testing.assert_array_equal(counts, want_counts)
+    t = np.sort(rng.integers(-(2**62), 2**62, n))
+    for _ in range(inversions if n > 1 else 0):
+        k = int(rng.integers(1, n))
+        t[k] = t[k - 1] - int(rng.integers(1, 10))
+    assert _in_order(t) == bool(np.all(t[1:] >= t[:-1]))
+
+
+def test_samples_code_past_twelve_bits_is_refused():
+    import pytest
+
+    from lvdc.archive.parquet import _dense_codes, _sample_tables
+    from lvdc.telemetry.dictionary import default_dictionary
+
+    _, dense, *_ = _sample_tables(default_dictionary())
+    for n in (10, 1 << 17):  # the NumPy path and the compiled one
+        ids = np.zeros(n, np.uint16)
+        ids[n // 2] = 5000
+        with pytest.raises(IndexError):
+            _dense_codes(ids, dense, np.zeros(4096, np.int64))

@@ -179,6 +179,57 @@ class _BufferedWriter:
             self._f.close()
 
 
+#: below this many rows the samples table's code columns take NumPy (a small decode loads no kernel)
+_COMPILED_MIN_ROWS = 1 << 16
+
+
+@njit(cache=True, nogil=True)
+def _in_order_kernel(t):  # pragma: no cover - compiled
+    for k in range(1, t.size):
+        if t[k] < t[k - 1]:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _dense_kernel(ids, dense, counts, out):  # pragma: no cover - compiled
+    """``out[k] = dense[ids[k]]`` and ``counts[ids[k]] += 1``; returns the first position whose
+    code is past the tables (the caller raises), or -1."""
+    m = dense.size
+    for k in range(ids.size):
+        c = ids[k]
+        if c >= m:
+            return k
+        counts[c] += 1
+        out[k] = dense[c]
+    return -1
+
+
+def _in_order(t: np.ndarray) -> bool:
+    """Whether the times never go back (a walk that stops at the first that does, no temporaries)."""
+    if t.size < 2:
+        return True
+    if t.size < _COMPILED_MIN_ROWS:
+        return bool(np.all(t[1:] >= t[:-1]))
+    return bool(_in_order_kernel(t))
+
+
+def _dense_codes(ids: np.ndarray, dense: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Each code's index in the dense table (int32), the codes counted into ``counts`` (4096 int64),
+    in one walk (issue 17: a cast for bincount, the count and the gather were three passes)."""
+    if ids.size < _COMPILED_MIN_ROWS or ids.dtype != np.uint16:
+        out = dense[ids]  # first: a code past the table is an IndexError here as in the walk
+        counts += np.bincount(ids, minlength=4096)
+        return out
+    out = np.empty(ids.size, np.int32)
+    bad = _dense_kernel(ids, dense, counts, out)
+    if bad >= 0:
+        # as the NumPy path: a code past the 12 bits cannot be counted; the counts already taken
+        # stay (the pass is failing anyway)
+        raise IndexError(f"identification code {int(ids[bad])} at row {bad} is past the 12-bit codes")
+    return out
+
+
 class SamplesWriter:
     """Stream one pass's samples to ``samples/mission=M/station=S/<pass_id>.parquet``.
 
@@ -214,6 +265,7 @@ class SamplesWriter:
         self._pass = pa.array([self.pass_id])
         self.row_group_rows = row_group_rows
         self.counts = np.zeros(4096, np.int64)
+        self._zeros = np.zeros(0, np.int32)
 
     def write(self, s: SampleBatch, source: str = "realtime", *, receipt_ns: np.ndarray | None = None,
               receipt_known: np.ndarray | None = None) -> None:
@@ -226,7 +278,7 @@ class SamplesWriter:
         t = s.time_ns
         if receipt_ns is None:
             receipt_ns = s.receipt_ns
-        order = None if n < 2 or bool(np.all(t[1:] >= t[:-1])) else np.argsort(t, kind="stable")
+        order = None if _in_order(t) else np.argsort(t, kind="stable")
 
         def o(a: np.ndarray) -> np.ndarray:
             return a if order is None else a[order]
@@ -235,10 +287,10 @@ class SamplesWriter:
         if self._last_t is not None and t[0] < self._last_t:
             self.sorted = False
         self._last_t = int(t[-1])
-        ids = o(s.id_code)
-        self.counts += np.bincount(ids, minlength=4096)
-        dense = pa.array(self._dense[ids])
-        zeros = pa.array(np.zeros(n, np.int32))
+        dense = pa.array(_dense_codes(o(s.id_code), self._dense, self.counts))
+        if self._zeros.size < n:  # the constant columns' indices: one zero buffer a pass, not one a batch
+            self._zeros = np.zeros(max(n, 2 * self._zeros.size), np.int32)
+        zeros = pa.array(self._zeros[:n])
         mask = None if receipt_known is None else ~o(receipt_known)
         cols = [
             pa.array(t, _TS),

@@ -43,12 +43,17 @@ class EventPairer:
         self.tbn = d["TBN"].id_code if "TBN" in d else -1
         self.t_i = d["T(I)"].id_code if "T(I)" in d else -1
         self.codes = np.array(sorted({c for p in self.pairs for c in p[:2]} | {self.tbn, self.t_i}), np.int64)
+        # a lookup by code (any uint16), not np.isin, which sorted the batch's codes every batch (issue 17)
+        self._is_code = np.zeros(1 << 16, bool)
+        self._is_code[self.codes[(self.codes >= 0) & (self.codes < 1 << 16)]] = True
         self.carry: dict[tuple[str, int], float] = {}  # (pass, time code) -> unpaired time value
         self.chunks: list[dict] = []
         self.tb: list[tuple] = []
 
     def add(self, s, pid: str, station: str) -> None:
-        sel = np.flatnonzero(np.isin(s.id_code, self.codes))
+        ids = s.id_code
+        hit = self._is_code[ids] if ids.dtype == np.uint16 else np.isin(ids, self.codes)
+        sel = np.flatnonzero(hit)
         if not sel.size:
             return
         sel = sel[np.argsort(s.time_ns[sel], kind="stable")]
