@@ -195,3 +195,52 @@ def test_samples_code_past_twelve_bits_is_refused():
         ids[n // 2] = 5000
         with pytest.raises(IndexError):
             _dense_codes(ids, dense, np.zeros(4096, np.int64))
+
+
+def _finish_reference(pairer) -> dict:
+    """The time-base rows as EventPairer.finish made them before (a station and a pass string per
+    row through the sort): the same rows, values and dtypes are expected now."""
+    from lvdc.telemetry.words import resolve_clock_s
+
+    tb = pairer.tb
+    t = np.concatenate([c[0] for c in tb])
+    t_ns = np.concatenate([c[1] for c in tb])
+    code = np.concatenate([c[2] for c in tb])
+    val = np.concatenate([c[3] for c in tb])
+    st = np.concatenate([np.full(c[0].size, c[4]) for c in tb])
+    pid = np.concatenate([np.full(c[0].size, c[5]) for c in tb])
+    o = np.argsort(t, kind="stable")
+    t, t_ns, code, val, st, pid = t[o], t_ns[o], code[o], val[o], st[o], pid[o]
+    isb = code == pairer.tbn
+    bpos = np.flatnonzero(isb)
+    bval = val[bpos]
+    change = np.concatenate(([True], bval[1:] != bval[:-1])) if bpos.size else np.zeros(0, bool)
+    epos = bpos[change]
+    ipos = np.flatnonzero(~isb)
+    k = np.searchsorted(ipos, epos) - 1
+    tev = np.where(k >= 0, val[ipos[np.maximum(k, 0)]] if ipos.size else np.nan, np.nan)
+    if pairer.t_i in pairer.clock:
+        tev = resolve_clock_s(tev, t[epos])
+    return {"time_ns": t_ns[epos], "t_grr_s": t[epos], "t_event_grr_s": tev, "code": val[epos].astype(np.int64),
+            "station": st[epos], "pass_id": pid[epos]}
+
+
+@settings(max_examples=60, deadline=None)
+@given(parts=st.lists(st.tuples(st.integers(0, 40), st.sampled_from(["BDA", "CYI", "CROX"]),
+                                st.sampled_from(["p1", "pass-02", "x"])), min_size=1, max_size=6),
+       seed=st.integers(0, 2**32 - 1))
+def test_time_base_events_equal_the_string_per_row_merge(parts, seed):
+    from lvdc.decoders.events import EventPairer
+    from lvdc.telemetry.dictionary import default_dictionary
+
+    rng = np.random.default_rng(seed)
+    p = EventPairer(default_dictionary())
+    for n, station, pid in parts:  # TBN and T(I) words of one batch of a pass, times with ties
+        code = np.where(rng.random(n) < 0.5, p.tbn, p.t_i).astype(np.int64)
+        t = np.round(rng.uniform(0, 50, n), 1)
+        p.tb.append((t, (t * 1e9).astype(np.int64), code, rng.integers(0, 4, n).astype(float), station, pid))
+    want = _finish_reference(p)
+    got = p.finish()[-1]
+    for c, v in want.items():
+        assert got[c].dtype == v.dtype, c
+        np.testing.assert_array_equal(got[c], v)

@@ -101,10 +101,14 @@ class EventPairer:
             t_ns = np.concatenate([c[1] for c in self.tb])
             code = np.concatenate([c[2] for c in self.tb])
             val = np.concatenate([c[3] for c in self.tb])
-            st = np.concatenate([np.full(c[0].size, c[4]) for c in self.tb])
-            pid = np.concatenate([np.full(c[0].size, c[5]) for c in self.tb])
+            # each row's (station, pass) as a small integer, not a string per row: the time-base
+            # words of a 50 M-word archive are a million rows (issue 17: finish and the events
+            # table's string columns were most of the serial work after the passes)
+            keys = sorted({(c[4], c[5]) for c in self.tb})
+            key_of = {k: n for n, k in enumerate(keys)}
+            src = np.concatenate([np.full(c[0].size, key_of[(c[4], c[5])], np.int32) for c in self.tb])
             o = np.argsort(t, kind="stable")
-            t, t_ns, code, val, st, pid = t[o], t_ns[o], code[o], val[o], st[o], pid[o]
+            t, t_ns, code, val, src = t[o], t_ns[o], code[o], val[o], src[o]
             isb = code == self.tbn
             bpos = np.flatnonzero(isb)
             bval = val[bpos]
@@ -115,7 +119,9 @@ class EventPairer:
             tev = np.where(k >= 0, val[ipos[np.maximum(k, 0)]] if ipos.size else np.nan, np.nan)
             if self.t_i in self.clock:
                 tev = resolve_clock_s(tev, t[epos])
+            st = np.array([k[0] for k in keys])[src[epos]]  # the names of the chosen rows only
+            pid = np.array([k[1] for k in keys])[src[epos]]
             self.chunks.append({"time_ns": t_ns[epos], "t_grr_s": t[epos], "t_event_grr_s": tev,
                                 "kind": np.full(epos.size, "time_base"), "name": np.full(epos.size, "TBN"),
-                                "code": val[epos].astype(np.int64), "station": st[epos], "pass_id": pid[epos]})
+                                "code": val[epos].astype(np.int64), "station": st, "pass_id": pid})
         return self.chunks
