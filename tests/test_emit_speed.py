@@ -244,3 +244,21 @@ def test_time_base_events_equal_the_string_per_row_merge(parts, seed):
     for c, v in want.items():
         assert got[c].dtype == v.dtype, c
         np.testing.assert_array_equal(got[c], v)
+
+
+@settings(max_examples=100, deadline=None)
+@given(sizes=st.lists(st.integers(0, 5), max_size=12))
+def test_largest_first_hands_out_large_items_first_and_keeps_the_order(sizes):
+    from lvdc.decoders.decode import largest_first
+
+    seen: list = []
+
+    def mapper(fn, items, sizes_given, progress):  # a pool that takes the items in turn
+        seen.extend(items)
+        assert [sizes[k] for k in items] == sizes_given
+        return [fn(it, progress=progress) for it in items]
+
+    out = largest_first(mapper, lambda k, progress: (k, progress), list(range(len(sizes))), sizes, "p")
+    assert out == [(k, "p") for k in range(len(sizes))]
+    assert [sizes[k] for k in seen] == sorted(sizes, reverse=True)
+    assert all(a < b for a, b in zip(seen, seen[1:]) if sizes[a] == sizes[b])  # ties in their order

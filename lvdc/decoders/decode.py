@@ -76,6 +76,7 @@ __all__ = [
     "MemoryRecording",
     "Mapper",
     "thread_mapper",
+    "largest_first",
     "Source",
     "source_name",
     "source_size",
@@ -301,6 +302,19 @@ def thread_mapper(workers: int) -> Mapper:
     return mapper
 
 
+def largest_first(mapper: Mapper, fn: Callable, items: list, sizes: list, progress) -> list:
+    """``mapper(fn, items, sizes, progress)`` with the items handed out largest first, the results
+    back in the items' order. A pool that takes the items in turn then ends with small ones, so the
+    last pass to finish is a short one, not a long one started late while the other cores wait
+    (the classic longest-first rule; issue 17: the second core idle at the end of the passes)."""
+    order = sorted(range(len(items)), key=lambda k: -sizes[k])  # stable: equal sizes keep their order
+    done = mapper(fn, [items[k] for k in order], [sizes[k] for k in order], progress)
+    out: list = [None] * len(items)
+    for k, r in zip(order, done):
+        out[k] = r
+    return out
+
+
 def survey(paths: list[Source], dictionary: Dictionary | None, *, progress: Callable[[int], None] | None = None,
            grr_ns: int | None = None, workers: int = 2, mapper: Mapper | None = None
            ) -> tuple[list[PassInfo], Dictionary, int]:
@@ -310,8 +324,8 @@ def survey(paths: list[Source], dictionary: Dictionary | None, *, progress: Call
     from functools import partial
 
     mapper = mapper or thread_mapper(workers)
-    results = mapper(partial(_survey_one, dictionary=dictionary), list(enumerate(paths)),
-                     [source_size(p) for p in paths], progress)
+    results = largest_first(mapper, partial(_survey_one, dictionary=dictionary), list(enumerate(paths)),
+                            [source_size(p) for p in paths], progress)
     infos = [r[0] for r in results]
     used = results[0][1] if results else None
     for (info, d) in results:

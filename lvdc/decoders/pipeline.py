@@ -39,6 +39,7 @@ from lvdc.decoders.decode import (
     emit_pass,
     expand_paths,
     find_duplicates,
+    largest_first,
     open_source,
     source_name,
     source_size,
@@ -372,9 +373,9 @@ class DecodeSession:
         # its pass's counters (the info it updated: a worker's is a copy)
         tasks = [_PassTask(i, {i.index: drop[i.index]}, {i.index: kept[i.index]}, station_of[i.index],
                            pid_of[i.index]) for i in infos]
-        results = self.mapper(partial(_emit_one, d=d, grr_ns=grr_ns, mission=mission, dump_codes=dump_codes,
-                                      sink_for=sink_for), tasks, [source_size(i.source or i.path) for i in infos],
-                              tick)
+        results = largest_first(self.mapper, partial(_emit_one, d=d, grr_ns=grr_ns, mission=mission,
+                                                     dump_codes=dump_codes, sink_for=sink_for),
+                                tasks, [source_size(i.source or i.path) for i in infos], tick)
         for k, r in enumerate(results):
             infos[k] = r[0]
         results = [r[1:] for r in results]
