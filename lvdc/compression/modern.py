@@ -80,6 +80,22 @@ PREDICTORS: tuple[tuple[int, int], ...] = (
     (3, 1), (3, 4), (3, 16), (3, 64), (3, 256), (3, 1024),
     (4, 16), (4, 64), (4, 256), (4, 1024),
 )
+# (3, 1) predicts exactly as (1, 1) does: a ramp with a look-back of one tick re-anchors at every
+# correction with the slope of the last step, which is (1, 1)'s slope, and between corrections both
+# extrapolate the same line (rec[i] = p when q = 0); the integer roundings agree, (2 d s + 1) >> 1
+# = d s. The estimate-ranked search estimates and codes it once, as (1, 1) (issue 17).
+_SLOPE_1 = PREDICTORS.index((1, 1))
+_RAMP_1 = PREDICTORS.index((3, 1))
+#: The order in which a block's candidates are estimated: those that won fixture blocks first (hold
+#: on the attitude and APS channels, the parabolas on the navigation words, the window fit on the
+#: gimbal angles), so the bounds that drop the others part-way (:func:`_estimate_all`) are tight
+#: early; the order changes no estimate and no choice.
+_ESTIMATE_ORDER = tuple(PREDICTORS.index(p) for p in (
+    (0, 0), (2, 16), (1, 1), (4, 16), (2, 8), (4, 64), (1, 2), (2, 4), (2, 32), (1, 4), (3, 16),
+    (3, 4), (1, 8), (2, 2), (1, 16), (2, 64), (1, 32), (3, 64), (1, 64), (3, 1), (4, 256),
+    (3, 256), (3, 1024), (4, 1024),
+))
+_ESTIMATE_RANK = {pi: r for r, pi in enumerate(_ESTIMATE_ORDER)}
 #: On long blocks, predictors coded over the whole block: the best ones on three probe stretches
 #: of ``_PROBE_SAMPLES`` samples each.
 N_FULL_TRIALS = 4
@@ -295,6 +311,35 @@ def _hx(cm, key, d, ctx):
     return _N_CTX + ((key % 65521) * 65537 + d * 7919) % _HASH_SIZE
 
 
+# The encoder keeps the hashed contexts of modes 2 and 3 at row _N_CTX + (h * _HASH_INV) %
+# _HASH_SIZE instead of _N_CTX + h (h = _hx's hash): a bijection of the table (_HASH_SIZE is prime),
+# so every context learns exactly as before and the bytes are the same, but the decisions of one
+# symbol, whose hashes are 7919 apart, land on consecutive rows: (A + 7919 d) * 7919^-1 = A' + d.
+# Issue 17: a mode 2/3 trial touched a random cache line of the 8 MB table for every decision
+# (130-220 ns a sample against 75-90 for mode 1).
+_HASH_INV = pow(7919, -1, _HASH_SIZE)
+
+
+@njit(cache=True, inline="always")
+def _hx_base(cm, key):
+    """The row offset of a symbol's hashed contexts in the encoder's layout (see ``_HASH_INV``)."""
+    if cm < 2:
+        return 0
+    return ((key % 65521) * 65537 % _HASH_SIZE) * _HASH_INV % _HASH_SIZE
+
+
+@njit(cache=True, inline="always")
+def _hxp(cm, hb, d, ctx):
+    """:func:`_hx` in the encoder's layout: the row of decision ``d`` (< ``_HASH_SIZE``) of the
+    symbol whose :func:`_hx_base` is ``hb``."""
+    if cm < 2:
+        return ctx
+    r = hb + d
+    if r >= _HASH_SIZE:
+        r -= _HASH_SIZE
+    return _N_CTX + r
+
+
 @njit(cache=True, inline="always")
 def _dec_symbol(st, buf, P, sh, cm, q1, q2, rep, hist, key):
     a1 = abs(q1)
@@ -500,6 +545,8 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     rec[0] = x[0]
     cs = np.empty(n, dtype=np.int64)
     cs[0] = rec[0]
+    key_mask = (1 << (11 * cm)) - 1
+    hb = _hx_base(cm, 0)
     s0, s1, s2, s3, s4 = _ramp_start(x[0], order)
     lsh = _log2_exact(look)
     q1 = 0
@@ -522,7 +569,7 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
         # mantissa bits. Written out here, not in a helper: in numba every call of a helper that
         # takes arrays pays a reference-count pair, inlined or not (issue 17: 20-50 % of a trial).
         zc, rc, sc = _contexts(cm, q1, q2, hist)
-        dc[0] = _hx(cm, key, 0, zc)
+        dc[0] = _hxp(cm, hb, 0, zc)
         m = 1
         if q == 0:
             db[0] = 0
@@ -531,14 +578,14 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
             done = False
             if rep != 0:
                 # "q == rep" and "q == -rep" first: a repeated step costs a fraction of a bit
-                dc[1] = _hx(cm, key, 1, rc)
+                dc[1] = _hxp(cm, hb, 1, rc)
                 m = 2
                 if q == rep:
                     db[1] = 1
                     done = True
                 else:
                     db[1] = 0
-                    dc[2] = _hx(cm, key, 2, rc + 1)
+                    dc[2] = _hxp(cm, hb, 2, rc + 1)
                     m = 3
                     if q == -rep:
                         db[2] = 1
@@ -547,7 +594,7 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
                         db[2] = 0
             if not done:
                 # the sign, the unary class c of |q|, its c mantissa bits (a bit tree for the top bits)
-                dc[m] = _hx(cm, key, 3, sc)
+                dc[m] = _hxp(cm, hb, 3, sc)
                 db[m] = 1 if q < 0 else 0
                 m += 1
                 mag = abs(q)
@@ -557,13 +604,13 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
                 uc = _CTX_UNARY + min(abs(q1), 2) * _N_UNARY
                 for j in range(c + 1):
                     u = min(j, _N_UNARY - 1)
-                    dc[m] = _hx(cm, key, _CTX_UNARY + u, uc + u)
+                    dc[m] = _hxp(cm, hb, _CTX_UNARY + u, uc + u)
                     db[m] = 1 if j < c else 0
                     m += 1
                 mc = _CTX_MANT + min(c, _N_UNARY - 1) * _N_MANT
                 for j in range(c):
                     slot = (mag >> (c - j)) if j < _TREE_BITS else (1 << _TREE_BITS) + j
-                    dc[m] = _hx(cm, key, mc + slot, mc + slot)
+                    dc[m] = _hxp(cm, hb, mc + slot, mc + slot)
                     db[m] = (mag >> (c - 1 - j)) & 1
                     m += 1
         for j in range(m):
@@ -615,7 +662,15 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
                 order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)],
                 cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
             )
-        q1, q2, rep, hist, key = _next_context(q, q1, rep, hist, key, use_rep, cm)
+        # _next_context, the key's modulo a mask (key * 2048 + qc >= 0: the same value, no division)
+        if q != 0 and use_rep:
+            rep = q
+        hist = _next_hist(hist, q)
+        if cm >= 2:
+            key = (key * 2048 + min(max(q, -1023), 1023) + 1023) & key_mask
+            hb = _hx_base(cm, key)
+        q2 = q1
+        q1 = q
         if pos >= limit:
             return pos
     st[0] = low
@@ -628,6 +683,8 @@ def _encode_kernel(x, k, order, look, coder, out, P, gen, limit):
     return st[4]
 
 
+_CHECK_SAMPLES = 128  # how often a candidate's running estimates meet the bounds (_estimate_into)
+_HIST_NEXT = np.arange(3 * _N_HIST, dtype=np.int64) % _N_HIST  # hist * 3 + sign -> the next hist, no modulo
 _EST_CLIP = 1023  # the estimate counts |q| <= 1023 exactly; larger q cost their Exp-Golomb length
 # workspace of _estimate_into (int64, zero between calls): the first-order counts (3 x 2047), the
 # magnitude counts of the coder-shaped estimate (3 x 1024), its zero-flag and sign counts (81 x 2 each)
@@ -636,6 +693,13 @@ _EST_MAG = 3 * _EST_W
 _EST_ZERO = _EST_MAG + 3 * (_EST_CLIP + 1)
 _EST_SIGN = _EST_ZERO + 2 * _N_HIST
 _EST_WORDS = _EST_SIGN + 2 * _N_HIST
+
+
+def x_log2_x(m: int) -> np.ndarray:
+    """``c log2 c`` for ``c = 0 .. m - 1`` (0 at 0): the table :func:`_estimate_into` keeps its
+    running estimates with."""
+    c = np.arange(m, dtype=np.float64)
+    return c * np.log2(np.maximum(c, 1.0))
 
 
 def new_estimate_workspace() -> np.ndarray:
@@ -654,21 +718,129 @@ def _binary_bits(c0, c1):
 
 
 @njit(cache=True)
-def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out):
-    """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
-    ``(cand_order[j], cand_look[j])``) into ``out[j]``: one compiled call per block (issue 17: the
-    search's Python loop over some 50 candidates dominated blocks of a few thousand samples)."""
-    n = x.shape[0]
-    rec = np.empty(max(n, 1), dtype=np.int64)
-    cs = np.empty(max(n, 1), dtype=np.int64)
-    for j in range(cand_ai.shape[0]):
-        f, s = _estimate_into(x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs)
-        out[j, 0] = f
-        out[j, 1] = s
+def _mth_smallest(vals, count, m):
+    """The ``m``-th smallest distinct value of ``vals[:count]`` (inf when there are fewer)."""
+    if m <= 0 or count == 0:
+        return np.inf
+    v = np.sort(vals[:count])
+    seen = 0
+    for i in range(count):
+        if i == 0 or v[i] != v[i - 1]:
+            seen += 1
+            if seen == m:
+                return v[i]
+    return np.inf
 
 
 @njit(cache=True)
-def _estimate_into(x, k, order, look, ws, rec, cs):
+def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior, xlx):
+    """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
+    ``(cand_order[j], cand_look[j])``) into ``out[j, :2]``: one compiled call per block (issue 17: the
+    search's Python loop over some 50 candidates dominated blocks of a few thousand samples).
+
+    A candidate is *dropped* (``out[j, 2] = 1``, its estimates those of the prefix it reached)
+    once it cannot be among the best ``m_first`` distinct first estimates, nor the best
+    ``m_variant`` of its aperture variant (0: no such rule), nor the best ``m_shaped`` distinct
+    shaped estimates: its running estimates, lower bounds of its final ones
+    (:func:`_first_sum`), exceed the ``m``-th best final estimates of the candidates already
+    done (and of ``prior``, an (m, 2) array of an earlier call's, for the first two rules). The
+    search reads only those best few, so dropping changes nothing it chooses; ``m_first = 0``
+    drops nothing. Candidates likely to be good should come first (they set the bounds).
+    ``xlx[c] = c log2 c`` for ``c <= n`` (:func:`x_log2_x`)."""
+    n = x.shape[0]
+    rec = np.empty(max(n, 1), dtype=np.int64)
+    cs = np.empty(max(n, 1), dtype=np.int64)
+    nc = cand_ai.shape[0]
+    np_ = prior.shape[0]
+    fv = np.empty(nc + np_)
+    sv = np.empty(nc + np_)
+    fv[:np_] = prior[:, 0]
+    sv[:np_] = prior[:, 1]
+    done = np_
+    vf = np.empty(nc)
+    for j in range(nc):
+        t_first = np.inf
+        t_shaped = np.inf
+        if m_first > 0:
+            t_first = _mth_smallest(fv, done, m_first)
+            t_shaped = _mth_smallest(sv, done, m_shaped)
+            if m_variant > 0:
+                cnt = 0
+                for i in range(j):
+                    if cand_ai[i] == cand_ai[j] and out[i, 2] == 0:
+                        vf[cnt] = out[i, 0]
+                        cnt += 1
+                t_first = max(t_first, _mth_smallest(vf, cnt, m_variant))
+        f, s, dropped = _estimate_into(
+            x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs, t_first, t_shaped, xlx
+        )
+        out[j, 0] = f
+        out[j, 1] = s
+        out[j, 2] = 1.0 if dropped else 0.0
+        if not dropped:
+            fv[done] = f
+            sv[done] = s
+            done += 1
+
+
+@njit(cache=True)
+def _first_sum(ws, qlo, qhi, learn, extra, clear):
+    """The first estimate (see :func:`_estimate_into`) from the counts in ``ws`` of the q seen so
+    far (``qlo <= q <= qhi``; ``learn`` = log2(n)/2 of the whole block), the counts zeroed when
+    ``clear``. Each term only grows as q are counted (a context's ``N H`` = ``N log N - sum c log
+    c`` grows by one count, since ``x log x`` is convex; the learning terms grow with the values
+    seen), so on the q of a prefix this is a lower bound of the block's estimate (issue 17)."""
+    w = _EST_W
+    first = extra
+    for c in range(3):
+        tot = 0
+        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
+            tot += ws[c * w + j]
+        if tot == 0:
+            continue
+        lt = np.log2(tot)
+        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
+            v = ws[c * w + j]
+            if v > 0:
+                first += v * (lt - np.log2(v)) + learn
+                if clear:
+                    ws[c * w + j] = 0
+    return first
+
+
+@njit(cache=True)
+def _shaped_sum(ws, qlo, qhi, learn, extra, clear):
+    """The shaped estimate, as :func:`_first_sum` the first (a lower bound on a prefix too: a
+    binary context's cost grows with each count, from 0 while it is certain)."""
+    shaped = extra
+    for h in range(_N_HIST):
+        shaped += _binary_bits(ws[_EST_ZERO + 2 * h], ws[_EST_ZERO + 2 * h + 1])
+        shaped += _binary_bits(ws[_EST_SIGN + 2 * h], ws[_EST_SIGN + 2 * h + 1])
+        if clear:
+            ws[_EST_ZERO + 2 * h] = 0
+            ws[_EST_ZERO + 2 * h + 1] = 0
+            ws[_EST_SIGN + 2 * h] = 0
+            ws[_EST_SIGN + 2 * h + 1] = 0
+    mmax = max(-qlo, qhi)
+    for c in range(3):
+        base = _EST_MAG + c * (_EST_CLIP + 1)
+        tot = 0
+        for j in range(1, mmax + 1):
+            tot += ws[base + j]
+        if tot == 0:
+            continue
+        lt = np.log2(tot)
+        for j in range(1, mmax + 1):
+            v = ws[base + j]
+            if v > 0:
+                shaped += v * (lt - np.log2(v)) + min(learn, 2.0 * np.floor(np.log2(j)) + 1.0)
+                if clear:
+                    ws[base + j] = 0
+    return shaped
+
+
+@njit(cache=True)
+def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped, xlx):
     """Two cheap estimates, in bits, of coding x with one predictor (issue 17); nothing is coded.
 
     The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q), in
@@ -685,11 +857,14 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
       misses on small payloads (ZDS@8000: ``first`` ranked the best predictor 10th; this, 3rd),
       while ``first`` ranks the dense channels better where the value-history coders win (ERRP).
 
-    Returns ``(first, shaped)``. The search codes the best few by each.
+    Returns ``(first, shaped, dropped)``: at 1/16, 1/8, 1/4 and 1/2 of the block the estimates so far
+    (lower bounds of the final ones) are compared with ``t_first`` and ``t_shaped``; once both
+    exceed them the loop stops there and returns them with ``dropped`` true. The search codes
+    the best few by each estimate.
     """
     n = x.shape[0]
     if n < 2:
-        return 0.0, 0.0
+        return 0.0, 0.0, False
     w = _EST_W
     rec[0] = x[0]
     cs[0] = x[0]
@@ -701,29 +876,64 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
     extra = 0.0
     qlo = 0
     qhi = 0
+    # Every _CHECK_SAMPLES q, lower bounds of the final estimates (see _first_sum) are held
+    # against t_first and t_shaped; both above: the candidate is dropped (issue 17). They are kept
+    # as q are counted, from ``xlx[c] = c log2 c`` (a context's N H = xlx[N] - the sum of xlx[c]
+    # over its values): the first estimate of the q so far, and the shaped one's magnitude part
+    # (its binary contexts, >= 0, left out: keeping them cost more than they dropped).
+    track = t_first < np.inf and t_shaped < np.inf
+    check = _CHECK_SAMPLES if track else n
+    learn = 0.5 * np.log2(n)
+    seen_first = 0.0  # learn for each (context, value) seen
+    seen_shaped = 0.0  # the new-magnitude charges
+    s_first = 0.0  # sum of xlx[count] over the first estimate's (context, value) counts
+    s_mag = 0.0  # the same over the shaped estimate's magnitude counts
+    n_ctx = np.zeros(3, dtype=np.int64)  # q counted per context of the first estimate
+    n_mag = np.zeros(3, dtype=np.int64)  # magnitudes counted per context of the shaped one
     for i in range(1, n):
+        if i == check:
+            # (the margin covers the float rounding of the final sums)
+            lb_first = extra + seen_first + xlx[n_ctx[0]] + xlx[n_ctx[1]] + xlx[n_ctx[2]] - s_first
+            lb_shaped = extra + seen_shaped + xlx[n_mag[0]] + xlx[n_mag[1]] + xlx[n_mag[2]] - s_mag
+            if lb_first > t_first * (1 + 1e-9) + 1e-6 and lb_shaped > t_shaped * (1 + 1e-9) + 1e-6:
+                pf = _first_sum(ws, qlo, qhi, learn, extra, True)
+                return pf, _shaped_sum(ws, qlo, qhi, learn, extra, True), True
+            check += _CHECK_SAMPLES
         p = _predict(
-            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)], rec[s0],
-            s0, s1, s2, s3, s4, i, order, look, lsh,
+            rec[i - 1], rec[max(i - 1 - look, 0)], rec[max(i - 1 - 2 * look, 0)] if order == 2 else 0,
+            rec[s0], s0, s1, s2, s3, s4, i, order, look, lsh,
         )
         s = 2 * k[i] + 1
         d = x[i] - p + k[i]
         q = 0 if 0 <= d < s else d // s  # most q are 0: no division for them
         rec[i] = p + q * s
-        cs[i] = cs[i - 1] + rec[i]
+        if order == 4:  # only the window fit reads the running sums
+            cs[i] = cs[i - 1] + rec[i]
         if order >= 3 and (q != 0 or i - s0 >= _WINDOW_REBASE):
             h = min(look // 2, (i + 1) // 2)
-            s0, s1, s2, s3, s4 = _after_scalars(
-                order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)],
-                cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
-            )
+            if order == 4:
+                s0, s1, s2, s3, s4 = _after_scalars(
+                    order, look, i, q, s0, s1, s2, s3, s4, rec[i], 0,
+                    cs[i], cs[i - h], cs[i - 2 * h] if i >= 2 * h else 0,
+                )
+            else:
+                s0, s1, s2, s3, s4 = _after_scalars(
+                    order, look, i, q, s0, s1, s2, s3, s4, rec[i], rec[i - min(look, i)], 0, 0, 0,
+                )
         qc = min(max(q, -_EST_CLIP), _EST_CLIP)
-        ws[ctx * w + qc + _EST_CLIP] += 1
+        b = ctx * w + qc + _EST_CLIP
+        v = ws[b]
+        ws[b] = v + 1
+        if v == 0:
+            seen_first += learn
         qlo = min(qlo, qc)
         qhi = max(qhi, qc)
+        if track:
+            s_first += xlx[v + 1] - xlx[v]
+            n_ctx[ctx] += 1
         if q == 0:
             ws[_EST_ZERO + 2 * hist] += 1
-            hist = (hist * 3) % _N_HIST
+            hist = _HIST_NEXT[hist * 3]
             ctx = 0
         else:
             extra_q = 0.0
@@ -732,53 +942,25 @@ def _estimate_into(x, k, order, look, ws, rec, cs):
             extra += extra_q
             ws[_EST_ZERO + 2 * hist + 1] += 1
             mag = abs(qc)
-            ws[_EST_MAG + min(a1, 2) * (_EST_CLIP + 1) + mag] += 1
+            b = _EST_MAG + min(a1, 2) * (_EST_CLIP + 1) + mag
+            v = ws[b]
+            ws[b] = v + 1
+            if v == 0:
+                seen_shaped += min(learn, 2.0 * np.floor(np.log2(mag)) + 1.0)
+            if track:
+                s_mag += xlx[v + 1] - xlx[v]
+                n_mag[min(a1, 2)] += 1
             if q > 0:
                 ws[_EST_SIGN + 2 * hist] += 1
-                hist = (hist * 3 + 1) % _N_HIST
+                hist = _HIST_NEXT[hist * 3 + 1]
                 ctx = 1
             else:
                 ws[_EST_SIGN + 2 * hist + 1] += 1
-                hist = (hist * 3 + 2) % _N_HIST
+                hist = _HIST_NEXT[hist * 3 + 2]
                 ctx = 2
         a1 = abs(q)
-    learn = 0.5 * np.log2(n)
-    first = extra
-    for c in range(3):
-        tot = 0
-        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
-            tot += ws[c * w + j]
-        if tot == 0:
-            continue
-        lt = np.log2(tot)
-        for j in range(qlo + _EST_CLIP, qhi + _EST_CLIP + 1):
-            v = ws[c * w + j]
-            if v > 0:
-                first += v * (lt - np.log2(v)) + learn
-                ws[c * w + j] = 0
-    shaped = extra
-    for h in range(_N_HIST):
-        shaped += _binary_bits(ws[_EST_ZERO + 2 * h], ws[_EST_ZERO + 2 * h + 1])
-        shaped += _binary_bits(ws[_EST_SIGN + 2 * h], ws[_EST_SIGN + 2 * h + 1])
-        ws[_EST_ZERO + 2 * h] = 0
-        ws[_EST_ZERO + 2 * h + 1] = 0
-        ws[_EST_SIGN + 2 * h] = 0
-        ws[_EST_SIGN + 2 * h + 1] = 0
-    mmax = max(-qlo, qhi)
-    for c in range(3):
-        base = _EST_MAG + c * (_EST_CLIP + 1)
-        tot = 0
-        for j in range(1, mmax + 1):
-            tot += ws[base + j]
-        if tot == 0:
-            continue
-        lt = np.log2(tot)
-        for j in range(1, mmax + 1):
-            v = ws[base + j]
-            if v > 0:
-                shaped += v * (lt - np.log2(v)) + min(learn, 2.0 * np.floor(np.log2(j)) + 1.0)
-                ws[base + j] = 0
-    return first, shaped
+    first = _first_sum(ws, qlo, qhi, learn, extra, True)
+    return first, _shaped_sum(ws, qlo, qhi, learn, extra, True), False
 
 
 @njit(cache=True)
@@ -874,6 +1056,7 @@ class _Workspaces(threading.local):
     def __init__(self) -> None:
         self.P: np.ndarray | None = None
         self.est = new_estimate_workspace()
+        self.xlx = x_log2_x(1 << 16)
         self.gen = 0
 
 
@@ -902,21 +1085,33 @@ class _Trials:
         self._ws.gen += 1
         return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen, limit))
 
-    def estimates(self, x: np.ndarray, kk: np.ndarray, cands) -> list[tuple[float, float, int, int]]:
+    def estimates(self, x: np.ndarray, kk: np.ndarray, cands, reads=(0, 0, 0), prior=()) -> list[tuple[float, float, int, int]]:
         """``(first, shaped, variant, predictor)`` of every ``(variant, predictor)`` in ``cands``,
-        the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`)."""
+        the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`).
+
+        ``reads = (m_first, m_shaped, m_variant)``: only the candidates that can be among the best
+        ``m_first`` distinct first estimates (with ``prior``, earlier ``(first, shaped, ...)``
+        results, counted), the best ``m_variant`` of their variant or the best ``m_shaped``
+        distinct shaped estimates are returned; the others are dropped part-way (issue 17).
+        The candidates are estimated in :data:`_ESTIMATE_ORDER`, likely winners first."""
         if not cands:
             return []
+        cands = sorted(cands, key=lambda c: (_ESTIMATE_RANK[c[1]], c[0]))
         ai = np.array([a for a, _ in cands], dtype=np.int64)
         pred = np.array([PREDICTORS[p] for _, p in cands], dtype=np.int64)
-        out = np.empty((len(cands), 2), dtype=np.float64)
-        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out)
-        return [(float(f), float(s), a, p) for (f, s), (a, p) in zip(out.tolist(), cands)]
+        out = np.empty((len(cands), 3), dtype=np.float64)
+        pr = np.array([r[:2] for r in prior], dtype=np.float64).reshape(-1, 2)
+        if self._ws.xlx.shape[0] <= x.shape[0]:
+            self._ws.xlx = x_log2_x(2 * x.shape[0])
+        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr, self._ws.xlx)
+        return [(float(f), float(s), a, p) for (f, s, dropped), (a, p) in zip(out.tolist(), cands) if not dropped]
 
 
 def _aperture_changes(k: np.ndarray) -> np.ndarray:
     if k.size == 0:
         return np.zeros((0, 2), dtype=np.int64)
+    if k.min() == k.max():  # a constant aperture, the usual block: one pair, no diff of the block
+        return np.array([[0, k[0]]], dtype=np.int64)
     at = np.flatnonzero(np.diff(k, prepend=k[0] - 1) != 0)
     return np.stack([at, k[at]], axis=1).astype(np.int64)
 
@@ -926,6 +1121,55 @@ def _expand_aperture(changes: np.ndarray, n: int) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     counts = np.diff(np.append(changes[:, 0], n))
     return np.repeat(changes[:, 1], counts).astype(np.int64)
+
+
+@njit(cache=True)
+def _common_steps(x, m):
+    """The ``m`` most common non-zero steps ``|x[i+1] - x[i]|``, the most common first, ties to the
+    smaller step (as ``np.unique`` then a stable sort by count would give them), in one compiled
+    pass (issue 17: the NumPy version's temporaries cost ~3 % of a short block's search)."""
+    n = x.shape[0]
+    d = np.empty(max(n - 1, 0), dtype=np.int64)
+    cnt = 0
+    dmax = 0
+    for i in range(n - 1):
+        v = abs(x[i + 1] - x[i])
+        if v > 0:
+            d[cnt] = v
+            cnt += 1
+            dmax = max(dmax, v)
+    if dmax < 4 * cnt + 1024:  # a table of counts by step, no sort
+        counts = np.zeros(dmax + 1, dtype=np.int64)
+        for i in range(cnt):
+            counts[d[i]] += 1
+        vals = np.arange(dmax + 1)
+    else:
+        ds = np.sort(d[:cnt])
+        vals = np.empty(cnt, dtype=np.int64)
+        counts = np.zeros(cnt, dtype=np.int64)
+        u = -1
+        for i in range(cnt):
+            if u < 0 or ds[i] != vals[u]:
+                u += 1
+                vals[u] = ds[i]
+            counts[u] += 1
+        vals = vals[: u + 1]
+        counts = counts[: u + 1]
+    top = np.empty(m, dtype=np.int64)
+    found = 0
+    for j in range(m):
+        best = 0
+        at = -1
+        for i in range(counts.shape[0]):
+            if counts[i] > best:  # strictly: the first (smallest) step of the largest count
+                best = counts[i]
+                at = i
+        if at < 0:
+            break
+        top[found] = vals[at]
+        found += 1
+        counts[at] = 0
+    return top[:found]
 
 
 def _effective_apertures(x: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
@@ -940,19 +1184,9 @@ def _effective_apertures(x: np.ndarray, k: np.ndarray) -> list[np.ndarray]:
     out = [k]
     if k.size < 2 or k.max() == 0:
         return out
-    d = np.abs(np.diff(x))
-    d = d[d > 0]
-    if d.size == 0:
-        return out
-    if d.max() < 4 * d.size + 1024:  # the distinct steps and their counts, ascending (as np.unique), without a sort
-        counts = np.bincount(d)
-        vals = np.flatnonzero(counts)
-        counts = counts[vals]
-    else:
-        vals, counts = np.unique(d, return_counts=True)
     kmax = int(k.max())
     seen = set()
-    for g in vals[np.argsort(-counts, kind="stable")[:3]]:
+    for g in _common_steps(x, 3):
         for kk in range(min(kmax - 1, _MAX_ALIGNED_APERTURE_LSB), 0, -1):
             if int(g) % (2 * kk + 1) == 0:
                 if kk not in seen and len(seen) < 2:
@@ -1040,13 +1274,28 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     kk = np.stack(variants)
     kks = np.stack([_stretches(v, _PROBE_SAMPLES) for v in variants]) if probed else kk
     preds = [int(pi) for pi in predictors]
+    if _SLOPE_1 in preds and _RAMP_1 in preds:
+        # the ramp (3, 1) is the slope (1, 1) under another name, and the earlier index wins ties
+        preds.remove(_RAMP_1)
     # (first, shaped, aperture variant, predictor): every predictor at the given aperture; the
     # reduced apertures try only its best few by each estimate (the aperture changes the cost,
     # rarely the predictor's rank: issue 17, every fixture block's best pair is among them)
-    ranked = enc.estimates(xs, kks, [(0, pi) for pi in preds])
+    # Only the best few by each estimate are read below, so the others are dropped part-way, as
+    # soon as their running estimates (lower bounds) pass the best few's (exact: the same choices;
+    # issue 17): ``reads`` is how many each step reads. The reduced apertures' candidates count
+    # the given aperture's as well; the last step before coding reads only the finalists.
+    if long_block:
+        reads = (N_PROBES_CODED, max(N_SHAPED_PROBES, N_PER_APERTURE), 0)
+    elif probed:
+        reads = (max(N_REESTIMATED, N_PER_APERTURE), max(N_SHAPED_PROBES, N_PER_APERTURE), N_PER_VARIANT)
+    else:
+        reads = (N_PER_APERTURE, max(N_PER_APERTURE, N_SHAPED_SMALL), 0)
+    final_reads = (1, N_SHAPED_SMALL, 0)
+    ranked = enc.estimates(xs, kks, [(0, pi) for pi in preds], reads)
     if len(variants) > 1:
         top = {r[3] for r in _by_first(ranked)[:N_PER_APERTURE]} | {r[3] for r in _by_shaped(ranked)[:N_PER_APERTURE]}
-        ranked += enc.estimates(xs, kks, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top])
+        ranked += enc.estimates(xs, kks, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top],
+                                final_reads if not probed else reads, ranked)
     if probed and not long_block:
         # the probes' best few by the first estimate (each variant's best two among them) and the
         # best few by the shaped one, re-estimated on the whole block
@@ -1055,7 +1304,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         for ai in range(len(variants)):
             keep += [p for p in _distinct([r for r in first if r[2] == ai], N_PER_VARIANT) if p not in keep]
         keep += [p for p in _distinct(_by_shaped(ranked), N_SHAPED_PROBES) if p not in keep]
-        ranked = enc.estimates(x, kk, keep)
+        ranked = enc.estimates(x, kk, keep, final_reads)
     if long_block:
         return _code_long(x, variants, kk, ranked, xs, enc)
     # Coded with the base coder: the best by the first estimate and the best few by the shaped one
@@ -1096,8 +1345,13 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
             # modes' cost by up to ~15 %: they learn slowly; ERRP@2000 wins 10 % with mode 3
             # whole at 1.04 on the probes, while THETX's 1.25-1.27 lose whole too)
             cap = (1 + _CODER_SCREEN_MARGIN) * enc.code(xs, kks[ai], order, look, _BASE_CODER)
-            passed = {c for c in (_BASE_CODER | 1, *_ALT_CODERS[:2])
+            # mode 2 with the repeat flags is screened only where the flags or mode 2 alone pass
+            # (on every fixture block it passes only there; issue 17: a probe coding saved on the
+            # dense channels, where all three fail)
+            passed = {c for c in (_BASE_CODER | 1, _ALT_CODERS[0])
                       if enc.code(xs, kks[ai], order, look, c, int(cap) + 1) < cap}
+            if passed and enc.code(xs, kks[ai], order, look, _ALT_CODERS[1], int(cap) + 1) < cap:
+                passed.add(_ALT_CODERS[1])
         for coder in (_BASE_CODER | 1, *_ALT_CODERS):
             if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2]:
                 break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
@@ -1119,10 +1373,19 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     # the estimate misranks the window-fit ramps on short probes: the best few by estimate are
     # re-ranked by coding the probes
     by_first = [(ai, pi) for _, _, ai, pi in _by_first(ranked)]
-    coded_probes = sorted(
-        (enc.code(xs, _stretches(variants[ai], _PROBE_SAMPLES), *PREDICTORS[pi], 0), ai, pi)
-        for ai, pi in by_first[:N_PROBES_CODED]
-    )
+    # Only the N_FINALISTS best distinct probe costs are read below, so each probe is coded with
+    # the limit of the second best distinct cost so far, plus one: a trial that reaches it is
+    # strictly behind two others and can be stopped (exact; issue 17: the losers' probes were
+    # coded to their end)
+    coded_probes = []
+    best_two: list[int] = []
+    for ai, pi in by_first[:N_PROBES_CODED]:
+        limit = best_two[N_FINALISTS - 1] + 1 if len(best_two) >= N_FINALISTS else _NO_LIMIT
+        nb = enc.code(xs, _stretches(variants[ai], _PROBE_SAMPLES), *PREDICTORS[pi], 0, limit)
+        coded_probes.append((nb, ai, pi))
+        if nb < limit and nb not in best_two:
+            best_two = sorted(best_two + [nb])[:N_FINALISTS]
+    coded_probes.sort()
     finalists: list[tuple[float, int, int]] = []
     seen: set[float] = set()
     per_variant = [0] * len(variants)
@@ -1138,6 +1401,7 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     # (CHIZ@8000: the first estimate put the best predictor 13th); the probes of a sparse channel
     # may hold no change at all, so the shaped estimate's best few are re-estimated whole
     to_code = [(ai, pi) for est, ai, pi in finalists if est <= (1 + _NEAR_TIE) * finalists[0][0]]
+    screened = set(to_code)  # may be dropped on the short probe; the shaped estimate's pick below not
     by_shaped = _by_shaped(ranked)
     if by_shaped[0][1] * x.shape[0] / xs.shape[0] < 8 * SMALL_PAYLOAD_BYTES:
         whole = min((s, ai, pi) for _, s, ai, pi in enc.estimates(x, kk, _distinct(by_shaped, N_SHAPED_PROBES)))
@@ -1146,7 +1410,17 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
     coded: list[tuple[int, int, int, int, np.ndarray]] = []  # (bytes, alt probe, predictor, coder, apertures)
     kept = np.empty(0, dtype=np.uint8)
     xl = _stretches(x, _CODER_PROBE_SAMPLES)
+    short_probe = {(ai, pi): nb for nb, ai, pi in coded_probes}
+    leader = None
     for ai, pi in to_code:
+        if leader is not None and (ai, pi) in screened and leader in short_probe and (
+            short_probe[ai, pi] > (1 + _CODER_SCREEN_MARGIN) * short_probe[leader]
+        ):
+            # clearly behind the leader on the short probe already coded (THETX@8000, ERRY@8000:
+            # +20 %): the longer coder probe would drop it too (issue 17: 0.6 n of codings saved);
+            # not the shaped estimate's pick of a small payload, whose probes may hold no change
+            # (CHIZ@8000)
+            continue
         order, look = PREDICTORS[pi]
         kl = _stretches(variants[ai], _CODER_PROBE_SAMPLES)
         probe = {_BASE_CODER: enc.code(xl, kl, order, look, _BASE_CODER)}
@@ -1159,16 +1433,23 @@ def _code_long(x, variants, kk, ranked, xs, enc: _Trials) -> tuple[int, int, int
         if not coded or nb < coded[0][0]:
             kept = enc.out[:nb].copy()
             coded.insert(0, (nb, probe[base], pi, base, variants[ai]))
+            leader = (ai, pi)
     nb, probe_base, pi, base, k_used = coded[0]
     order, look = PREDICTORS[pi]
     kl = _stretches(k_used, _CODER_PROBE_SAMPLES)
     # an alternative coder is coded whole only if its probe beats the base coder's; three-value
     # histories (mode 3) are probed only where two-value ones (mode 2) beat it, as on short blocks
-    probe = {c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS[:2]}
-    if min(probe.values()) < probe_base:
+    # Mode 2 is first screened on the short probe (the estimate's stretches, a third of the longer
+    # one), within _CODER_SCREEN_MARGIN of the base coder there as on shorter blocks: on a channel
+    # where it loses by far (THETX, ERRY @8000) that saves its two longer probes (issue 17)
+    ks = _stretches(k_used, _PROBE_SAMPLES)
+    cap = (1 + _CODER_SCREEN_MARGIN) * enc.code(xs, ks, order, look, base)
+    screened = [c for c in _ALT_CODERS[:2] if enc.code(xs, ks, order, look, c, int(cap) + 1) < cap]
+    probe = {c: enc.code(xl, kl, order, look, c, probe_base) for c in screened}
+    if probe and min(probe.values()) < probe_base:
         probe.update({c: enc.code(xl, kl, order, look, c, probe_base) for c in _ALT_CODERS[2:]})
-    alt = min(probe, key=lambda c: (probe[c], _ALT_CODERS.index(c)))
-    if probe[alt] < probe_base:
+    alt = min(probe, key=lambda c: (probe[c], _ALT_CODERS.index(c))) if probe else base
+    if probe and probe[alt] < probe_base:
         nb_alt = enc.code(x, k_used, order, look, alt, nb)
         if nb_alt < nb:
             return nb_alt, pi, alt, k_used
