@@ -125,6 +125,8 @@ N_SHAPED_PROBES = 4
 #: Blocks of ``_ESTIMATE_WHOLE_SAMPLES`` to ``LONG_BLOCK_SAMPLES``: the probes' best pairs by the
 #: first estimate re-estimated whole, with each aperture's best ``N_PER_VARIANT``.
 N_REESTIMATED = 4
+#: More candidates than this sharing the best estimates of a probe's stretches: they rank nothing.
+_MAX_TIED = 4
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
 #: each estimate only.
 N_PER_APERTURE = 4
@@ -733,7 +735,7 @@ def _mth_smallest(vals, count, m):
 
 
 @njit(cache=True)
-def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior, xlx):
+def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior, xlx, seg):
     """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
     ``(cand_order[j], cand_look[j])``) into ``out[j, :2]``: one compiled call per block (issue 17: the
     search's Python loop over some 50 candidates dominated blocks of a few thousand samples).
@@ -746,8 +748,18 @@ def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_sha
     done (and of ``prior``, an (m, 2) array of an earlier call's, for the first two rules). The
     search reads only those best few, so dropping changes nothing it chooses; ``m_first = 0``
     drops nothing. Candidates likely to be good should come first (they set the bounds).
-    ``xlx[c] = c log2 c`` for ``c <= n`` (:func:`x_log2_x`)."""
+    ``xlx[c] = c log2 c`` for ``c <= n`` (:func:`x_log2_x`).
+
+    ``seg > 0``: x (and each ``kk[a]``) is a probe of stretches of ``seg`` samples end to end
+    (:func:`_stretches`), each estimated as a block of its own and the estimates summed: a closed
+    loop run across a stretch's end would carry the jump between two distant parts of the block
+    into its look-back, which misranks the long look-backs on smooth channels (issue 17: gimbal and
+    navigation blocks of 14,000-30,000 samples, the best predictor 12th-39th on such probes,
+    0th-4th on separate stretches). A sum of estimates whose running parts are lower bounds is
+    bounded by the stretches done plus the running part, so the drops stay exact."""
     n = x.shape[0]
+    if seg <= 0:
+        seg = max(n, 1)
     rec = np.empty(max(n, 1), dtype=np.int64)
     cs = np.empty(max(n, 1), dtype=np.int64)
     nc = cand_ai.shape[0]
@@ -771,9 +783,19 @@ def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_sha
                         vf[cnt] = out[i, 0]
                         cnt += 1
                 t_first = max(t_first, _mth_smallest(vf, cnt, m_variant))
-        f, s, dropped = _estimate_into(
-            x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs, t_first, t_shaped, xlx
-        )
+        f = 0.0
+        s = 0.0
+        dropped = False
+        for s0 in range(0, n, seg):
+            s1 = min(s0 + seg, n)
+            fp, sp, dropped = _estimate_into(
+                x[s0:s1], kk[cand_ai[j], s0:s1], cand_order[j], cand_look[j], ws, rec, cs,
+                t_first - f, t_shaped - s, xlx,
+            )
+            f += fp
+            s += sp
+            if dropped:
+                break
         out[j, 0] = f
         out[j, 1] = s
         out[j, 2] = 1.0 if dropped else 0.0
@@ -1085,7 +1107,7 @@ class _Trials:
         self._ws.gen += 1
         return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen, limit))
 
-    def estimates(self, x: np.ndarray, kk: np.ndarray, cands, reads=(0, 0, 0), prior=()) -> list[tuple[float, float, int, int]]:
+    def estimates(self, x: np.ndarray, kk: np.ndarray, cands, reads=(0, 0, 0), prior=(), seg: int = 0) -> list[tuple[float, float, int, int]]:
         """``(first, shaped, variant, predictor)`` of every ``(variant, predictor)`` in ``cands``,
         the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`).
 
@@ -1093,7 +1115,8 @@ class _Trials:
         ``m_first`` distinct first estimates (with ``prior``, earlier ``(first, shaped, ...)``
         results, counted), the best ``m_variant`` of their variant or the best ``m_shaped``
         distinct shaped estimates are returned; the others are dropped part-way (issue 17).
-        The candidates are estimated in :data:`_ESTIMATE_ORDER`, likely winners first."""
+        The candidates are estimated in :data:`_ESTIMATE_ORDER`, likely winners first. ``seg > 0``:
+        x is a probe of stretches of ``seg`` samples, each estimated on its own."""
         if not cands:
             return []
         cands = sorted(cands, key=lambda c: (_ESTIMATE_RANK[c[1]], c[0]))
@@ -1103,7 +1126,7 @@ class _Trials:
         pr = np.array([r[:2] for r in prior], dtype=np.float64).reshape(-1, 2)
         if self._ws.xlx.shape[0] <= x.shape[0]:
             self._ws.xlx = x_log2_x(2 * x.shape[0])
-        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr, self._ws.xlx)
+        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr, self._ws.xlx, seg)
         return [(float(f), float(s), a, p) for (f, s, dropped), (a, p) in zip(out.tolist(), cands) if not dropped]
 
 
@@ -1291,11 +1314,31 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     else:
         reads = (N_PER_APERTURE, max(N_PER_APERTURE, N_SHAPED_SMALL), 0)
     final_reads = (1, N_SHAPED_SMALL, 0)
-    ranked = enc.estimates(xs, kks, [(0, pi) for pi in preds], reads)
-    if len(variants) > 1:
-        top = {r[3] for r in _by_first(ranked)[:N_PER_APERTURE]} | {r[3] for r in _by_shaped(ranked)[:N_PER_APERTURE]}
-        ranked += enc.estimates(xs, kks, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top],
-                                final_reads if not probed else reads, ranked)
+
+    def rank(xe, kke, seg=0):
+        ranked = enc.estimates(xe, kke, [(0, pi) for pi in preds], reads, seg=seg)
+        if len(variants) > 1:
+            top = {r[3] for r in _by_first(ranked)[:N_PER_APERTURE]} | {r[3] for r in _by_shaped(ranked)[:N_PER_APERTURE]}
+            ranked += enc.estimates(xe, kke, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top],
+                                    final_reads if not probed else reads, ranked, seg)
+        return ranked
+
+    if not probed:
+        ranked = rank(x, kk)
+    elif long_block:
+        ranked = rank(xs, kks)
+    else:
+        # Ranked on the probe's stretches each on its own: a closed loop run across a stretch's
+        # end carries the jump between two distant parts of the block into its look-back, which
+        # misranks the long look-backs of smooth channels (issue 17: gimbal and navigation blocks
+        # of 14,000-30,000 samples of bench_dpcm.py --scan, the best predictor 12th-39th on the
+        # probe as one block, 0th-4th on its stretches). Where the stretches hold almost no change
+        # (a sparse channel: CHIZ@2000, every predictor's estimates equal) they rank nothing, and
+        # the probe is ranked as one block (its jumps tell the predictors apart).
+        ranked = rank(xs, kks, _PROBE_SAMPLES)
+        best = min((f, s) for f, s, _, _ in ranked)
+        if sum((f, s) == best for f, s, _, _ in ranked) > _MAX_TIED:
+            ranked = rank(xs, kks)
     if probed and not long_block:
         # the probes' best few by the first estimate (each variant's best two among them) and the
         # best few by the shaped one, re-estimated on the whole block
