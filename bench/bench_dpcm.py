@@ -132,9 +132,9 @@ class _Profile:
         ``self.n_<key>``."""
         prof = self
 
-        def timed(trials, *args):
+        def timed(trials, *args, **kwargs):
             t0 = time.thread_time()
-            r = method(trials, *args)
+            r = method(trials, *args, **kwargs)
             setattr(prof, key, getattr(prof, key) + time.thread_time() - t0)
             setattr(prof, f"n_{key}", getattr(prof, f"n_{key}") + 1)
             return r

@@ -298,7 +298,7 @@ def test_the_estimates_follow_their_definition_on_a_lossless_hold(seed, n, sprea
     out = np.empty((1, 3))
     _estimate_all(x, np.zeros((1, n), dtype=np.int64), np.zeros(1, dtype=np.int64),
                   np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), ws, out, 0, 0, 0, np.zeros((0, 2)),
-                  x_log2_x(n + 1), 0)
+                  x_log2_x(n + 1), 0, 0.0)
     assert not ws.any()  # left zeroed for the next call
     assert out[0, 2] == 0  # nothing dropped without bounds
     learn = 0.5 * np.log2(n)

@@ -122,11 +122,14 @@ _CODER_SCREEN_MARGIN = 0.10
 #: ``LONG_BLOCK_SAMPLES``), and how many by it are coded: ``N_SHAPED_SMALL`` when the best shaped
 #: estimate is under ``SMALL_PAYLOAD_BYTES`` (coding is cheap there and the estimates err most).
 N_SHAPED_PROBES = 4
+N_SHAPED_STRETCHES = 5  # the same on a probe's stretches each on its own (blocks up to LONG_BLOCK_SAMPLES)
 #: Blocks of ``_ESTIMATE_WHOLE_SAMPLES`` to ``LONG_BLOCK_SAMPLES``: the probes' best pairs by the
 #: first estimate re-estimated whole, with each aperture's best ``N_PER_VARIANT``.
 N_REESTIMATED = 4
 #: More candidates than this sharing the best estimates of a probe's stretches: they rank nothing.
 _MAX_TIED = 4
+_SCREEN_PROJECTED = 0.9
+_SCREEN_FROM = 16
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
 #: each estimate only.
 N_PER_APERTURE = 4
@@ -735,7 +738,7 @@ def _mth_smallest(vals, count, m):
 
 
 @njit(cache=True)
-def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior, xlx, seg):
+def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior, xlx, seg, proj):
     """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
     ``(cand_order[j], cand_look[j])``) into ``out[j, :2]``: one compiled call per block (issue 17: the
     search's Python loop over some 50 candidates dominated blocks of a few thousand samples).
@@ -790,7 +793,7 @@ def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_sha
             s1 = min(s0 + seg, n)
             fp, sp, dropped = _estimate_into(
                 x[s0:s1], kk[cand_ai[j], s0:s1], cand_order[j], cand_look[j], ws, rec, cs,
-                t_first - f, t_shaped - s, xlx,
+                t_first - f, t_shaped - s, xlx, proj, f, s, s0, n,
             )
             f += fp
             s += sp
@@ -862,7 +865,8 @@ def _shaped_sum(ws, qlo, qhi, learn, extra, clear):
 
 
 @njit(cache=True)
-def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped, xlx):
+def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped, xlx, proj=0.0, f_before=0.0, s_before=0.0,
+                   i_before=0, n_total=0):
     """Two cheap estimates, in bits, of coding x with one predictor (issue 17); nothing is coded.
 
     The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q), in
@@ -917,7 +921,15 @@ def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped, xlx):
             # (the margin covers the float rounding of the final sums)
             lb_first = extra + seen_first + xlx[n_ctx[0]] + xlx[n_ctx[1]] + xlx[n_ctx[2]] - s_first
             lb_shaped = extra + seen_shaped + xlx[n_mag[0]] + xlx[n_mag[1]] + xlx[n_mag[2]] - s_mag
-            if lb_first > t_first * (1 + 1e-9) + 1e-6 and lb_shaped > t_shaped * (1 + 1e-9) + 1e-6:
+            drop = lb_first > t_first * (1 + 1e-9) + 1e-6 and lb_shaped > t_shaped * (1 + 1e-9) + 1e-6
+            if proj > 0 and not drop and _SCREEN_FROM * (i_before + i) >= n_total:
+                # the screen (heuristic): both estimates so far, their entropy parts projected to
+                # the whole probe or block (the learning charges are paid up front, not per
+                # sample), ``proj`` times the bounds or more
+                frac = n_total / (i_before + i)
+                drop = ((f_before + lb_first - seen_first) * frac + seen_first > (t_first + f_before) * proj
+                        and (s_before + lb_shaped - seen_shaped) * frac + seen_shaped > (t_shaped + s_before) * proj)
+            if drop:
                 pf = _first_sum(ws, qlo, qhi, learn, extra, True)
                 return pf, _shaped_sum(ws, qlo, qhi, learn, extra, True), True
             check += _CHECK_SAMPLES
@@ -1107,7 +1119,8 @@ class _Trials:
         self._ws.gen += 1
         return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen, limit))
 
-    def estimates(self, x: np.ndarray, kk: np.ndarray, cands, reads=(0, 0, 0), prior=(), seg: int = 0) -> list[tuple[float, float, int, int]]:
+    def estimates(self, x: np.ndarray, kk: np.ndarray, cands, reads=(0, 0, 0), prior=(), seg: int = 0,
+                  proj: float = 0.0) -> list[tuple[float, float, int, int]]:
         """``(first, shaped, variant, predictor)`` of every ``(variant, predictor)`` in ``cands``,
         the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`).
 
@@ -1126,7 +1139,7 @@ class _Trials:
         pr = np.array([r[:2] for r in prior], dtype=np.float64).reshape(-1, 2)
         if self._ws.xlx.shape[0] <= x.shape[0]:
             self._ws.xlx = x_log2_x(2 * x.shape[0])
-        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr, self._ws.xlx, seg)
+        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr, self._ws.xlx, seg, proj)
         return [(float(f), float(s), a, p) for (f, s, dropped), (a, p) in zip(out.tolist(), cands) if not dropped]
 
 
@@ -1310,7 +1323,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     if long_block:
         reads = (N_PROBES_CODED, max(N_SHAPED_PROBES, N_PER_APERTURE), 0)
     elif probed:
-        reads = (max(N_REESTIMATED, N_PER_APERTURE), max(N_SHAPED_PROBES, N_PER_APERTURE), N_PER_VARIANT)
+        reads = (max(N_REESTIMATED, N_PER_APERTURE), max(N_SHAPED_STRETCHES, N_PER_APERTURE), N_PER_VARIANT)
     else:
         reads = (N_PER_APERTURE, max(N_PER_APERTURE, N_SHAPED_SMALL), 0)
     final_reads = (1, N_SHAPED_SMALL, 0)
@@ -1321,6 +1334,8 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
             top = {r[3] for r in _by_first(ranked)[:N_PER_APERTURE]} | {r[3] for r in _by_shaped(ranked)[:N_PER_APERTURE]}
             ranked += enc.estimates(xe, kke, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top],
                                     final_reads if not probed else reads, ranked, seg)
+            ranked += enc.estimates(xe, kke, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi not in top],
+                                    (1, 1, 0), ranked, seg, _SCREEN_PROJECTED)
         return ranked
 
     if not probed:
@@ -1346,7 +1361,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         keep = _distinct(first, N_REESTIMATED)
         for ai in range(len(variants)):
             keep += [p for p in _distinct([r for r in first if r[2] == ai], N_PER_VARIANT) if p not in keep]
-        keep += [p for p in _distinct(_by_shaped(ranked), N_SHAPED_PROBES) if p not in keep]
+        keep += [p for p in _distinct(_by_shaped(ranked), N_SHAPED_STRETCHES) if p not in keep]
         ranked = enc.estimates(x, kk, keep, final_reads)
     if long_block:
         return _code_long(x, variants, kk, ranked, xs, enc)
