@@ -1,6 +1,6 @@
 """Benchmark of the modern codec (dpcm): encode samples/s, bytes per block against the whole search, SZ3.
 
-    .venv/bin/python bench/bench_dpcm.py [--baseline main] [--repeat 3] [--profile] [--scan N]
+    .venv/bin/python bench/bench_dpcm.py [--baseline main] [--repeat 3] [--profile] [--scan N [--seed S]]
 
 Issue 17's target: dpcm encodes at least 5 M samples/s on one core, at the bits per sample it
 had before (within 1 %), still no worse than SZ3 (``pysz``, the ``baselines`` extra) at the same
@@ -24,7 +24,8 @@ processes on the cores lengthen the wall time, much less the CPU time. ``--profi
 new search's CPU time into estimates, trial codings and the rest (Python). ``--scan N`` codes N
 random blocks instead (families of signals the fixture does not hold: wrapped ramps, phases,
 accelerating navigation words, sparse steps, staircases, pulses; 2,000 to 30,000 samples, K of
-1, 4 or 30) with the three searches and prints each block's bytes against the whole search.
+1, 4 or 30; ``tests/compression_fixtures.py``'s ``scan_blocks``, seeded by ``--seed``) with the three
+searches and prints each block's bytes against the whole search.
 Prints, not asserts (DESIGN.md); tests/test_compression_modern.py asserts the per-block bytes.
 """
 
@@ -181,45 +182,14 @@ def _total(label, t):
           f"{int(t['worse_than_sz3'])} worse than SZ3")
 
 
-def _scan_signal(rng, kind: str, n: int) -> np.ndarray:
-    """One random block of the ``--scan`` family ``kind`` (LSB, inside the sample range)."""
-    t = np.arange(n)
-    if kind == "gimbal":
-        x = 30000 * np.sin(t / rng.uniform(500, 15000)) + np.cumsum(rng.normal(0, rng.uniform(0.1, 2), n)) \
-            + rng.normal(0, rng.uniform(0.5, 6), n)
-    elif kind == "phases":  # a noisy phase, then a quiet one (boost, then coast)
-        cut = int(rng.integers(n // 10, n // 2))
-        a = np.cumsum(rng.normal(0, 8, cut))
-        x = np.concatenate([a, a[-1] + np.cumsum(rng.normal(0, 0.5, n - cut))]) + rng.normal(0, 2, n)
-    elif kind == "nav":  # a position word under constant acceleration
-        x = rng.uniform(-500, 500) * t + 0.5 * rng.uniform(-3, 3) * t**2 \
-            + np.cumsum(np.cumsum(rng.normal(0, 0.05, n))) + rng.normal(0, 1, n)
-    elif kind == "sparse":
-        x = np.zeros(n)
-        at = rng.choice(n, size=max(1, n // 400), replace=False)
-        x[at] = rng.integers(-600, 600, at.size)
-        x = np.cumsum(x)
-    elif kind == "stairs":  # resolver counts
-        x = 520 * np.cumsum(rng.choice([-1, 0, 0, 0, 1], n)) + rng.integers(-3, 4, n)
-    elif kind == "wrapped":  # a ramp wrapped modulo a resolver count
-        x = (int(rng.integers(100, 1300)) * t) % 520 + rng.integers(-2, 3, n)
-    else:  # pulses
-        x = 335544 * ((rng.random(n) < 0.003).cumsum() % 3) + rng.integers(-1, 2, n) * (rng.random(n) < 0.01)
-    x = np.round(x).astype(np.int64)
-    return x // 64 if np.abs(x).max() > 2**29 else x
-
-
 def _scan(count: int, base_encode, seed: int = 17) -> None:
-    rng = np.random.default_rng(seed)
-    kinds = ("gimbal", "phases", "nav", "sparse", "stairs", "wrapped", "pulses")
+    sys.path.insert(0, str(ROOT / "tests"))
+    from compression_fixtures import scan_blocks
+
     print(f"{'block':8} {'samples':>7} {'K':>3} {'new B':>7} {'base B':>7} {'whole B':>7} {'new %':>8} {'base %':>8}")
     over = {"new": 0, "base": 0}
     worst = {"new": -1.0, "base": -1.0}
-    for i in range(count):
-        kind = kinds[i % len(kinds)]
-        n = int(rng.choice([2000, 5000, 8000, 14000, 20300, 30000]))
-        k = int(rng.choice([1, 4, 4, 30]))
-        x = _scan_signal(rng, kind, n)
+    for _, kind, n, k, x in scan_blocks(seed, count):
         nb = {"new": len(dpcm_encode(x, k).payload), "whole": len(dpcm_encode(x, k, search="whole").payload)}
         nb["base"] = len(base_encode(x, k).payload) if base_encode is not None else -1
         rel = {key: nb[key] / nb["whole"] - 1 for key in ("new", "base")}
@@ -238,10 +208,11 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="codings per block and search; the fastest counts")
     ap.add_argument("--profile", action="store_true", help="split the new search's time (estimates, trials, rest)")
     ap.add_argument("--scan", type=int, default=0, metavar="N", help="bytes of N random blocks against the whole search")
+    ap.add_argument("--seed", type=int, default=17, help="seed of the --scan blocks")
     args = ap.parse_args()
     base_encode = _baseline_encoder(args.baseline)
     if args.scan:
-        _scan(args.scan, base_encode)
+        _scan(args.scan, base_encode, args.seed)
         return
     warm = np.arange(100, dtype=np.int64)
     dpcm_reconstruct(dpcm_encode(warm, APERTURE_LSB))  # compile / load the caches

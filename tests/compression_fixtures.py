@@ -119,3 +119,47 @@ def write_run(run_dir: str | Path, duration_s: float = 600.0, *, seed: int = 196
     run.mkdir(parents=True, exist_ok=True)
     make_truth(duration_s, seed=seed).to_parquet(run / "truth.parquet", index=False)
     return run
+
+
+#: Families of random dpcm blocks the synthetic run does not hold (``bench/bench_dpcm.py --scan``,
+#: tests/test_compression_modern.py): the search must reach the whole search's bytes on them too.
+SCAN_KINDS = ("gimbal", "phases", "nav", "sparse", "stairs", "wrapped", "pulses")
+
+
+def scan_signal(rng: np.random.Generator, kind: str, n: int) -> np.ndarray:
+    """One random block of the family ``kind`` (LSB, inside the 26-bit sample range)."""
+    t = np.arange(n)
+    if kind == "gimbal":
+        x = 30000 * np.sin(t / rng.uniform(500, 15000)) + np.cumsum(rng.normal(0, rng.uniform(0.1, 2), n)) \
+            + rng.normal(0, rng.uniform(0.5, 6), n)
+    elif kind == "phases":  # a noisy phase, then a quiet one (boost, then coast)
+        cut = int(rng.integers(n // 10, n // 2))
+        a = np.cumsum(rng.normal(0, 8, cut))
+        x = np.concatenate([a, a[-1] + np.cumsum(rng.normal(0, 0.5, n - cut))]) + rng.normal(0, 2, n)
+    elif kind == "nav":  # a position word under constant acceleration
+        x = rng.uniform(-500, 500) * t + 0.5 * rng.uniform(-3, 3) * t**2 \
+            + np.cumsum(np.cumsum(rng.normal(0, 0.05, n))) + rng.normal(0, 1, n)
+    elif kind == "sparse":
+        x = np.zeros(n)
+        at = rng.choice(n, size=max(1, n // 400), replace=False)
+        x[at] = rng.integers(-600, 600, at.size)
+        x = np.cumsum(x)
+    elif kind == "stairs":  # resolver counts
+        x = 520 * np.cumsum(rng.choice([-1, 0, 0, 0, 1], n)) + rng.integers(-3, 4, n)
+    elif kind == "wrapped":  # a ramp wrapped modulo a resolver count
+        x = (int(rng.integers(100, 1300)) * t) % 520 + rng.integers(-2, 3, n)
+    else:  # pulses
+        x = 335544 * ((rng.random(n) < 0.003).cumsum() % 3) + rng.integers(-1, 2, n) * (rng.random(n) < 0.01)
+    x = np.round(x).astype(np.int64)
+    return x // 64 if np.abs(x).max() > 2**29 else x
+
+
+def scan_blocks(seed: int, count: int):
+    """``(index, kind, samples, aperture_lsb, block)`` of ``count`` random blocks: the families in
+    turn, 2,000 to 30,000 samples, K of 1, 4 or 30. Deterministic for a given seed."""
+    rng = np.random.default_rng(seed)
+    for i in range(count):
+        kind = SCAN_KINDS[i % len(SCAN_KINDS)]
+        n = int(rng.choice([2000, 5000, 8000, 14000, 20300, 30000]))
+        k = int(rng.choice([1, 4, 4, 30]))
+        yield i, kind, n, k, scan_signal(rng, kind, n)

@@ -245,6 +245,34 @@ def test_every_fixture_block_is_within_one_percent_of_the_whole_search(name, x):
     assert np.all(np.abs(dpcm_reconstruct(fast) - x) <= 4)
 
 
+# ---- random blocks of other families at the whole search's bytes too (issue 17) --------------
+
+# (seed, index) of scan_blocks (bench_dpcm.py --scan) that the search of branch dpcm3 coded more
+# than 1 % over the whole search: wrapped ramps (the reduced apertures tried only with the given
+# aperture's best predictors: 849 bytes against 359), navigation words, gimbal-like and phases
+# blocks of 20,300-30,000 samples (ranked on probes whose closed loop ran across the stretches'
+# ends), seed 5's 2,000-sample wrapped ramp (the screen's first projection).
+_SCAN_CASES = [(17, 5), (17, 33), (5, 5), (17, 12), (17, 19), (17, 30), (17, 49), (17, 50), (17, 93)]
+
+
+def _scan_block(seed: int, index: int):
+    from compression_fixtures import scan_blocks
+
+    for i, kind, _, k, x in scan_blocks(seed, index + 1):
+        if i == index:
+            return kind, k, x
+    raise AssertionError("unreachable")
+
+
+@pytest.mark.parametrize("seed,index", _SCAN_CASES, ids=[f"{s}-{i}" for s, i in _SCAN_CASES])
+def test_random_blocks_of_other_families_are_within_one_percent_of_the_whole_search(seed, index):
+    kind, k, x = _scan_block(seed, index)
+    fast = dpcm_encode(x, k)
+    whole = dpcm_encode(x, k, search="whole")
+    assert len(fast.payload) <= 1.01 * len(whole.payload), (kind, x.size, k, len(fast.payload), len(whole.payload))
+    assert np.all(np.abs(dpcm_reconstruct(fast) - x) <= k)
+
+
 # ---- trials stop once they cannot win; the workspaces are reused (issue 17) -------------------
 
 
