@@ -110,7 +110,7 @@ N_PER_VARIANT = 2
 #: On a long block, the pairs of best estimate whose probes are coded.
 N_PROBES_CODED = 8
 #: Blocks up to this length are ranked by the estimate over the whole block, longer ones on probes.
-_ESTIMATE_WHOLE_SAMPLES = 6 * 2048
+_ESTIMATE_WHOLE_SAMPLES = 8 * 2048
 #: On a long block, the second finalist is also coded whole when its whole-block estimate is
 #: within this fraction of the first's (the estimate misranks near-ties on sparse channels).
 _NEAR_TIE = 0.15
@@ -128,8 +128,8 @@ N_SHAPED_STRETCHES = 5  # the same on a probe's stretches each on its own (block
 N_REESTIMATED = 4
 #: More candidates than this sharing the best estimates of a probe's stretches: they rank nothing.
 _MAX_TIED = 4
-_SCREEN_PROJECTED = 0.9
-_SCREEN_FROM = 16
+_SCREEN_PROJECTED = 1.0
+_SCREEN_FROM = 8
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
 #: each estimate only.
 N_PER_APERTURE = 4
