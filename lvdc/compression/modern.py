@@ -1411,8 +1411,11 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
             if passed and enc.code(xs, kks[ai], order, look, _ALT_CODERS[1], int(cap) + 1) < cap:
                 passed.add(_ALT_CODERS[1])
         for coder in (_BASE_CODER | 1, *_ALT_CODERS):
-            if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2]:
-                break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
+            if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2] and not small:
+                # three-value histories (mode 3) only where two-value ones (mode 2) paid, except on a
+                # small payload (coding is cheap there: scan blocks of 2,000 samples won 3 % by mode 3
+                # where mode 2 lost)
+                break
             if passed is not None and coder in _ALT_CODERS[:2] + (_BASE_CODER | 1,) and coder not in passed:
                 continue
             nb = enc.code(x, k_eff, order, look, coder, best[0])
