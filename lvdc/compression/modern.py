@@ -128,10 +128,14 @@ N_SHAPED_STRETCHES = 5  # the same on a probe's stretches each on its own (block
 N_REESTIMATED = 4
 #: More candidates than this sharing the best estimates of a probe's stretches: they rank nothing.
 _MAX_TIED = 4
+#: The screen of the reduced apertures' other predictors (heuristic): dropped once both estimates'
+#: entropy parts so far, projected to the block (from 1/``_SCREEN_FROM`` of it on), plus the
+#: learning charges paid so far reach ``_SCREEN_PROJECTED`` times the best (issue 17: wrapped ramps,
+#: where the aligned aperture changes the ranking; 0.9 from 1/16 dropped winners).
 _SCREEN_PROJECTED = 1.0
 _SCREEN_FROM = 8
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
-#: each estimate only.
+#: each estimate first, then with the others behind a screen (``_SCREEN_PROJECTED``).
 N_PER_APERTURE = 4
 N_SHAPED = 2
 N_SHAPED_SMALL = 4
@@ -1314,8 +1318,9 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         # the ramp (3, 1) is the slope (1, 1) under another name, and the earlier index wins ties
         preds.remove(_RAMP_1)
     # (first, shaped, aperture variant, predictor): every predictor at the given aperture; the
-    # reduced apertures try only its best few by each estimate (the aperture changes the cost,
-    # rarely the predictor's rank: issue 17, every fixture block's best pair is among them)
+    # reduced apertures its best few by each estimate, then the others, dropped unless they are
+    # the best by either estimate, or by the screen (on a wrapped ramp the aligned aperture
+    # changes the ranking: bench_dpcm.py --scan, 849 bytes against 359 with the best few only)
     # Only the best few by each estimate are read below, so the others are dropped part-way, as
     # soon as their running estimates (lower bounds) pass the best few's (exact: the same choices;
     # issue 17): ``reads`` is how many each step reads. The reduced apertures' candidates count
