@@ -118,6 +118,9 @@ _CODER_PROBE_SAMPLES = 8192
 #: Blocks of ``_ESTIMATE_WHOLE_SAMPLES`` to ``LONG_BLOCK_SAMPLES``: the other coders are tried on
 #: the probes first and coded whole only within this fraction of the base coder's probe bytes.
 _CODER_SCREEN_MARGIN = 0.10
+#: Blocks up to ``LONG_BLOCK_SAMPLES``: where the winner's coder saves more than this fraction of
+#: the base coder's bytes, the other finalists try that coder too.
+_CODER_REORDERS = 0.15
 #: The probes' best pairs by the shaped estimate also re-estimated whole (blocks up to
 #: ``LONG_BLOCK_SAMPLES``), and how many by it are coded: ``N_SHAPED_SMALL`` when the best shaped
 #: estimate is under ``SMALL_PAYLOAD_BYTES`` (coding is cheap there and the estimates err most).
@@ -132,7 +135,7 @@ _MAX_TIED = 4
 #: entropy parts so far, projected to the block (from 1/``_SCREEN_FROM`` of it on), plus the
 #: learning charges paid so far reach ``_SCREEN_PROJECTED`` times the best (issue 17: wrapped ramps,
 #: where the aligned aperture changes the ranking; 0.9 from 1/16 dropped winners).
-_SCREEN_PROJECTED = 1.0
+_SCREEN_PROJECTED = 1.3
 _SCREEN_FROM = 8
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
 #: each estimate first, then with the others behind a screen (``_SCREEN_PROJECTED``).
@@ -1428,6 +1431,16 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
                 top, top_nb = coder, nb
             if nb < best[0]:
                 best = (nb, pi, coder, k_eff)
+                kept = enc.out[:nb].copy()
+    if best[2] != _BASE_CODER and best[0] < (1 - _CODER_REORDERS) * b0:
+        # a coder that saves this much can reorder the finalists (wrapped ramps of the scan: with
+        # mode 2/3 another aperture wins by 17-40 %), so the others try it too
+        for j, (ai, pi) in enumerate(finalists):
+            if j in tries:
+                continue
+            nb = enc.code(x, variants[ai], *PREDICTORS[pi], best[2], best[0])
+            if nb < best[0]:
+                best = (nb, pi, best[2], variants[ai])
                 kept = enc.out[:nb].copy()
     enc.out[: best[0]] = kept
     return best
