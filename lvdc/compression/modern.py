@@ -1419,10 +1419,14 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
             if passed and enc.code(xs, kks[ai], order, look, _ALT_CODERS[1], int(cap) + 1) < cap:
                 passed.add(_ALT_CODERS[1])
         for coder in (_BASE_CODER | 1, *_ALT_CODERS):
-            if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2] and not small:
+            if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2] and not small and not (
+                passed and _ALT_CODERS[0] in passed
+                and enc.code(xs, kks[ai], order, look, coder, int(cap) + 1) < cap
+            ):
                 # three-value histories (mode 3) only where two-value ones (mode 2) paid, except on a
                 # small payload (coding is cheap there: scan blocks of 2,000 samples won 3 % by mode 3
-                # where mode 2 lost)
+                # where mode 2 lost) or where mode 2 passed the probe and mode 3 does too (a wrapped
+                # ramp of the scan: mode 2 lost whole, mode 3 won 31 %)
                 break
             if passed is not None and coder in _ALT_CODERS[:2] + (_BASE_CODER | 1,) and coder not in passed:
                 continue
