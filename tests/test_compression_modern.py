@@ -253,9 +253,10 @@ def test_every_fixture_block_is_within_one_percent_of_the_whole_search(name, x):
 # blocks of 20,300-30,000 samples (ranked on probes whose closed loop ran across the stretches'
 # ends), seed 5's 2,000-sample wrapped ramp (the screen's first projection); seed 23's wrapped ramp
 # whose aperture modes 2/3 reorder (75), navigation word the screen dropped at 1.0x (177), and
-# seed 17's wrapped ramp where mode 3 won with mode 2 losing whole (96).
+# seed 17's wrapped ramp where mode 3 won with mode 2 losing whole (96), seed 23's wrapped ramp
+# whose best pair was 3rd at its aperture on the probe (166).
 _SCAN_CASES = [(17, 5), (17, 33), (5, 5), (17, 12), (17, 19), (17, 30), (17, 49), (17, 50), (17, 93),
-               (23, 75), (23, 177), (17, 96)]
+               (23, 75), (23, 177), (17, 96), (23, 166)]
 
 
 def _scan_block(seed: int, index: int):

@@ -1322,8 +1322,10 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         preds.remove(_RAMP_1)
     # (first, shaped, aperture variant, predictor): every predictor at the given aperture; the
     # reduced apertures its best few by each estimate, then the others, dropped unless they are
-    # the best by either estimate, or by the screen (on a wrapped ramp the aligned aperture
-    # changes the ranking: bench_dpcm.py --scan, 849 bytes against 359 with the best few only)
+    # the best by either estimate (on a probe: among the best few, as the probe's later steps
+    # read; scan seed 23 block 166, the best 3rd there), or by the screen (on a wrapped ramp the
+    # aligned aperture changes the ranking: bench_dpcm.py --scan, 849 bytes against 359 with the
+    # best few only)
     # Only the best few by each estimate are read below, so the others are dropped part-way, as
     # soon as their running estimates (lower bounds) pass the best few's (exact: the same choices;
     # issue 17): ``reads`` is how many each step reads. The reduced apertures' candidates count
@@ -1343,7 +1345,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
             ranked += enc.estimates(xe, kke, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top],
                                     final_reads if not probed else reads, ranked, seg)
             ranked += enc.estimates(xe, kke, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi not in top],
-                                    (1, 1, 0), ranked, seg, _SCREEN_PROJECTED)
+                                    reads[:2] + (0,) if probed else (1, 1, 0), ranked, seg, _SCREEN_PROJECTED)
         return ranked
 
     if not probed:
