@@ -110,7 +110,7 @@ N_PER_VARIANT = 2
 #: On a long block, the pairs of best estimate whose probes are coded.
 N_PROBES_CODED = 8
 #: Blocks up to this length are ranked by the estimate over the whole block, longer ones on probes.
-_ESTIMATE_WHOLE_SAMPLES = 8 * 2048
+_ESTIMATE_WHOLE_SAMPLES = 8 * 2048  # the probe (3 x 2048) >= 3/8 of the block: estimate it whole (issue 17)
 #: On a long block, the second finalist is also coded whole when its whole-block estimate is
 #: within this fraction of the first's (the estimate misranks near-ties on sparse channels).
 _NEAR_TIE = 0.15
@@ -134,7 +134,7 @@ _MAX_TIED = 4
 #: The screen of the reduced apertures' other predictors (heuristic): dropped once both estimates'
 #: entropy parts so far, projected to the block (from 1/``_SCREEN_FROM`` of it on), plus the
 #: learning charges paid so far reach ``_SCREEN_PROJECTED`` times the best (issue 17: wrapped ramps,
-#: where the aligned aperture changes the ranking; 0.9 from 1/16 dropped winners).
+#: where the aligned aperture changes the ranking; 0.9 from 1/16, and 1.0 from 1/8, dropped winners).
 _SCREEN_PROJECTED = 1.3
 _SCREEN_FROM = 8
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
