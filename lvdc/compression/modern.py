@@ -110,7 +110,7 @@ N_PER_VARIANT = 2
 #: On a long block, the pairs of best estimate whose probes are coded.
 N_PROBES_CODED = 8
 #: Blocks up to this length are ranked by the estimate over the whole block, longer ones on probes.
-_ESTIMATE_WHOLE_SAMPLES = 6 * 2048
+_ESTIMATE_WHOLE_SAMPLES = 8 * 2048  # the probe (3 x 2048) >= 3/8 of the block: estimate it whole (issue 17)
 #: On a long block, the second finalist is also coded whole when its whole-block estimate is
 #: within this fraction of the first's (the estimate misranks near-ties on sparse channels).
 _NEAR_TIE = 0.15
@@ -118,15 +118,27 @@ _CODER_PROBE_SAMPLES = 8192
 #: Blocks of ``_ESTIMATE_WHOLE_SAMPLES`` to ``LONG_BLOCK_SAMPLES``: the other coders are tried on
 #: the probes first and coded whole only within this fraction of the base coder's probe bytes.
 _CODER_SCREEN_MARGIN = 0.10
+#: Blocks up to ``LONG_BLOCK_SAMPLES``: where the winner's coder saves more than this fraction of
+#: the base coder's bytes, the other finalists try that coder too.
+_CODER_REORDERS = 0.15
 #: The probes' best pairs by the shaped estimate also re-estimated whole (blocks up to
 #: ``LONG_BLOCK_SAMPLES``), and how many by it are coded: ``N_SHAPED_SMALL`` when the best shaped
 #: estimate is under ``SMALL_PAYLOAD_BYTES`` (coding is cheap there and the estimates err most).
 N_SHAPED_PROBES = 4
+N_SHAPED_STRETCHES = 5  # the same on a probe's stretches each on its own (blocks up to LONG_BLOCK_SAMPLES)
 #: Blocks of ``_ESTIMATE_WHOLE_SAMPLES`` to ``LONG_BLOCK_SAMPLES``: the probes' best pairs by the
 #: first estimate re-estimated whole, with each aperture's best ``N_PER_VARIANT``.
 N_REESTIMATED = 4
+#: More candidates than this sharing the best estimates of a probe's stretches: they rank nothing.
+_MAX_TIED = 4
+#: The screen of the reduced apertures' other predictors (heuristic): dropped once both estimates'
+#: entropy parts so far, projected to the block (from 1/``_SCREEN_FROM`` of it on), plus the
+#: learning charges paid so far reach ``_SCREEN_PROJECTED`` times the best (issue 17: wrapped ramps,
+#: where the aligned aperture changes the ranking; 0.9 from 1/16, and 1.0 from 1/8, dropped winners).
+_SCREEN_PROJECTED = 1.3
+_SCREEN_FROM = 8
 #: The reduced (aligned) apertures are estimated with the given aperture's best few predictors by
-#: each estimate only.
+#: each estimate first, then with the others behind a screen (``_SCREEN_PROJECTED``).
 N_PER_APERTURE = 4
 N_SHAPED = 2
 N_SHAPED_SMALL = 4
@@ -733,7 +745,7 @@ def _mth_smallest(vals, count, m):
 
 
 @njit(cache=True)
-def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior, xlx):
+def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_shaped, m_variant, prior, xlx, seg, proj):
     """Both estimates of every candidate ``j`` (apertures ``kk[cand_ai[j]]``, predictor
     ``(cand_order[j], cand_look[j])``) into ``out[j, :2]``: one compiled call per block (issue 17: the
     search's Python loop over some 50 candidates dominated blocks of a few thousand samples).
@@ -746,8 +758,18 @@ def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_sha
     done (and of ``prior``, an (m, 2) array of an earlier call's, for the first two rules). The
     search reads only those best few, so dropping changes nothing it chooses; ``m_first = 0``
     drops nothing. Candidates likely to be good should come first (they set the bounds).
-    ``xlx[c] = c log2 c`` for ``c <= n`` (:func:`x_log2_x`)."""
+    ``xlx[c] = c log2 c`` for ``c <= n`` (:func:`x_log2_x`).
+
+    ``seg > 0``: x (and each ``kk[a]``) is a probe of stretches of ``seg`` samples end to end
+    (:func:`_stretches`), each estimated as a block of its own and the estimates summed: a closed
+    loop run across a stretch's end would carry the jump between two distant parts of the block
+    into its look-back, which misranks the long look-backs on smooth channels (issue 17: gimbal and
+    navigation blocks of 14,000-30,000 samples, the best predictor 12th-39th on such probes,
+    0th-4th on separate stretches). A sum of estimates whose running parts are lower bounds is
+    bounded by the stretches done plus the running part, so the drops stay exact."""
     n = x.shape[0]
+    if seg <= 0:
+        seg = max(n, 1)
     rec = np.empty(max(n, 1), dtype=np.int64)
     cs = np.empty(max(n, 1), dtype=np.int64)
     nc = cand_ai.shape[0]
@@ -771,9 +793,19 @@ def _estimate_all(x, kk, cand_ai, cand_order, cand_look, ws, out, m_first, m_sha
                         vf[cnt] = out[i, 0]
                         cnt += 1
                 t_first = max(t_first, _mth_smallest(vf, cnt, m_variant))
-        f, s, dropped = _estimate_into(
-            x, kk[cand_ai[j]], cand_order[j], cand_look[j], ws, rec, cs, t_first, t_shaped, xlx
-        )
+        f = 0.0
+        s = 0.0
+        dropped = False
+        for s0 in range(0, n, seg):
+            s1 = min(s0 + seg, n)
+            fp, sp, dropped = _estimate_into(
+                x[s0:s1], kk[cand_ai[j], s0:s1], cand_order[j], cand_look[j], ws, rec, cs,
+                t_first - f, t_shaped - s, xlx, proj, f, s, s0, n,
+            )
+            f += fp
+            s += sp
+            if dropped:
+                break
         out[j, 0] = f
         out[j, 1] = s
         out[j, 2] = 1.0 if dropped else 0.0
@@ -840,7 +872,8 @@ def _shaped_sum(ws, qlo, qhi, learn, extra, clear):
 
 
 @njit(cache=True)
-def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped, xlx):
+def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped, xlx, proj=0.0, f_before=0.0, s_before=0.0,
+                   i_before=0, n_total=0):
     """Two cheap estimates, in bits, of coding x with one predictor (issue 17); nothing is coded.
 
     The closed loop runs exactly as in :func:`_encode_kernel` (the same predictions and q), in
@@ -895,7 +928,15 @@ def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped, xlx):
             # (the margin covers the float rounding of the final sums)
             lb_first = extra + seen_first + xlx[n_ctx[0]] + xlx[n_ctx[1]] + xlx[n_ctx[2]] - s_first
             lb_shaped = extra + seen_shaped + xlx[n_mag[0]] + xlx[n_mag[1]] + xlx[n_mag[2]] - s_mag
-            if lb_first > t_first * (1 + 1e-9) + 1e-6 and lb_shaped > t_shaped * (1 + 1e-9) + 1e-6:
+            drop = lb_first > t_first * (1 + 1e-9) + 1e-6 and lb_shaped > t_shaped * (1 + 1e-9) + 1e-6
+            if proj > 0 and not drop and _SCREEN_FROM * (i_before + i) >= n_total:
+                # the screen (heuristic): both estimates so far, their entropy parts projected to
+                # the whole probe or block (the learning charges are paid up front, not per
+                # sample), ``proj`` times the bounds or more
+                frac = n_total / (i_before + i)
+                drop = ((f_before + lb_first - seen_first) * frac + seen_first > (t_first + f_before) * proj
+                        and (s_before + lb_shaped - seen_shaped) * frac + seen_shaped > (t_shaped + s_before) * proj)
+            if drop:
                 pf = _first_sum(ws, qlo, qhi, learn, extra, True)
                 return pf, _shaped_sum(ws, qlo, qhi, learn, extra, True), True
             check += _CHECK_SAMPLES
@@ -1085,7 +1126,8 @@ class _Trials:
         self._ws.gen += 1
         return int(_encode_kernel(x, k, order, look, coder, self.out, self.P, self._ws.gen, limit))
 
-    def estimates(self, x: np.ndarray, kk: np.ndarray, cands, reads=(0, 0, 0), prior=()) -> list[tuple[float, float, int, int]]:
+    def estimates(self, x: np.ndarray, kk: np.ndarray, cands, reads=(0, 0, 0), prior=(), seg: int = 0,
+                  proj: float = 0.0) -> list[tuple[float, float, int, int]]:
         """``(first, shaped, variant, predictor)`` of every ``(variant, predictor)`` in ``cands``,
         the apertures of variant ``a`` in ``kk[a]``, in one compiled call (:func:`_estimate_all`).
 
@@ -1093,7 +1135,8 @@ class _Trials:
         ``m_first`` distinct first estimates (with ``prior``, earlier ``(first, shaped, ...)``
         results, counted), the best ``m_variant`` of their variant or the best ``m_shaped``
         distinct shaped estimates are returned; the others are dropped part-way (issue 17).
-        The candidates are estimated in :data:`_ESTIMATE_ORDER`, likely winners first."""
+        The candidates are estimated in :data:`_ESTIMATE_ORDER`, likely winners first. ``seg > 0``:
+        x is a probe of stretches of ``seg`` samples, each estimated on its own."""
         if not cands:
             return []
         cands = sorted(cands, key=lambda c: (_ESTIMATE_RANK[c[1]], c[0]))
@@ -1103,7 +1146,7 @@ class _Trials:
         pr = np.array([r[:2] for r in prior], dtype=np.float64).reshape(-1, 2)
         if self._ws.xlx.shape[0] <= x.shape[0]:
             self._ws.xlx = x_log2_x(2 * x.shape[0])
-        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr, self._ws.xlx)
+        _estimate_all(x, kk, ai, pred[:, 0].copy(), pred[:, 1].copy(), self._ws.est, out, *reads, pr, self._ws.xlx, seg, proj)
         return [(float(f), float(s), a, p) for (f, s, dropped), (a, p) in zip(out.tolist(), cands) if not dropped]
 
 
@@ -1278,8 +1321,11 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         # the ramp (3, 1) is the slope (1, 1) under another name, and the earlier index wins ties
         preds.remove(_RAMP_1)
     # (first, shaped, aperture variant, predictor): every predictor at the given aperture; the
-    # reduced apertures try only its best few by each estimate (the aperture changes the cost,
-    # rarely the predictor's rank: issue 17, every fixture block's best pair is among them)
+    # reduced apertures its best few by each estimate, then the others, dropped unless they are
+    # the best by either estimate (on a probe: among the best few, as the probe's later steps
+    # read; scan seed 23 block 166, the best 3rd there), or by the screen (on a wrapped ramp the
+    # aligned aperture changes the ranking: bench_dpcm.py --scan, 849 bytes against 359 with the
+    # best few only)
     # Only the best few by each estimate are read below, so the others are dropped part-way, as
     # soon as their running estimates (lower bounds) pass the best few's (exact: the same choices;
     # issue 17): ``reads`` is how many each step reads. The reduced apertures' candidates count
@@ -1287,15 +1333,37 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
     if long_block:
         reads = (N_PROBES_CODED, max(N_SHAPED_PROBES, N_PER_APERTURE), 0)
     elif probed:
-        reads = (max(N_REESTIMATED, N_PER_APERTURE), max(N_SHAPED_PROBES, N_PER_APERTURE), N_PER_VARIANT)
+        reads = (max(N_REESTIMATED, N_PER_APERTURE), max(N_SHAPED_STRETCHES, N_PER_APERTURE), N_PER_VARIANT)
     else:
         reads = (N_PER_APERTURE, max(N_PER_APERTURE, N_SHAPED_SMALL), 0)
     final_reads = (1, N_SHAPED_SMALL, 0)
-    ranked = enc.estimates(xs, kks, [(0, pi) for pi in preds], reads)
-    if len(variants) > 1:
-        top = {r[3] for r in _by_first(ranked)[:N_PER_APERTURE]} | {r[3] for r in _by_shaped(ranked)[:N_PER_APERTURE]}
-        ranked += enc.estimates(xs, kks, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top],
-                                final_reads if not probed else reads, ranked)
+
+    def rank(xe, kke, seg=0):
+        ranked = enc.estimates(xe, kke, [(0, pi) for pi in preds], reads, seg=seg)
+        if len(variants) > 1:
+            top = {r[3] for r in _by_first(ranked)[:N_PER_APERTURE]} | {r[3] for r in _by_shaped(ranked)[:N_PER_APERTURE]}
+            ranked += enc.estimates(xe, kke, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi in top],
+                                    final_reads if not probed else reads, ranked, seg)
+            ranked += enc.estimates(xe, kke, [(ai, pi) for ai in range(1, len(variants)) for pi in preds if pi not in top],
+                                    reads[:2] + (0,) if probed else (1, 1, 0), ranked, seg, _SCREEN_PROJECTED)
+        return ranked
+
+    if not probed:
+        ranked = rank(x, kk)
+    elif long_block:
+        ranked = rank(xs, kks)
+    else:
+        # Ranked on the probe's stretches each on its own: a closed loop run across a stretch's
+        # end carries the jump between two distant parts of the block into its look-back, which
+        # misranks the long look-backs of smooth channels (issue 17: gimbal and navigation blocks
+        # of 14,000-30,000 samples of bench_dpcm.py --scan, the best predictor 12th-39th on the
+        # probe as one block, 0th-4th on its stretches). Where the stretches hold almost no change
+        # (a sparse channel: CHIZ@2000, every predictor's estimates equal) they rank nothing, and
+        # the probe is ranked as one block (its jumps tell the predictors apart).
+        ranked = rank(xs, kks, _PROBE_SAMPLES)
+        best = min((f, s) for f, s, _, _ in ranked)
+        if sum((f, s) == best for f, s, _, _ in ranked) > _MAX_TIED:
+            ranked = rank(xs, kks)
     if probed and not long_block:
         # the probes' best few by the first estimate (each variant's best two among them) and the
         # best few by the shaped one, re-estimated on the whole block
@@ -1303,7 +1371,7 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
         keep = _distinct(first, N_REESTIMATED)
         for ai in range(len(variants)):
             keep += [p for p in _distinct([r for r in first if r[2] == ai], N_PER_VARIANT) if p not in keep]
-        keep += [p for p in _distinct(_by_shaped(ranked), N_SHAPED_PROBES) if p not in keep]
+        keep += [p for p in _distinct(_by_shaped(ranked), N_SHAPED_STRETCHES) if p not in keep]
         ranked = enc.estimates(x, kk, keep, final_reads)
     if long_block:
         return _code_long(x, variants, kk, ranked, xs, enc)
@@ -1353,8 +1421,15 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
             if passed and enc.code(xs, kks[ai], order, look, _ALT_CODERS[1], int(cap) + 1) < cap:
                 passed.add(_ALT_CODERS[1])
         for coder in (_BASE_CODER | 1, *_ALT_CODERS):
-            if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2]:
-                break  # three-value histories (mode 3) only where two-value ones (mode 2) paid
+            if coder == _ALT_CODERS[2] and top not in _ALT_CODERS[:2] and not small and not (
+                passed and _ALT_CODERS[0] in passed
+                and enc.code(xs, kks[ai], order, look, coder, int(cap) + 1) < cap
+            ):
+                # three-value histories (mode 3) only where two-value ones (mode 2) paid, except on a
+                # small payload (coding is cheap there: scan blocks of 2,000 samples won 3 % by mode 3
+                # where mode 2 lost) or where mode 2 passed the probe and mode 3 does too (a wrapped
+                # ramp of the scan: mode 2 lost whole, mode 3 won 31 %)
+                break
             if passed is not None and coder in _ALT_CODERS[:2] + (_BASE_CODER | 1,) and coder not in passed:
                 continue
             nb = enc.code(x, k_eff, order, look, coder, best[0])
@@ -1362,6 +1437,16 @@ def _code_by_estimate(x: np.ndarray, k: np.ndarray, predictors, enc: _Trials) ->
                 top, top_nb = coder, nb
             if nb < best[0]:
                 best = (nb, pi, coder, k_eff)
+                kept = enc.out[:nb].copy()
+    if best[2] != _BASE_CODER and best[0] < (1 - _CODER_REORDERS) * b0:
+        # a coder that saves this much can reorder the finalists (wrapped ramps of the scan: with
+        # mode 2/3 another aperture wins by 17-40 %), so the others try it too
+        for j, (ai, pi) in enumerate(finalists):
+            if j in tries:
+                continue
+            nb = enc.code(x, variants[ai], *PREDICTORS[pi], best[2], best[0])
+            if nb < best[0]:
+                best = (nb, pi, best[2], variants[ai])
                 kept = enc.out[:nb].copy()
     enc.out[: best[0]] = kept
     return best
