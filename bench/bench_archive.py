@@ -107,6 +107,8 @@ def timed(f):
     return g
 pq.ParquetWriter.write_table = timed(pq.ParquetWriter.write_table)
 pq.ParquetWriter.close = timed(pq.ParquetWriter.close)
+if sys.argv[5] != "-":  # a first build: compiled kernels loaded and lazy imports done, not timed
+    build_archive([sys.argv[5]], sys.argv[2] + "-warm", workers=int(sys.argv[4]))
 r0 = resource.getrusage(resource.RUSAGE_SELF)
 t0, c0 = time.perf_counter(), time.process_time()
 m = build_archive([sys.argv[1]], sys.argv[2], workers=int(sys.argv[4]))
@@ -119,11 +121,14 @@ print(json.dumps({"seconds": dt, "cpu": cpu, "encode_cpu": enc[0], "words": m["t
 """
 
 
-def run_child(rec: Path, out: Path, workers: int) -> dict:
-    if out.exists():
-        shutil.rmtree(out)
-    res = subprocess.run([sys.executable, "-c", CHILD, str(rec), str(out), str(ROOT), str(workers)],
-                         capture_output=True, text=True, check=True)
+def run_child(rec: Path, out: Path, workers: int, warm: Path | None = None) -> dict:
+    """One build in a fresh process; with ``warm``, a build of those recordings first (not timed), so
+    the figure leaves out what a process pays once (numba kernels loaded from the cache, imports)."""
+    for p in (out, Path(f"{out}-warm")):
+        if p.exists():
+            shutil.rmtree(p)
+    res = subprocess.run([sys.executable, "-c", CHILD, str(rec), str(out), str(ROOT), str(workers),
+                          str(warm) if warm else "-"], capture_output=True, text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -182,19 +187,29 @@ def bench_big(words: int, passes: int, workers: int, repeat: int = 1) -> None:
 
 
 def bench_tiny(n: int, workers: int, repeat: int = 1) -> None:
+    """Per-pass overhead: ``n`` tiny passes in one archive. Timed twice per repeat: in a process that
+    built a 2-pass archive first (what each further pass costs: the figure the target is about), and
+    in a fresh process (that plus what a process pays once: numba kernels loaded, lazy imports)."""
     with tempfile.TemporaryDirectory() as tmp:
-        rec = Path(tmp) / "rec"
+        rec, warm = Path(tmp) / "rec", Path(tmp) / "rec-warm"
         rec.mkdir()
+        warm.mkdir()
         make(rec, n * 640, n)  # 10 frames of 64 slots each
-        runs = [run_child(rec, Path(tmp) / "archive", workers) for _ in range(repeat)]
+        make(warm, 2 * 640, 2)
+        runs, cold = [], []
+        for _ in range(repeat):
+            runs.append(run_child(rec, Path(tmp) / "archive", workers, warm))
+            cold.append(run_child(rec, Path(tmp) / "archive", workers))
         n_files = sum(1 for _ in (Path(tmp) / "archive").rglob("*.parquet"))
     r, c = _best(runs, "seconds"), _best(runs, "cpu")
+    rc, cc = _best(cold, "seconds"), _best(cold, "cpu")
     k = r["passes"]
     best = "" if repeat == 1 else f" (best of {repeat})"
     print(f"per-pass overhead{best}: {k} tiny passes, {workers} workers, in {r['seconds']:.2f} s = "
           f"{r['seconds'] / k * 1e3:.1f} ms a pass wall, CPU {c['cpu'] / k * 1e3:.1f} ms a pass (target < 5); "
           f"{n_files / k:.1f} Parquet files a pass, their writers {c['encode_cpu'] / k * 1e3:.1f} ms CPU a pass "
-          f"({c['encode_cpu'] / c['cpu']:.0%})")
+          f"({c['encode_cpu'] / c['cpu']:.0%}); in a fresh process (kernels loaded inside the timing): "
+          f"{rc['seconds']:.2f} s = {rc['seconds'] / k * 1e3:.1f} ms a pass wall, CPU {cc['cpu'] / k * 1e3:.1f} ms")
 
 
 def bench_overlap(p: int) -> None:

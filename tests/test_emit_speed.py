@@ -262,3 +262,28 @@ def test_largest_first_hands_out_large_items_first_and_keeps_the_order(sizes):
     assert out == [(k, "p") for k in range(len(sizes))]
     assert [sizes[k] for k in seen] == sorted(sizes, reverse=True)
     assert all(a < b for a, b in zip(seen, seen[1:]) if sizes[a] == sizes[b])  # ties in their order
+
+
+@settings(max_examples=60, deadline=None)
+@given(sizes=st.lists(st.sampled_from([0, 10, 1 << 30]), max_size=14), workers=st.integers(1, 3))
+def test_the_local_engine_runs_small_items_in_turn_on_one_thread_and_keeps_the_order(sizes, workers):
+    """Session 6, quiet machine: 1,000 tiny passes took 5.4 ms a pass on 2 threads (6.4 ms CPU) and
+    3.6 ms on one: a tiny pass is mostly Python, and two threads only trade the GIL. The local
+    engine runs the items under SMALL_ITEM_BYTES one after another in a single task, beside the
+    large ones on the pool."""
+    import threading
+
+    from lvdc.decoders.decode import SMALL_ITEM_BYTES, thread_mapper
+
+    assert SMALL_ITEM_BYTES < 1 << 30
+    ran: dict = {}
+
+    def fn(k, progress):
+        ran[k] = threading.get_ident()
+        return (k, progress)
+
+    items = list(range(len(sizes)))
+    assert thread_mapper(workers)(fn, items, sizes, "p") == [(k, "p") for k in items]
+    small = [k for k in items if sizes[k] < SMALL_ITEM_BYTES]
+    assert len({ran[k] for k in small}) <= 1  # in turn, on one thread
+    assert sorted(ran) == items

@@ -292,12 +292,32 @@ def _survey_one(item: tuple[int, Source], dictionary: Dictionary | None,
 Mapper = Callable[[Callable, list, list, Callable[[int], None] | None], list]
 
 
+#: Items (recordings, passes) smaller than this many bytes are run one after another in one task of
+#: the local engine, not spread over its threads: their work is mostly Python, so two threads only
+#: trade the GIL (session 6, quiet development machine, 1,000 passes of 3.2 kB each: 5.4 ms a pass
+#: on 2 threads, 6.4 ms of CPU, against 3.6 ms on one). 256 kB is ~50,000 words, where a pass's NumPy
+#: work (GIL released) begins to outweigh its few milliseconds of Python.
+SMALL_ITEM_BYTES = 256 << 10
+
+
 def thread_mapper(workers: int) -> Mapper:
-    """The local engine: ``workers`` threads (the NumPy, numba, Arrow and I/O work releases the GIL)."""
+    """The local engine: ``workers`` threads (the NumPy, numba, Arrow and I/O work releases the GIL);
+    the items under :data:`SMALL_ITEM_BYTES` together as one task, in their order, started first."""
     def mapper(fn, items, sizes, progress):
-        if workers > 1 and len(items) > 1:
+        small = [k for k, s in enumerate(sizes) if s < SMALL_ITEM_BYTES]
+        # the small ones first: a long run of them then goes on beside the large ones, not after
+        tasks = ([small] if small else []) + [[k] for k, s in enumerate(sizes) if s >= SMALL_ITEM_BYTES]
+        if workers > 1 and len(tasks) > 1:
+            out: list = [None] * len(items)
+
+            def run(ks):
+                for k in ks:
+                    out[k] = fn(items[k], progress=progress)
+
             with ThreadPoolExecutor(max_workers=workers) as pool:
-                return list(pool.map(lambda it: fn(it, progress=progress), items))
+                for f in [pool.submit(run, ks) for ks in tasks]:
+                    f.result()
+            return out
         return [fn(it, progress=progress) for it in items]
     return mapper
 
