@@ -110,7 +110,6 @@ CHUNK_BYTES = 1 << 20  # mcap's default chunk size
 ZSTD_LEVEL = -9
 _BATCH_ROWS = 1 << 16
 WORKERS = 2  # threads building and compressing batches (the machine's two cores)
-READ_AHEAD_BATCHES = 2  # batches read ahead beyond one a stream (_ReadAhead's budget)
 # the fixed fields, and the other names in a sample message's protobuf scope (the value oneof, the
 # nested enum and its values, receipt_unix_ns's synthetic oneof): no quantity field may take them
 _FIXED = ("timestamp", "time_unix_ns", "receipt_unix_ns", "t_grr_s", "station", "source", "quality",
@@ -624,120 +623,19 @@ class _Stream:
             self._ahead = executor.submit(self._read_prepared)
 
     def next(self):
-        """The next non-empty prepared batch, or None at the end. With the export's read-ahead
-        thread (``ex.ahead``, :class:`_ReadAhead`) the batches after it are read and prepared
-        meanwhile (Parquet decoding, casts, codes, tails: issue 17, the main thread only merges)."""
-        if self.ex.ahead is None:
+        """The next non-empty prepared batch, or None at the end. With the export's reader thread
+        (``ex.reader``) the batch after it is read and prepared meanwhile (Parquet decoding, casts,
+        codes, tails: issue 17, the main thread only merges), one batch ahead a stream."""
+        reader = self.ex.reader
+        if reader is None:
             r, effects = self._read_prepared()
-        elif self._ahead is not None:  # the first batch, read by prefetch
-            r, effects = self._ahead.result()
-            self._ahead = None
-            if r is not None:
-                self.ex.ahead.add(self, int(r["t"][-1]))
         else:
-            r, effects = self.ex.ahead.get(self)
+            r, effects = (self._ahead or reader.submit(self._read_prepared)).result()
+            self._ahead = reader.submit(self._read_prepared) if r is not None else None
         self.ex.apply(effects)
         if r is None:
             self.exhausted = True
         return r
-
-
-
-class _ReadAhead:
-    """A thread reading and preparing the streams' batches ahead of the merge, the one needed
-    soonest first: the stream whose last batch read ends earliest (the merge takes a stream's next
-    batch when its buffered one is the earliest to end). Issue 17: one batch ahead a stream, read
-    in the order the merge asked for them, left the merge waiting on the reader about a quarter of
-    the export while the reader was idle a third of it (its queue held batches the merge did not
-    need yet); four ahead a stream in that order made it wait longer (0.26 s at the start, behind
-    the other streams' reads). At most ``budget`` batches wait, except the one the merge waits
-    for, which is read next whatever the budget (no deadlock). Each stream's batches (and their
-    effects) come in stream order, so the file does not depend on this thread's timing."""
-
-    def __init__(self, budget: int, threads: int = 1):
-        self.budget = budget
-        self._cv = threading.Condition()
-        self._queues: dict = {}  # stream -> deque of (batch, effects), or the exception its read raised
-        self._tail: dict = {}  # stream -> (last time of its last batch read, its number: ties in file order)
-        self._done: set = set()  # streams read to their end (or to an error)
-        self._wanted = None  # the stream the merge waits for
-        self._stop = False
-        self._busy: set = set()  # streams being read (one thread a stream: its batches in order)
-        self._threads = [threading.Thread(target=self._run, name=f"lvdc-mcap-read-ahead-{k}", daemon=True)
-                         for k in range(threads)]
-        self._started = False
-
-    def start(self) -> None:
-        """Start reading ahead: once every stream's first batch is in (the first merge needs them
-        all; read ahead meanwhile, the other streams' reads would share the cores with them)."""
-        if not self._started:
-            self._started = True
-            for t in self._threads:
-                t.start()
-
-    def add(self, st: "_Stream", tail_ns: int) -> None:
-        """Read ``st`` ahead from now on (its first batch, read elsewhere, ends at ``tail_ns``)."""
-        with self._cv:
-            self._queues[st] = deque()
-            self._tail[st] = (tail_ns, len(self._tail))
-            self._cv.notify_all()
-
-    def _pick(self):
-        w = self._wanted
-        if w is not None and not self._queues[w] and w not in self._done and w not in self._busy:
-            return w
-        if sum(len(q) for q in self._queues.values()) + len(self._busy) >= self.budget:
-            return None
-        live = [s for s in self._queues if s not in self._done and s not in self._busy]
-        return min(live, key=self._tail.__getitem__) if live else None
-
-    def _run(self) -> None:
-        while True:
-            with self._cv:
-                while not self._stop and (st := self._pick()) is None:
-                    self._cv.wait()
-                if self._stop:
-                    return
-                self._busy.add(st)
-            try:
-                item = st._read_prepared()
-            except BaseException as exc:  # noqa: BLE001 - raised again on the merge's thread (get)
-                item = exc
-            with self._cv:
-                self._busy.discard(st)
-                self._queues[st].append(item)
-                if isinstance(item, BaseException) or item[0] is None:
-                    self._done.add(st)
-                else:
-                    self._tail[st] = (int(item[0]["t"][-1]), self._tail[st][1])
-                self._cv.notify_all()
-
-    def get(self, st: "_Stream"):
-        """``st``'s next (batch, effects), waiting for it; a read's exception is raised here."""
-        with self._cv:
-            if st not in self._queues:  # not prefetched: read from its start
-                self._queues[st] = deque()
-                self._tail[st] = (np.iinfo(np.int64).min, len(self._tail))
-            self._wanted = st
-            self._cv.notify_all()
-        self.start()  # a stream read before the first merge (not prefetched)
-        with self._cv:
-            while not self._queues[st]:
-                self._cv.wait()
-            self._wanted = None
-            item = self._queues[st].popleft()
-            self._cv.notify_all()
-        if isinstance(item, BaseException):
-            raise item
-        return item
-
-    def close(self) -> None:
-        with self._cv:
-            self._stop = True
-            self._cv.notify_all()
-        if self._started:
-            for t in self._threads:
-                t.join()
 
 
 def _filled(col, fill):
@@ -835,8 +733,7 @@ class _Export:
         self._pool = None
         self._lock = threading.Lock()  # the tails and their fragment pool
         self._free: queue.SimpleQueue = queue.SimpleQueue()  # output buffers the workers hand back
-        self.reader = None  # the thread that reads the first batches and the events ahead (write_mcap sets it)
-        self.ahead = None  # the thread that reads the samples files ahead (a _ReadAhead; write_mcap sets it)
+        self.reader = None  # the thread that reads the samples files ahead (write_mcap sets it)
         self.first_pool = None  # where half the streams' first batches are read (write_mcap: the workers)
 
     def pool(self):
@@ -1019,8 +916,6 @@ class _Export:
         for k, s in enumerate(streams):
             s.prefetch(self.reader if k % 2 == 0 or self.first_pool is None else self.first_pool)
         buf = [s.next() for s in streams]
-        if self.ahead is not None:
-            self.ahead.start()
         pend, pend_n = [], 0
         while True:
             live = [i for i, x in enumerate(buf) if x is not None]
@@ -1869,7 +1764,6 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
             ThreadPoolExecutor(max_workers=1) as reader, ThreadPoolExecutor(max_workers=1) as writer, \
             ThreadPoolExecutor(max_workers=1) as assembler, ThreadPoolExecutor(max_workers=1) as syncer:
         ex.reader, ex.first_pool = reader, pool
-        ex.ahead = _ReadAhead(READ_AHEAD_BATCHES + len(streams))
         mf = _File(f, syncer)
         mf.write(MCAP0_MAGIC)
         Header(profile="", library=f"lvdc/{__version__}").write(mf.rb)
@@ -1934,8 +1828,6 @@ def _write_mcap(archive_dir, path, _batch_rows: int) -> dict:
         except pa.ArrowException as exc:
             raise ArchiveError(f"{root}: a table could not be read to the end ({exc}); the MCAP was not written") \
                 from exc
-        finally:
-            ex.ahead.close()
         counts = {c: int(counters[c]) for c in range(1, counters.size)}
         mf.finish(schemas, channels, counts, metadata_count=1)
         atomic_write_text(lp, json.dumps(_layout(ex), indent=1) + "\n")
