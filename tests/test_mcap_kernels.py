@@ -1,6 +1,5 @@
 """The MCAP export's compiled pieces and its file writer (issue 17), each against a reference: the
-varint stored as one word against the byte loop and the pure-Python encoder, the tail copied by
-words against a slice copy, the MessageIndex records against the ones the ``mcap`` package writes,
+varint against the pure-Python encoder, the tail copy against a slice copy, the MessageIndex records against the ones the ``mcap`` package writes,
 and the O_DIRECT writer's file against the bytes given (also when the file system refuses it)."""
 
 from __future__ import annotations
@@ -31,29 +30,25 @@ EDGES = sorted({v for k in range(1, 10) for v in (2 ** (7 * k) - 1, 2 ** (7 * k)
 @settings(deadline=None)  # the first call loads the compiled kernel
 @given(st.lists(st.one_of(U64, st.sampled_from(EDGES)), min_size=1, max_size=40))
 @example(EDGES)
-def test_property_varint_stored_as_a_word_is_the_byte_loop_and_protobufs(values):
-    # written one after another, so a varint's bytes written past its end must be written over
+def test_property_varints_one_after_another_are_protobufs(values):
     a = np.full(11 * len(values) + 16, 0xAA, np.uint8)
-    b = a.copy()
-    pa = pb = np.uint64(0)
+    pa = np.uint64(0)
     for v in values:
         pa = mx._put_varint(a, pa, np.uint64(v))
-        pb = mx._put_varint_ref(b, pb, np.uint64(v))
-    assert pa == pb
-    assert a[:int(pa)].tobytes() == b[:int(pb)].tobytes() == b"".join(mx._pb_varint(v) for v in values)
+    assert a[:int(pa)].tobytes() == b"".join(mx._pb_varint(v) for v in values)
 
 
 @settings(deadline=None)
 @given(st.lists(st.binary(min_size=0, max_size=70), min_size=1, max_size=12), st.data())
-def test_property_tail_copied_by_words_is_the_slice_copy(frags, data):
-    pool = np.frombuffer(b"".join(frags) + bytes(8), np.uint8)  # padded, as _Export.pool makes it
+def test_property_tails_copied_one_after_another_are_the_slices(frags, data):
+    pool = np.frombuffer(b"".join(frags), np.uint8)
     foff = np.zeros(len(frags) + 1, np.uint64)
     np.cumsum([len(f) for f in frags], out=foff[1:])
     picks = data.draw(st.lists(st.integers(0, len(frags) - 1), min_size=1, max_size=20))
     out = np.full(sum(len(frags[k]) for k in picks) + 16, 0x55, np.uint8)
     p = np.uint64(0)
     for k in picks:
-        p = mx._copy_words(out, p, pool, foff[k], foff[k + 1])
+        p = mx._copy(out, p, pool, foff[k], foff[k + 1])
     assert out[:int(p)].tobytes() == b"".join(frags[k] for k in picks)
 
 

@@ -84,7 +84,6 @@ from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata
                           Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC
 from numba import njit
-from numba.cpython.unsafe.numbers import leading_zeros
 
 from lvdc import __version__
 from lvdc._files import atomic_file, atomic_write_text
@@ -175,24 +174,6 @@ def _copy(out, p, src, a, b):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _copy_words(out, p, src, a, b):
-    """``_copy`` eight bytes at a time: a tail is 5 to 60 bytes, and the byte loop's exit came at a
-    different count for each (issue 17). Reads up to 7 bytes past ``b`` (``src`` is padded) and
-    writes as many past the copy's end (written over next)."""
-    for j in range(_U0, b - a + _U7, _U8):
-        _put_le(out, p + j, _get_le8(src, a + j), 8)
-    return p + (b - a)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _get_le8(src, p):
-    u = _U0
-    for i in range(8):
-        u |= np.uint64(src[p + np.uint64(i)]) << np.uint64(8 * i)
-    return u
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
 def _put_le(out, p, v, nbytes):
     u = np.uint64(v)
     for i in range(nbytes):
@@ -202,38 +183,7 @@ def _put_le(out, p, v, nbytes):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _put_varint(out, p, u):
-    """Base-128 varint of the unsigned ``u`` (protobuf encoding guide, "Base 128 Varints"), with
-    the same bytes as the byte loop :func:`_put_varint_ref` but without its loop: the length from
-    the highest bit set, the first 8 bytes (7 bits each, the continuation bits as one mask) stored
-    as one word, bytes 9 and 10 of a large value after it. The byte loop's exit was taken at a
-    different byte for each random nanosecond count, a branch miss a varint (issue 17). Writes
-    up to 8 bytes past the varint's end: the caller's buffer has room, and what follows is
-    written over them."""
-    if u < _U_80:
-        out[p] = np.uint8(u)
-        return p + _U1
-    nbytes = (np.uint64(70) - np.uint64(leading_zeros(u))) // _U7  # ceil(bits / 7), 2 .. 10
-    w = ((u & _U_7F) | ((u << _U1) & np.uint64(0x7F00)) | ((u << _U2) & np.uint64(0x7F0000))
-         | ((u << np.uint64(3)) & np.uint64(0x7F000000)) | ((u << np.uint64(4)) & np.uint64(0x7F00000000))
-         | ((u << np.uint64(5)) & np.uint64(0x7F0000000000)) | ((u << np.uint64(6)) & np.uint64(0x7F000000000000))
-         | ((u << _U7) & np.uint64(0x7F00000000000000)))
-    if nbytes <= _U8:  # the continuation bit on every byte but the last
-        w |= np.uint64(0x8080808080808080) & ((_U1 << (_U8 * (nbytes - _U1))) - _U1)
-        _put_le(out, p, w, 8)
-        return p + nbytes
-    _put_le(out, p, w | np.uint64(0x8080808080808080), 8)
-    hi = u >> np.uint64(56)
-    if nbytes == _U9:
-        out[p + _U8] = np.uint8(hi)
-    else:
-        out[p + _U8] = np.uint8((hi & _U_7F) | _U_80)
-        out[p + _U9] = np.uint8(hi >> _U7)
-    return p + nbytes
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _put_varint_ref(out, p, u):
-    """The byte loop :func:`_put_varint` stands for (its tests compare the two)."""
+    """Base-128 varint of the unsigned ``u`` (protobuf encoding guide, "Base 128 Varints")."""
     while u >= _U_80:
         out[p] = np.uint8((u & _U_7F) | _U_80)
         u >>= _U7
@@ -335,7 +285,7 @@ def _build(t, recv, has_r, chan, tail, val_bits, et, echan, epos, xpay, xoff, se
             _put_le(out, q + _U1, f64_bits[0], 8)
             q += _U9
         kk = tail[i]
-        q = _copy_words(out, q, frag, foff[kk], foff[kk + 1])
+        q = _copy(out, q, frag, foff[kk], foff[kk + 1])
         _put_le(out, q, val_bits[i], 8)  # a oneof member: written even when 0 (NaN and inf kept)
         q += _U8
         _put_le(out, p + _U1, q - p - _U9, 8)  # record length: everything after opcode and length
@@ -746,7 +696,7 @@ class _Export:
             lens = np.array([len(f) for f in self._frags], np.uint64)
             foff = np.zeros(lens.size + 1, np.uint64)
             np.cumsum(lens, out=foff[1:])
-            self._pool = (np.frombuffer(b"".join(self._frags) + bytes(8), np.uint8), foff, int(lens.max(initial=0)))
+            self._pool = (np.frombuffer(b"".join(self._frags), np.uint8), foff, int(lens.max(initial=0)))
         return self._pool
 
     def ctx(self, station: str, source: str) -> int:
