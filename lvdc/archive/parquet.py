@@ -454,14 +454,7 @@ class WideRows:
         order given). Parts of one pass share its ``pass_ids`` list (:meth:`WideWriter._emit`)."""
         if len(parts) == 1:
             return parts[0]
-        pass_ids: list[str] = []
-        base = []
-        last = None
-        for p in parts:
-            if p.pass_ids is not last:  # a new pass (or passes): its ids after those so far
-                n, last = len(pass_ids), p.pass_ids
-                pass_ids += p.pass_ids
-            base.append(n)
+        pass_ids, base = _joined_pass_ids(parts)
         cat = np.concatenate
         cols = [[getattr(p, k) for p in parts] for k in WideRows.__slots__[1:]]
         pass_of = cat(cols[0]) + np.repeat(np.array(base, np.int32), [a.size for a in cols[0]])
@@ -484,6 +477,19 @@ class WideRows:
                        pa.Array.from_buffers(_TS, nr, [valid, pa.py_buffer(self.tt[k])], nulls[k]),
                        pa.Array.from_buffers(f64, nr, [valid, pa.py_buffer(self.tgg[k])], nulls[k])]
         return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def _joined_pass_ids(parts: list) -> tuple[list[str], list[int]]:
+    """The pass ids of ``parts`` (:class:`WideRows` or :class:`_SpilledRows`) one after the other,
+    and where each part's ids start in them: parts of one pass share its ``pass_ids`` list."""
+    pass_ids: list[str] = []
+    base, last, n = [], None, 0
+    for p in parts:
+        if p.pass_ids is not last:  # a new pass (or passes): its ids after those so far
+            n, last = len(pass_ids), p.pass_ids
+            pass_ids += p.pass_ids
+        base.append(n)
+    return pass_ids, base
 
 
 class _SpilledRows:
@@ -629,7 +635,7 @@ class WideWriter:
         self._g_started = np.zeros(n_groups, bool)
         self._emitted = np.zeros(n_groups, np.int64)
         self._carry: tuple | None = None  # (ids, rows, flat, val, t, tg, cyc) of the open rows' samples
-        self._writers: dict[int, tuple] = {}  # group index -> (writer, tmp, path)
+        self._writers: dict[int, tuple] = {}  # group index -> (writer, tmp, path, schema)
         self._pending: dict[int, list[WideRows]] = {}  # group index -> rows not yet written
         self._pending_rows = np.zeros(n_groups, np.int64)
         self._pids = [self.pass_id]  # every part's pass_ids: one list, so WideRows.concat knows the pass
@@ -772,12 +778,7 @@ class SmallPassesWriter:
         return out
 
     def _write_group(self, gi: int, group: str, parts: list) -> Path:
-        pass_ids: list[str] = []
-        last = None
-        for p in parts:
-            if p.pass_ids is not last:
-                last = p.pass_ids
-                pass_ids += last
+        pass_ids = _joined_pass_ids(parts)[0]
         path = _group_path(self.root, group, self.mission, self.station, SMALL_PASSES_FILE)
         schema = self.g.file_schema(gi, {"station": self.station, "passes": pass_ids})
         # compressed whatever its size: SMALL_FILE_ROWS is for a pass's own file, and this
