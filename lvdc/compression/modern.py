@@ -890,7 +890,7 @@ def _estimate_into(x, k, order, look, ws, rec, cs, t_first, t_shaped, xlx, proj=
       misses on small payloads (ZDS@8000: ``first`` ranked the best predictor 10th; this, 3rd),
       while ``first`` ranks the dense channels better where the value-history coders win (ERRP).
 
-    Returns ``(first, shaped, dropped)``: at 1/16, 1/8, 1/4 and 1/2 of the block the estimates so far
+    Returns ``(first, shaped, dropped)``: every ``_CHECK_SAMPLES`` samples the estimates so far
     (lower bounds of the final ones) are compared with ``t_first`` and ``t_shaped``; once both
     exceed them the loop stops there and returns them with ``dropped`` true. The search codes
     the best few by each estimate.
